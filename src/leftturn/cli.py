@@ -1,0 +1,150 @@
+"""The ``leftturn`` command line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from leftturn.errors import InputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Situation-aware left-turning CAV on SUMO: scenarios, episodes, studies.",
+)
+scenario_app = typer.Typer(no_args_is_help=True, help="Build and inspect scenarios.")
+app.add_typer(scenario_app, name="scenario")
+
+SpecOpt = Annotated[
+    Path | None, typer.Option("--spec", help="Scenario TOML (default: the paper's Table I).")
+]
+
+
+def _spec(path: Path | None, volume: float | None):
+    from leftturn.config import load_scenario
+
+    spec = load_scenario(path)
+    if volume is not None:
+        spec = spec.with_volume(volume)
+    return spec
+
+
+@scenario_app.command("show")
+def scenario_show(
+    spec: Annotated[Path | None, typer.Argument(help="Scenario TOML.")] = None,
+) -> None:
+    """Print the resolved scenario spec as TOML."""
+    from leftturn.config import scenario_to_toml
+
+    typer.echo(scenario_to_toml(_spec(spec, None)), nl=False)
+
+
+@scenario_app.command("build")
+def scenario_build(
+    spec: Annotated[Path | None, typer.Argument(help="Scenario TOML.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("scenario"),
+    seed: Annotated[int, typer.Option(help="Seed of the opposing traffic.")] = 0,
+    volume: Annotated[float | None, typer.Option(help="Opposing flow, veh/h/lane.")] = None,
+) -> None:
+    """Write SUMO files (plain XML, net.net.xml, routes, .sumocfg) for sumo-gui/netedit."""
+    from leftturn.config import scenario_to_toml
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+
+    resolved = _spec(spec, volume)
+    files = build_scenario(resolved, out, seed, EpisodeRandom.from_seed(seed).traffic)
+    (out / "scenario.toml").write_text(scenario_to_toml(resolved))
+    typer.echo(f"wrote {files.sumocfg} (open with: sumo-gui -c {files.sumocfg})")
+
+
+@app.command("run")
+def run(
+    spec: SpecOpt = None,
+    volume: Annotated[float | None, typer.Option(help="Opposing flow, veh/h/lane.")] = None,
+    seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
+    strategy: Annotated[str, typer.Option(help="Leader strategy.")] = "sumo",
+    follower: Annotated[str, typer.Option(help="Follower driver.")] = "sumo",
+    out: Annotated[Path | None, typer.Option(help="Write trajectories and SUMO outputs.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary.")] = False,
+    traci: Annotated[bool, typer.Option("--traci", help="Use TraCI instead of libsumo.")] = False,
+) -> None:
+    """Run one seeded episode."""
+    from leftturn.experiment.episode import run_episode
+
+    resolved = _spec(spec, volume)
+    result = run_episode(
+        resolved, strategy=strategy, follower=follower, seed=seed,
+        backend="traci" if traci else "libsumo", out_dir=out,
+    )
+    s = result.summary
+    if as_json:
+        typer.echo(json.dumps(s, default=str))
+    else:
+        typer.echo(
+            f"{s['strategy']} / {s['follower']} at {s['volume_vphpl']:g} veh/h/lane, "
+            f"seed {s['seed']}: leader {s['leader_travel_time_s']:.1f} s, "
+            f"follower {s['follower_travel_time_s']:.1f} s, "
+            f"follower abrupt brakes {s['follower_abrupt_brakes']}, "
+            f"collisions {s['collisions']}"
+        )
+        if out is not None:
+            typer.echo(f"outputs in {out}")
+    if not s["completed"]:
+        typer.echo(
+            f"warning: time limit reached at {s['sim_end_s']:.1f} s before both vehicles "
+            "reached their target roads", err=True,
+        )
+    if s["controlled_collisions"]:
+        typer.secho(
+            f"SAFETY FAILURE: a controlled vehicle collided ({s.get('collision_detail')})",
+            fg="red", err=True, bold=True,
+        )
+        raise typer.Exit(1)
+
+
+@app.command("reproduce")
+def reproduce(
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
+    seeds: Annotated[int, typer.Option(help="Seeds per cell (1..N).")] = 30,
+) -> None:
+    """Run every implemented strategy at 600/800/1000 veh/h/lane and write a summary."""
+    from rich.progress import Progress
+
+    from leftturn.config import ScenarioSpec
+    from leftturn.experiment.agents import FOLLOWERS, STRATEGIES
+    from leftturn.experiment.study import PAPER_VOLUMES_VPHPL, run_grid
+
+    if seeds < 1:
+        raise InputError(f"--seeds: must be at least 1 (got {seeds})")
+    out.mkdir(parents=True, exist_ok=True)
+    total = len(PAPER_VOLUMES_VPHPL) * len(STRATEGIES) * len(FOLLOWERS) * seeds
+    with Progress() as bar:
+        task = bar.add_task("episodes", total=total)
+        frame = run_grid(
+            ScenarioSpec(), STRATEGIES, FOLLOWERS, PAPER_VOLUMES_VPHPL, range(1, seeds + 1),
+            network_dir=out / "networks", progress=lambda: bar.advance(task),
+        )
+    path = out / "episodes.csv"
+    frame.to_csv(path, index=False)
+    means = frame.groupby(["strategy", "follower", "volume_vphpl"])[
+        ["leader_travel_time_s", "follower_travel_time_s", "follower_abrupt_brakes", "collisions"]
+    ].mean()
+    typer.echo(means.to_string())
+    typer.echo(f"results written to {path.resolve()}")
+
+
+def main() -> None:
+    try:
+        app()
+    except InputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

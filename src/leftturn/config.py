@@ -1,0 +1,214 @@
+"""Frozen, validated specifications, loaded from TOML.
+
+Every physical field carries its unit in its name (``_m``, ``_s``, ``_mps``, ``_mps2``,
+``_vphpl``). Defaults are the paper's Table I read through
+``shared/reference/interpretation.md``. Specs are values: a sweep swaps instances, nothing
+reads class constants.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from leftturn.errors import InputError
+
+# A through lane cannot carry more than about 1800-1900 veh/h (HCM base saturation flow).
+SATURATION_VPHPL = 1800.0
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+
+class NetworkSpec(_Spec):
+    """Geometry and speed limits of the study intersection."""
+
+    approach_length_m: float = Field(337.0, gt=50.0, le=5000.0)
+    """Study approach: corridor start to the stop line of the leader's lane."""
+    lane_width_m: float = Field(3.6, ge=2.5, le=5.0)
+    major_lanes: int = Field(2, ge=1, le=4)
+    """Lanes per direction on the major road; the innermost one is shared left + through."""
+    minor_lanes: int = Field(1, ge=1, le=3)
+    major_speed_mps: float = Field(13.4, gt=0.0, le=40.0)
+    minor_speed_mps: float = Field(7.0, gt=0.0, le=40.0)
+    opposing_approach_m: float = Field(400.0, gt=50.0, le=5000.0)
+    """Length of the opposing approach (and of the follower's downstream road)."""
+    minor_length_m: float = Field(200.0, gt=20.0, le=5000.0)
+    upstream_margin_m: float = Field(30.0, ge=10.0, le=500.0)
+    """Road before the corridor start, so vehicles enter the corridor already on the road."""
+
+
+class DemandSpec(_Spec):
+    """Opposing through traffic and the departure of the two studied vehicles."""
+
+    opposing_volume_vphpl: float = Field(800.0, gt=0.0, le=SATURATION_VPHPL)
+    min_headway_s: float = Field(1.0, ge=0.0, le=3.0)
+    """Shift of the exponential headway distribution (0 gives a pure Poisson stream)."""
+    speed_factor_mean: float = Field(0.9, gt=0.0, le=2.0)
+    speed_factor_std: float = Field(0.1, ge=0.0, le=1.0)
+    speed_factor_min: float = Field(0.7, gt=0.0, le=2.0)
+    speed_factor_max: float = Field(1.1, gt=0.0, le=2.0)
+    warmup_s: float = Field(90.0, ge=0.0, le=3600.0)
+    """Opposing traffic runs this long before the leader departs (steady state)."""
+    follower_delay_s: float = Field(8.0, ge=0.0, le=120.0)
+    entry_speed_mps: float = Field(11.5, ge=0.0, le=40.0)
+    """Speed of the leader and the follower as they enter the corridor."""
+    duration_s: float = Field(600.0, gt=0.0, le=36000.0)
+    """How long opposing vehicles keep being generated, from time 0."""
+
+    @model_validator(mode="after")
+    def _cut_around_mean(self) -> DemandSpec:
+        if not self.speed_factor_min < self.speed_factor_mean < self.speed_factor_max:
+            raise ValueError(
+                "speed_factor_min < speed_factor_mean < speed_factor_max must hold "
+                f"(got {self.speed_factor_min}, {self.speed_factor_mean}, "
+                f"{self.speed_factor_max})"
+            )
+        headway_mean_s = 3600.0 / self.opposing_volume_vphpl
+        if self.min_headway_s >= headway_mean_s:
+            raise ValueError(
+                f"min_headway_s must be below the mean headway 3600/opposing_volume_vphpl "
+                f"= {headway_mean_s:.3g} s (got {self.min_headway_s})"
+            )
+        return self
+
+
+class SignalSpec(_Spec):
+    """The signal at the study intersection."""
+
+    mode: Literal["permissive", "fixed"] = "permissive"
+    """``permissive``: major road green (left turns yield, ``g``) all episode long."""
+    major_green_s: float = Field(40.0, gt=0.0, le=300.0)
+    minor_green_s: float = Field(20.0, gt=0.0, le=300.0)
+    yellow_s: float = Field(3.0, ge=0.0, le=10.0)
+
+
+class VehicleSpec(_Spec):
+    """Physical size and limits shared by the leader, follower and opposing cars."""
+
+    length_m: float = Field(4.8, gt=2.0, le=20.0)
+    width_m: float = Field(1.8, gt=1.0, le=3.0)
+    min_gap_m: float = Field(2.5, ge=0.0, le=10.0)
+    max_accel_mps2: float = Field(2.6, gt=0.0, le=10.0)
+    comfort_decel_mps2: float = Field(1.5, gt=0.0, le=10.0)
+    emergency_decel_mps2: float = Field(7.5, gt=0.0, le=12.0)
+
+    @model_validator(mode="after")
+    def _decel_order(self) -> VehicleSpec:
+        if self.comfort_decel_mps2 > self.emergency_decel_mps2:
+            raise ValueError(
+                "comfort_decel_mps2 must not exceed emergency_decel_mps2 "
+                f"(got {self.comfort_decel_mps2} > {self.emergency_decel_mps2})"
+            )
+        return self
+
+
+class SimulationSpec(_Spec):
+    step_length_s: float = Field(0.1, gt=0.0, le=1.0)
+    time_limit_s: float = Field(300.0, gt=10.0, le=36000.0)
+    """Episode ends this long after the leader's departure if not completed before."""
+    record_range_m: float = Field(200.0, ge=0.0, le=2000.0)
+    """Opposing vehicles within this distance of the intersection are recorded."""
+
+
+class MetricsSpec(_Spec):
+    abrupt_decel_mps2: float = Field(3.0, gt=0.0, le=12.0)
+    """Deceleration at or above which the follower is braking abruptly (about 0.3 g)."""
+
+
+class ScenarioSpec(_Spec):
+    """Everything that defines the study intersection and its traffic."""
+
+    network: NetworkSpec = NetworkSpec()
+    demand: DemandSpec = DemandSpec()
+    signal: SignalSpec = SignalSpec()
+    vehicle: VehicleSpec = VehicleSpec()
+    simulation: SimulationSpec = SimulationSpec()
+    metrics: MetricsSpec = MetricsSpec()
+
+    @model_validator(mode="after")
+    def _entry_within_limit(self) -> ScenarioSpec:
+        if self.demand.entry_speed_mps > self.network.major_speed_mps:
+            raise ValueError(
+                "demand.entry_speed_mps must not exceed network.major_speed_mps "
+                f"(got {self.demand.entry_speed_mps} > {self.network.major_speed_mps})"
+            )
+        return self
+
+    def with_volume(self, volume_vphpl: float) -> ScenarioSpec:
+        """Return a copy with another opposing volume (validated)."""
+        data = self.model_dump()
+        data["demand"]["opposing_volume_vphpl"] = volume_vphpl
+        return validate_scenario(data, source="--volume")
+
+    def network_key(self) -> str:
+        """Hash of everything the SUMO network files depend on (cache key)."""
+        blob = json.dumps(
+            {"network": self.network.model_dump(), "signal": self.signal.model_dump()},
+            sort_keys=True,
+        )
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _format_validation_error(err: ValidationError, source: str) -> str:
+    first = err.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"]) or "(root)"
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif first["type"] == "value_error":
+        msg = msg.removeprefix("Value error, ")
+    got = first.get("input")
+    got_txt = "" if first["type"] == "value_error" or isinstance(got, dict) else f" (got {got!r})"
+    more = f" [+{len(err.errors()) - 1} more]" if len(err.errors()) > 1 else ""
+    return f"{source}: {loc}: {msg}{got_txt}{more}"
+
+
+def validate_scenario(data: dict[str, Any], source: str = "scenario") -> ScenarioSpec:
+    """Validate a plain mapping into a :class:`ScenarioSpec`, raising :class:`InputError`."""
+    try:
+        return ScenarioSpec.model_validate(data)
+    except ValidationError as err:
+        raise InputError(_format_validation_error(err, source)) from None
+
+
+def load_toml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{path}: not valid TOML: {err}") from None
+
+
+def load_scenario(path: Path | None) -> ScenarioSpec:
+    """Load a scenario spec from TOML; ``None`` gives the paper's defaults."""
+    if path is None:
+        return ScenarioSpec()
+    return validate_scenario(load_toml(path), source=str(path))
+
+
+def scenario_to_toml(spec: ScenarioSpec) -> str:
+    """Render a resolved spec as TOML (sections and scalar values only)."""
+    lines: list[str] = []
+    for section, values in spec.model_dump().items():
+        lines.append(f"[{section}]")
+        for key, value in values.items():
+            lines.append(f"{key} = {_toml_scalar(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _toml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    return json.dumps(str(value))

@@ -1,0 +1,243 @@
+"""One episode: build the scenario for a seed, run it on SUMO, record, measure."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from leftturn.config import ScenarioSpec
+from leftturn.errors import InputError
+from leftturn.experiment.agents import Agent, make_agents
+from leftturn.experiment.rng import EpisodeRandom
+from leftturn.metrics import episode as m
+from leftturn.scenario.build import ScenarioFiles, build_scenario
+from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
+from leftturn.scenario.network import (
+    FOLLOWER_TARGET_EDGE,
+    JUNCTION,
+    LEADER_TARGET_EDGE,
+    OPPOSING_EDGE,
+)
+from leftturn.sim.backend import BackendName, Collision, SumoBackend
+
+TRAJ_COLUMNS = [
+    "time_s", "vid", "route_pos_m", "edge", "lane", "lane_pos_m", "x_m", "y_m",
+    "speed_mps", "accel_mps2",
+]
+OPP_COLUMNS = ["time_s", "vid", "edge", "lane", "lane_pos_m", "x_m", "y_m", "speed_mps"]
+
+
+@dataclass
+class EpisodeResult:
+    """Everything one episode produced. ``summary`` is what ``run --json`` prints."""
+
+    summary: dict[str, Any]
+    trajectories: pd.DataFrame
+    opposing: pd.DataFrame
+    collisions: list[Collision] = field(default_factory=list)
+    scenario_dir: Path | None = None
+
+    def to_frame(self) -> pd.DataFrame:
+        """One row: the summary."""
+        return pd.DataFrame([self.summary])
+
+
+class _Recorder:
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+        self.opp: list[tuple] = []
+
+    def record(self, t: float, states: dict, nearby: dict, record_range_m: float) -> None:
+        for vid, s in states.items():
+            self.rows.append(
+                (t, vid, s.odometer_m, s.edge, s.lane_index, s.lane_pos_m, s.x_m, s.y_m,
+                 s.speed_mps, s.accel_mps2)
+            )
+        for vid, s in nearby.items():
+            if vid.startswith(OPPOSING_PREFIX) and np.hypot(s.x_m, s.y_m) <= record_range_m:
+                self.opp.append(
+                    (t, vid, s.edge, s.lane_index, s.lane_pos_m, s.x_m, s.y_m, s.speed_mps)
+                )
+
+    def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
+        return (
+            pd.DataFrame(self.rows, columns=TRAJ_COLUMNS),
+            pd.DataFrame(self.opp, columns=OPP_COLUMNS),
+        )
+
+
+def run_episode(
+    spec: ScenarioSpec,
+    strategy: str = "sumo",
+    follower: str = "sumo",
+    seed: int = 0,
+    backend: BackendName = "libsumo",
+    out_dir: Path | None = None,
+    network_dir: Path | None = None,
+) -> EpisodeResult:
+    """Run one seeded episode.
+
+    Parameters
+    ----------
+    spec
+        The resolved scenario.
+    strategy
+        How the leader drives (``sumo`` is SUMO's own model).
+    follower
+        How the follower drives.
+    seed
+        Seeds the opposing traffic, sensor noise and SUMO itself.
+    backend
+        ``libsumo`` or ``traci``; both give the same results.
+    out_dir
+        Where the SUMO files, trajectories and SUMO's tripinfo/fcd outputs go; a temporary
+        folder, removed afterwards, when ``None``.
+    network_dir
+        A folder where built networks are cached between episodes.
+    """
+    if seed < 0 or seed > 2**31 - 1:
+        raise InputError(f"seed: must be in 0..{2**31 - 1} (got {seed})")
+    rnd = EpisodeRandom.from_seed(seed)
+    agents = make_agents(spec, strategy, follower, rnd)
+    tmp = None
+    if out_dir is None:
+        tmp = Path(tempfile.mkdtemp(prefix="leftturn-"))
+        work = tmp
+    else:
+        work = out_dir
+    try:
+        files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
+        extra = []
+        if out_dir is not None:
+            extra = [
+                "--tripinfo-output", str(work / "tripinfo.xml"),
+                "--fcd-output", str(work / "fcd.xml"),
+            ]
+        wall0 = time.perf_counter()
+        with SumoBackend(
+            files.sumocfg,
+            backend=backend,
+            junction=JUNCTION,
+            nearby_range_m=max(spec.simulation.record_range_m, 300.0),
+            extra_args=extra,
+        ) as sim:
+            result = _loop(spec, sim, agents, files)
+        result.summary.update(
+            strategy=strategy, follower=follower, seed=seed, backend=backend,
+            wall_time_s=time.perf_counter() - wall0,
+        )
+        if out_dir is not None:
+            _write_outputs(result, out_dir)
+            result.scenario_dir = out_dir
+        return result
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _loop(
+    spec: ScenarioSpec, sim: SumoBackend, agents: dict[str, Agent], files: ScenarioFiles
+) -> EpisodeResult:
+    rec = _Recorder()
+    dt = spec.simulation.step_length_s
+    t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
+    targets = {LEADER_ID: LEADER_TARGET_EDGE, FOLLOWER_ID: FOLLOWER_TARGET_EDGE}
+    reached: set[str] = set()
+    seen: set[str] = set()
+    collisions: list[Collision] = []
+    completed = False
+    while True:
+        sim.step()
+        t = sim.time_s()
+        for vid in sim.departed():
+            if vid in targets:
+                sim.track(vid)
+                seen.add(vid)
+                # Neither studied vehicle may change lanes (interpretation.md).
+                sim.forbid_lane_changes(vid)
+                if vid in agents:
+                    sim.take_control(vid)
+        states = sim.tracked()
+        nearby = sim.nearby()
+        rec.record(t, states, nearby, spec.simulation.record_range_m)
+        for c in sim.collisions():
+            if c.collider in targets or c.victim in targets:
+                collisions.append(c)
+        for vid, s in states.items():
+            if s.edge == targets[vid]:
+                reached.add(vid)
+        for vid in sim.arrived():
+            if vid in targets:
+                reached.add(vid)
+        for vid, agent in agents.items():
+            if vid in states:
+                cmd = agent.act(t, states, nearby)
+                if cmd is not None:
+                    sim.set_speed(vid, cmd)
+        if reached >= set(targets):
+            completed = True
+            break
+        if t >= t_end - 1e-9:
+            break
+    traj, opp = rec.frames()
+    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents)
+    return EpisodeResult(summary, traj, opp, collisions)
+
+
+def _summarise(
+    spec: ScenarioSpec,
+    traj: pd.DataFrame,
+    opp: pd.DataFrame,
+    collisions: list[Collision],
+    completed: bool,
+    t_stop: float,
+    dt: float,
+    agents: dict[str, Agent],
+) -> dict[str, Any]:
+    lead = traj[traj["vid"] == LEADER_ID]
+    fol = traj[traj["vid"] == FOLLOWER_ID]
+    thr = spec.metrics.abrupt_decel_mps2
+    fol_acc = fol["accel_mps2"].to_numpy()
+    summary: dict[str, Any] = {
+        "volume_vphpl": spec.demand.opposing_volume_vphpl,
+        "leader_travel_time_s": m.travel_time_s(lead, LEADER_TARGET_EDGE),
+        "follower_travel_time_s": m.travel_time_s(fol, FOLLOWER_TARGET_EDGE),
+        "follower_abrupt_brakes": m.abrupt_braking_events(fol_acc, thr),
+        "follower_max_decel_mps2": m.hardest_decel_mps2(fol_acc),
+        "leader_waiting_time_s": m.waiting_time_s(lead["speed_mps"].to_numpy(), dt),
+        "follower_waiting_time_s": m.waiting_time_s(fol["speed_mps"].to_numpy(), dt),
+        "leader_stops": m.stops(lead["speed_mps"].to_numpy()),
+        "follower_stops": m.stops(fol["speed_mps"].to_numpy()),
+        "collisions": len(collisions),
+        "controlled_collisions": sum(
+            1 for c in collisions if c.collider in agents or c.victim in agents
+        ),
+        "completed": completed,
+        "sim_end_s": t_stop,
+        "opposing_seen": int(opp["vid"].nunique()) if not opp.empty else 0,
+    }
+    for vid, agent in agents.items():
+        summary.update(agent.summary(prefix="leader" if vid == LEADER_ID else "follower"))
+    if collisions:
+        first = collisions[0]
+        summary["collision_detail"] = f"{first.collider} hit {first.victim} on {first.lane}"
+    return summary
+
+
+def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:
+    result.trajectories.to_csv(out_dir / "trajectories.csv", index=False)
+    result.opposing.to_csv(out_dir / "opposing.csv", index=False)
+    (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
+
+
+def opposing_on_approach(opp: pd.DataFrame) -> pd.DataFrame:
+    """Rows of opposing vehicles still approaching the junction."""
+    return opp[opp["edge"] == OPPOSING_EDGE]

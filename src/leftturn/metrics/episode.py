@@ -1,0 +1,56 @@
+"""Per-episode metrics computed from recorded trajectories (pure functions)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+
+def travel_time_s(traj: pd.DataFrame, target_edge: str) -> float:
+    """Corridor start (departure) to the front reaching the start of ``target_edge``, s.
+
+    The crossing is interpolated within the step in which the vehicle is first seen on the
+    target edge (its lane position over its speed), so the result does not snap to the
+    0.1 s grid. NaN if the vehicle never reached the target.
+    """
+    if traj.empty:
+        return float("nan")
+    t0 = float(traj["time_s"].iloc[0])
+    on = traj[traj["edge"] == target_edge]
+    if on.empty:
+        return float("nan")
+    first = on.iloc[0]
+    idx = traj.index.get_loc(on.index[0])
+    t_prev = float(traj["time_s"].iloc[idx - 1]) if idx > 0 else float(first["time_s"])
+    back = float(first["lane_pos_m"]) / max(float(first["speed_mps"]), 1e-6)
+    t_enter = max(t_prev, float(first["time_s"]) - back)
+    return t_enter - t0
+
+
+def abrupt_braking_events(accel_mps2: np.ndarray, threshold_mps2: float) -> int:
+    """Number of contiguous intervals in which deceleration >= ``threshold_mps2``."""
+    hard = np.asarray(accel_mps2) <= -threshold_mps2
+    if hard.size == 0:
+        return 0
+    starts = hard & ~np.concatenate(([False], hard[:-1]))
+    return int(starts.sum())
+
+
+def hardest_decel_mps2(accel_mps2: np.ndarray) -> float:
+    """Largest deceleration (positive number), m/s^2; 0 if it never brakes."""
+    a = np.asarray(accel_mps2)
+    return float(max(0.0, -a.min())) if a.size else 0.0
+
+
+def stops(speed_mps: np.ndarray, threshold_mps: float = 0.1) -> int:
+    """Number of times the speed falls below ``threshold_mps`` (from above)."""
+    slow = np.asarray(speed_mps) < threshold_mps
+    if slow.size == 0:
+        return 0
+    starts = slow & ~np.concatenate(([True], slow[:-1]))
+    return int(starts.sum())
+
+
+def waiting_time_s(speed_mps: np.ndarray, step_s: float, threshold_mps: float = 0.1) -> float:
+    """Time spent below ``threshold_mps``, s (SUMO's own definition of waiting)."""
+    return float((np.asarray(speed_mps) < threshold_mps).sum() * step_s)

@@ -1,0 +1,158 @@
+"""Traffic demand: the opposing through stream, the leader and the follower.
+
+The opposing stream is drawn here, in Python, from the episode's own traffic generator and
+written as explicit vehicles (depart time, lane, speed factor). SUMO's flows would draw from
+SUMO's generator, which the controlled vehicles also touch; drawing it here makes one seed
+give every strategy the very same opposing traffic (paired comparison).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from leftturn.config import ScenarioSpec
+from leftturn.scenario.network import (
+    APPROACH_EDGE,
+    FOLLOWER_TARGET_EDGE,
+    LEADER_TARGET_EDGE,
+    OPPOSING_EDGE,
+    OPPOSING_EXIT_EDGE,
+)
+
+LEADER_ID = "leader"
+FOLLOWER_ID = "follower"
+OPPOSING_PREFIX = "opp"
+
+
+@dataclass(frozen=True)
+class OpposingVehicle:
+    vid: str
+    depart_s: float
+    lane: int
+    speed_factor: float
+
+
+def truncated_normal(
+    rng: np.random.Generator, mean: float, std: float, low: float, high: float, size: int
+) -> np.ndarray:
+    """Draw ``size`` values of N(mean, std) cut to [low, high] by rejection."""
+    out = np.empty(size)
+    filled = 0
+    while filled < size:
+        draw = rng.normal(mean, std, size=max(2 * (size - filled), 16))
+        keep = draw[(draw >= low) & (draw <= high)][: size - filled]
+        out[filled : filled + keep.size] = keep
+        filled += keep.size
+    return out
+
+
+def opposing_stream(spec: ScenarioSpec, rng: np.random.Generator) -> list[OpposingVehicle]:
+    """Random arrivals on each opposing lane: shifted-exponential headways.
+
+    The mean headway is 3600 / volume; ``min_headway_s`` of it is a fixed shift, the rest
+    exponential, so the expected volume is exactly the asked one.
+    """
+    d = spec.demand
+    mean_s = 3600.0 / d.opposing_volume_vphpl
+    vehicles: list[OpposingVehicle] = []
+    for lane in range(spec.network.major_lanes):
+        # Enough draws to cover the duration with a wide margin, then cut.
+        n_draw = int(d.duration_s / mean_s * 1.5) + 20
+        headways = d.min_headway_s + rng.exponential(mean_s - d.min_headway_s, size=n_draw)
+        # The first arrival is a forward recurrence time, not a full headway.
+        headways[0] = rng.uniform(0.0, 1.0) * headways[0]
+        departs = np.cumsum(headways)
+        departs = departs[departs < d.duration_s]
+        factors = truncated_normal(
+            rng,
+            d.speed_factor_mean,
+            d.speed_factor_std,
+            d.speed_factor_min,
+            d.speed_factor_max,
+            departs.size,
+        )
+        for k, (t, f) in enumerate(zip(departs, factors, strict=True)):
+            vid = f"{OPPOSING_PREFIX}{lane}_{k}"
+            vehicles.append(OpposingVehicle(vid, float(t), lane, float(f)))
+    vehicles.sort(key=lambda v: (v.depart_s, v.lane))
+    return vehicles
+
+
+def stream_frame(vehicles: list[OpposingVehicle]) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "vid": [v.vid for v in vehicles],
+            "depart_s": [v.depart_s for v in vehicles],
+            "lane": [v.lane for v in vehicles],
+            "speed_factor": [v.speed_factor for v in vehicles],
+        }
+    )
+
+
+def leader_depart_s(spec: ScenarioSpec) -> float:
+    return spec.demand.warmup_s
+
+
+def follower_depart_s(spec: ScenarioSpec) -> float:
+    return spec.demand.warmup_s + spec.demand.follower_delay_s
+
+
+def write_routes(
+    spec: ScenarioSpec,
+    vehicles: list[OpposingVehicle],
+    path: Path,
+    corridor_start_m: float,
+    entry_speed_mps: float,
+) -> Path:
+    """Write the route file: vehicle types, routes, and every vehicle sorted by departure."""
+    v = spec.vehicle
+    inner = spec.network.major_lanes - 1
+    common = (
+        f'length="{v.length_m}" width="{v.width_m}" minGap="{v.min_gap_m}" '
+        f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
+        f'emergencyDecel="{v.emergency_decel_mps2}" sigma="0"'
+    )
+    lines = [
+        "<routes>",
+        # Automated and studied vehicles: no dawdling, exact speed limit.
+        f'    <vType id="leader" vClass="passenger" color="0,160,255" speedFactor="1" {common}/>',
+        f'    <vType id="follower" vClass="passenger" color="255,60,60" speedFactor="1" {common}/>',
+        # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
+        f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
+        'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"/>',
+        f'    <route id="leader_route" edges="{APPROACH_EDGE} {LEADER_TARGET_EDGE}"/>',
+        f'    <route id="follower_route" edges="{APPROACH_EDGE} {FOLLOWER_TARGET_EDGE}"/>',
+        f'    <route id="opposing_route" edges="{OPPOSING_EDGE} {OPPOSING_EXIT_EDGE}"/>',
+    ]
+    studied = [
+        (
+            leader_depart_s(spec),
+            f'    <vehicle id="{LEADER_ID}" type="leader" route="leader_route" '
+            f'depart="{leader_depart_s(spec):.2f}" departLane="{inner}" '
+            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"/>',
+        ),
+        (
+            follower_depart_s(spec),
+            f'    <vehicle id="{FOLLOWER_ID}" type="follower" route="follower_route" '
+            f'depart="{follower_depart_s(spec):.2f}" departLane="{inner}" '
+            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"/>',
+        ),
+    ]
+    entries = studied + [
+        (
+            o.depart_s,
+            f'    <vehicle id="{o.vid}" type="opposing" route="opposing_route" '
+            f'depart="{o.depart_s:.3f}" departLane="{o.lane}" departPos="0" '
+            f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"/>',
+        )
+        for o in vehicles
+    ]
+    entries.sort(key=lambda e: e[0])
+    lines += [e[1] for e in entries]
+    lines.append("</routes>")
+    path.write_text("\n".join(lines) + "\n")
+    return path

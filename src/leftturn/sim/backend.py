@@ -1,0 +1,213 @@
+"""The simulation backend: the only code that imports SUMO's Python bindings.
+
+One :class:`SumoBackend` wraps one SUMO instance, through libsumo (in-process, fast) or
+TraCI (a socket to a ``sumo`` process; same API, same results). The handle is passed to
+whoever needs it; there is no module state. Reads go through subscriptions so that TraCI
+costs one round trip per step, not one per value.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+from leftturn.errors import InputError
+from leftturn.scenario.tools import sumo_binary
+
+BackendName = Literal["libsumo", "traci"]
+BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
+
+# SUMO speed mode 32: no safe-speed, acceleration, deceleration, right-of-way or red-light
+# checks, and right of way inside the junction disregarded. What the vehicle does is then
+# exactly what its controller commanded.
+SPEED_MODE_UNCHECKED = 32
+SPEED_MODE_DEFAULT = 31
+LANE_CHANGE_MODE_NONE = 0
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleState:
+    """Ground truth of one vehicle at one step (only ``sim/`` and the recorder see it)."""
+
+    vid: str
+    edge: str
+    lane_index: int
+    lane_pos_m: float
+    x_m: float
+    y_m: float
+    speed_mps: float
+    accel_mps2: float
+    odometer_m: float
+    """Distance driven since departure."""
+
+
+@dataclass(frozen=True, slots=True)
+class Collision:
+    collider: str
+    victim: str
+    kind: str
+    lane: str
+    pos_m: float
+
+
+class Backend(Protocol):
+    """What the episode loop needs from a simulator."""
+
+    def step(self) -> None: ...
+    def time_s(self) -> float: ...
+    def departed(self) -> list[str]: ...
+    def arrived(self) -> list[str]: ...
+    def track(self, vid: str) -> None: ...
+    def tracked(self) -> dict[str, VehicleState]: ...
+    def nearby(self) -> dict[str, VehicleState]: ...
+    def set_speed(self, vid: str, speed_mps: float) -> None: ...
+    def take_control(self, vid: str) -> None: ...
+    def forbid_lane_changes(self, vid: str) -> None: ...
+    def collisions(self) -> list[Collision]: ...
+    def close(self) -> None: ...
+
+
+_labels = itertools.count()
+
+
+class SumoBackend:
+    """A running SUMO instance.
+
+    Parameters
+    ----------
+    sumocfg
+        The scenario's configuration file.
+    backend
+        ``"libsumo"`` or ``"traci"``.
+    junction
+        Junction around which nearby vehicles are reported.
+    nearby_range_m
+        Radius of that report, m.
+    extra_args
+        More SUMO command-line options (outputs, devices).
+    """
+
+    def __init__(
+        self,
+        sumocfg: Path,
+        backend: BackendName = "libsumo",
+        junction: str = "C",
+        nearby_range_m: float = 300.0,
+        extra_args: list[str] | None = None,
+    ) -> None:
+        if backend not in BACKENDS:
+            raise InputError(f"backend: unknown {backend!r}; allowed: {', '.join(BACKENDS)}")
+        import traci.constants as tc
+
+        self._tc = tc
+        self._vars = [
+            tc.VAR_ROAD_ID,
+            tc.VAR_LANE_INDEX,
+            tc.VAR_LANEPOSITION,
+            tc.VAR_POSITION,
+            tc.VAR_SPEED,
+            tc.VAR_ACCELERATION,
+            tc.VAR_DISTANCE,
+        ]
+        cmd = [sumo_binary("sumo"), "-c", str(sumocfg), *(extra_args or [])]
+        self._label: str | None = None
+        if backend == "libsumo":
+            import libsumo
+
+            libsumo.start(cmd)
+            self._conn: Any = libsumo
+        else:
+            import traci
+
+            self._label = f"leftturn-{next(_labels)}"
+            # traci reports its connection retries on stdout, which is --json's channel.
+            with contextlib.redirect_stdout(sys.stderr):
+                traci.start(cmd, label=self._label)
+            self._conn = traci.getConnection(self._label)
+        self.name: BackendName = backend
+        self._junction = junction
+        self._conn.junction.subscribeContext(
+            junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._vars
+        )
+        self._tracked: list[str] = []
+        self._open = True
+
+    # -- stepping -------------------------------------------------------------------
+    def step(self) -> None:
+        self._conn.simulationStep()
+
+    def time_s(self) -> float:
+        return float(self._conn.simulation.getTime())
+
+    def departed(self) -> list[str]:
+        return list(self._conn.simulation.getDepartedIDList())
+
+    def arrived(self) -> list[str]:
+        return list(self._conn.simulation.getArrivedIDList())
+
+    # -- reading --------------------------------------------------------------------
+    def track(self, vid: str) -> None:
+        """Subscribe to a vehicle's state (call once, after it departed)."""
+        self._conn.vehicle.subscribe(vid, self._vars)
+        self._tracked.append(vid)
+
+    def _state(self, vid: str, res: dict[int, Any]) -> VehicleState:
+        tc = self._tc
+        x, y = res[tc.VAR_POSITION]
+        return VehicleState(
+            vid=vid,
+            edge=res[tc.VAR_ROAD_ID],
+            lane_index=int(res[tc.VAR_LANE_INDEX]),
+            lane_pos_m=float(res[tc.VAR_LANEPOSITION]),
+            x_m=float(x),
+            y_m=float(y),
+            speed_mps=float(res[tc.VAR_SPEED]),
+            accel_mps2=float(res[tc.VAR_ACCELERATION]),
+            odometer_m=float(res[tc.VAR_DISTANCE]),
+        )
+
+    def tracked(self) -> dict[str, VehicleState]:
+        """States of the tracked vehicles still in the network."""
+        out = {}
+        for vid in self._tracked:
+            res = self._conn.vehicle.getSubscriptionResults(vid)
+            if res:
+                out[vid] = self._state(vid, res)
+        return out
+
+    def nearby(self) -> dict[str, VehicleState]:
+        """States of every vehicle within range of the junction."""
+        res = self._conn.junction.getContextSubscriptionResults(self._junction) or {}
+        return {vid: self._state(vid, r) for vid, r in sorted(res.items())}
+
+    # -- acting ---------------------------------------------------------------------
+    def take_control(self, vid: str) -> None:
+        """Switch SUMO's own checks off for this vehicle only."""
+        self._conn.vehicle.setSpeedMode(vid, SPEED_MODE_UNCHECKED)
+
+    def forbid_lane_changes(self, vid: str) -> None:
+        self._conn.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
+
+    def set_speed(self, vid: str, speed_mps: float) -> None:
+        self._conn.vehicle.setSpeed(vid, max(0.0, float(speed_mps)))
+
+    def collisions(self) -> list[Collision]:
+        return [
+            Collision(c.collider, c.victim, c.type, c.lane, float(c.pos))
+            for c in self._conn.simulation.getCollisions()
+        ]
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self._conn.close()
+
+    def __enter__(self) -> SumoBackend:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

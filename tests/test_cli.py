@@ -1,0 +1,83 @@
+"""The command line, as a user runs it: real processes, exit codes, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=300)
+
+
+def _one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    for n in needles:
+        assert n in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("toml", "needles"),
+    [
+        ("[network]\nwidth = 3\n", ("network.width", "unknown key")),
+        ("[network]\nlane_width_m = 'wide'\n", ("network.lane_width_m",)),
+        ("[network]\napproach_length_m = -5\n", ("network.approach_length_m", "greater than")),
+        ("[demand]\nopposing_volume_vphpl = 2400\n", ("opposing_volume_vphpl", "1800")),
+        ("[demand]\nspeed_factor_min = 0.95\n", ("speed_factor_min",)),
+        ("[demand\n", ("not valid TOML",)),
+    ],
+)
+def test_bad_scenario_file(tmp_path: Path, toml: str, needles: tuple[str, ...]) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(toml)
+    _one_line_error(run("scenario", "show", str(p)), str(p), *needles)
+    _one_line_error(run("run", "--spec", str(p)), *needles)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    _one_line_error(run("run", "--spec", str(tmp_path / "no.toml")), "no such file")
+
+
+def test_unknown_strategy_and_follower() -> None:
+    _one_line_error(run("run", "--strategy", "warp"), "strategy", "warp", "allowed")
+    _one_line_error(run("run", "--follower", "ghost"), "follower", "ghost", "allowed")
+
+
+def test_volume_out_of_range() -> None:
+    _one_line_error(run("run", "--volume", "5000"), "opposing_volume_vphpl")
+
+
+def test_show_prints_the_resolved_spec() -> None:
+    proc = run("scenario", "show")
+    assert proc.returncode == 0
+    assert "approach_length_m = 337.0" in proc.stdout
+    assert "[demand]" in proc.stdout
+
+
+@pytest.mark.sumo
+def test_build_writes_sumo_files(tmp_path: Path) -> None:
+    proc = run("scenario", "build", "--out", str(tmp_path / "s"))
+    assert proc.returncode == 0, proc.stderr
+    for name in ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.net.xml",
+                 "routes.rou.xml", "scenario.sumocfg", "scenario.toml"):
+        assert (tmp_path / "s" / name).is_file()
+
+
+@pytest.mark.sumo
+def test_run_json() -> None:
+    proc = run("run", "--volume", "800", "--seed", "3", "--json")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    for key in ("strategy", "follower", "volume_vphpl", "seed", "leader_travel_time_s",
+                "follower_travel_time_s", "follower_abrupt_brakes", "collisions", "completed"):
+        assert key in s
+    assert s["volume_vphpl"] == 800 and s["seed"] == 3
