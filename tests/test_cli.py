@@ -67,8 +67,15 @@ def test_show_prints_the_resolved_spec() -> None:
 def test_build_writes_sumo_files(tmp_path: Path) -> None:
     proc = run("scenario", "build", "--out", str(tmp_path / "s"))
     assert proc.returncode == 0, proc.stderr
-    for name in ("net.nod.xml", "net.edg.xml", "net.con.xml", "net.net.xml",
-                 "routes.rou.xml", "scenario.sumocfg", "scenario.toml"):
+    for name in (
+        "net.nod.xml",
+        "net.edg.xml",
+        "net.con.xml",
+        "net.net.xml",
+        "routes.rou.xml",
+        "scenario.sumocfg",
+        "scenario.toml",
+    ):
         assert (tmp_path / "s" / name).is_file()
 
 
@@ -77,7 +84,16 @@ def test_run_json() -> None:
     proc = run("run", "--volume", "800", "--seed", "3", "--json")
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
-    for key in ("strategy", "follower", "volume_vphpl", "seed", "leader_travel_time_s",
-                "follower_travel_time_s", "follower_abrupt_brakes", "collisions", "completed"):
+    for key in (
+        "strategy",
+        "follower",
+        "volume_vphpl",
+        "seed",
+        "leader_travel_time_s",
+        "follower_travel_time_s",
+        "follower_abrupt_brakes",
+        "collisions",
+        "completed",
+    ):
         assert key in s
     assert s["volume_vphpl"] == 800 and s["seed"] == 3

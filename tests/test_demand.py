@@ -51,9 +51,17 @@ def test_sumo_runs_the_asked_volume_per_lane(volume: float, tmp_path: Path) -> N
     files = build_scenario(spec, tmp_path, 11, EpisodeRandom.from_seed(11).traffic)
     trip = tmp_path / "tripinfo.xml"
     subprocess.run(
-        [sumo_binary("sumo"), "-c", str(files.sumocfg), "--tripinfo-output", str(trip),
-         "--end", "4400"],
-        check=True, capture_output=True,
+        [
+            sumo_binary("sumo"),
+            "-c",
+            str(files.sumocfg),
+            "--tripinfo-output",
+            str(trip),
+            "--end",
+            "4400",
+        ],
+        check=True,
+        capture_output=True,
     )
     arrivals: dict[str, list[float]] = {"E2C_0": [], "E2C_1": []}
     factors = []

@@ -50,16 +50,22 @@ def test_other_seed_other_traffic(first, spec, network_dir) -> None:
 
 
 def test_traci_gives_the_same_results(first, spec, network_dir) -> None:
-    via_traci = run_episode(
-        spec.with_volume(800), seed=3, backend="traci", network_dir=network_dir
-    )
+    via_traci = run_episode(spec.with_volume(800), seed=3, backend="traci", network_dir=network_dir)
     pd.testing.assert_frame_equal(first.trajectories, via_traci.trajectories, check_exact=True)
 
 
 def test_out_writes_trajectories_and_sumo_outputs(spec, tmp_path: Path) -> None:
     res = run_episode(spec.with_volume(600), seed=1, out_dir=tmp_path)
-    for name in ("trajectories.csv", "opposing.csv", "tripinfo.xml", "fcd.xml",
-                 "scenario.sumocfg", "net.net.xml", "routes.rou.xml", "summary.json"):
+    for name in (
+        "trajectories.csv",
+        "opposing.csv",
+        "tripinfo.xml",
+        "fcd.xml",
+        "scenario.sumocfg",
+        "net.net.xml",
+        "routes.rou.xml",
+        "summary.json",
+    ):
         assert (tmp_path / name).is_file(), name
     back = pd.read_csv(tmp_path / "trajectories.csv")
     assert len(back) == len(res.trajectories)

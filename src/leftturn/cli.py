@@ -78,8 +78,12 @@ def run(
 
     resolved = _spec(spec, volume)
     result = run_episode(
-        resolved, strategy=strategy, follower=follower, seed=seed,
-        backend="traci" if traci else "libsumo", out_dir=out,
+        resolved,
+        strategy=strategy,
+        follower=follower,
+        seed=seed,
+        backend="traci" if traci else "libsumo",
+        out_dir=out,
     )
     s = result.summary
     if as_json:
@@ -97,12 +101,15 @@ def run(
     if not s["completed"]:
         typer.echo(
             f"warning: time limit reached at {s['sim_end_s']:.1f} s before both vehicles "
-            "reached their target roads", err=True,
+            "reached their target roads",
+            err=True,
         )
     if s["controlled_collisions"]:
         typer.secho(
             f"SAFETY FAILURE: a controlled vehicle collided ({s.get('collision_detail')})",
-            fg="red", err=True, bold=True,
+            fg="red",
+            err=True,
+            bold=True,
         )
         raise typer.Exit(1)
 
@@ -126,8 +133,13 @@ def reproduce(
     with Progress() as bar:
         task = bar.add_task("episodes", total=total)
         frame = run_grid(
-            ScenarioSpec(), STRATEGIES, FOLLOWERS, PAPER_VOLUMES_VPHPL, range(1, seeds + 1),
-            network_dir=out / "networks", progress=lambda: bar.advance(task),
+            ScenarioSpec(),
+            STRATEGIES,
+            FOLLOWERS,
+            PAPER_VOLUMES_VPHPL,
+            range(1, seeds + 1),
+            network_dir=out / "networks",
+            progress=lambda: bar.advance(task),
         )
     path = out / "episodes.csv"
     frame.to_csv(path, index=False)

@@ -29,8 +29,16 @@ from leftturn.scenario.network import (
 from leftturn.sim.backend import BackendName, Collision, SumoBackend
 
 TRAJ_COLUMNS = [
-    "time_s", "vid", "route_pos_m", "edge", "lane", "lane_pos_m", "x_m", "y_m",
-    "speed_mps", "accel_mps2",
+    "time_s",
+    "vid",
+    "route_pos_m",
+    "edge",
+    "lane",
+    "lane_pos_m",
+    "x_m",
+    "y_m",
+    "speed_mps",
+    "accel_mps2",
 ]
 OPP_COLUMNS = ["time_s", "vid", "edge", "lane", "lane_pos_m", "x_m", "y_m", "speed_mps"]
 
@@ -58,8 +66,18 @@ class _Recorder:
     def record(self, t: float, states: dict, nearby: dict, record_range_m: float) -> None:
         for vid, s in states.items():
             self.rows.append(
-                (t, vid, s.odometer_m, s.edge, s.lane_index, s.lane_pos_m, s.x_m, s.y_m,
-                 s.speed_mps, s.accel_mps2)
+                (
+                    t,
+                    vid,
+                    s.odometer_m,
+                    s.edge,
+                    s.lane_index,
+                    s.lane_pos_m,
+                    s.x_m,
+                    s.y_m,
+                    s.speed_mps,
+                    s.accel_mps2,
+                )
             )
         for vid, s in nearby.items():
             if vid.startswith(OPPOSING_PREFIX) and np.hypot(s.x_m, s.y_m) <= record_range_m:
@@ -118,8 +136,10 @@ def run_episode(
         extra = []
         if out_dir is not None:
             extra = [
-                "--tripinfo-output", str(work / "tripinfo.xml"),
-                "--fcd-output", str(work / "fcd.xml"),
+                "--tripinfo-output",
+                str(work / "tripinfo.xml"),
+                "--fcd-output",
+                str(work / "fcd.xml"),
             ]
         wall0 = time.perf_counter()
         with SumoBackend(
@@ -131,7 +151,10 @@ def run_episode(
         ) as sim:
             result = _loop(spec, sim, agents, files)
         result.summary.update(
-            strategy=strategy, follower=follower, seed=seed, backend=backend,
+            strategy=strategy,
+            follower=follower,
+            seed=seed,
+            backend=backend,
             wall_time_s=time.perf_counter() - wall0,
         )
         if out_dir is not None:

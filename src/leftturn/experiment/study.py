@@ -30,7 +30,10 @@ def run_grid(
             for follower in followers:
                 for seed in seeds:
                     res = run_episode(
-                        vspec, strategy=strategy, follower=follower, seed=seed,
+                        vspec,
+                        strategy=strategy,
+                        follower=follower,
+                        seed=seed,
                         network_dir=network_dir,
                     )
                     rows.append(res.summary)

@@ -58,9 +58,7 @@ def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
     )
 
 
-def write_sumocfg(
-    spec: ScenarioSpec, path: Path, net: Path, routes: Path, seed: int
-) -> Path:
+def write_sumocfg(spec: ScenarioSpec, path: Path, net: Path, routes: Path, seed: int) -> Path:
     """A configuration that sumo and sumo-gui open as it is (paths relative to it)."""
     rel_net = Path(_relpath(net, path.parent))
     rel_routes = Path(_relpath(routes, path.parent))

@@ -177,7 +177,7 @@ def write_plain_files(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
         tllogic=directory / "net.tll.xml",
         net=directory / "net.net.xml",
     )
-    nodes = ['<nodes>']
+    nodes = ["<nodes>"]
     for node, (x, y) in _node_positions(spec).items():
         kind = "traffic_light" if node == JUNCTION else "dead_end"
         nodes.append(f'    <node id="{node}" x="{x:.2f}" y="{y:.2f}" type="{kind}"/>')
@@ -224,14 +224,22 @@ def build_network(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
     files = write_plain_files(spec, directory)
     cmd = [
         sumo_binary("netconvert"),
-        "--node-files", str(files.nodes),
-        "--edge-files", str(files.edges),
-        "--connection-files", str(files.connections),
-        "--tllogic-files", str(files.tllogic),
-        "--output-file", str(files.net),
-        "--no-turnarounds", "true",
-        "--offset.disable-normalization", "true",
-        "--no-warnings", "true",
+        "--node-files",
+        str(files.nodes),
+        "--edge-files",
+        str(files.edges),
+        "--connection-files",
+        str(files.connections),
+        "--tllogic-files",
+        str(files.tllogic),
+        "--output-file",
+        str(files.net),
+        "--no-turnarounds",
+        "true",
+        "--offset.disable-normalization",
+        "true",
+        "--no-warnings",
+        "true",
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0 or not files.net.is_file():
