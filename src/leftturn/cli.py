@@ -68,7 +68,7 @@ def run(
     volume: Annotated[float | None, typer.Option(help="Opposing flow, veh/h/lane.")] = None,
     seed: Annotated[int, typer.Option(help="Episode seed.")] = 0,
     strategy: Annotated[str, typer.Option(help="Leader strategy.")] = "sumo",
-    follower: Annotated[str, typer.Option(help="Follower driver.")] = "sumo",
+    follower: Annotated[str, typer.Option(help="Follower driver.")] = "aggressive",
     out: Annotated[Path | None, typer.Option(help="Write trajectories and SUMO outputs.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary.")] = False,
     traci: Annotated[bool, typer.Option("--traci", help="Use TraCI instead of libsumo.")] = False,

@@ -57,8 +57,9 @@ class DemandSpec(_Spec):
     warmup_s: float = Field(90.0, ge=0.0, le=3600.0)
     """Opposing traffic runs this long before the leader departs (steady state)."""
     follower_delay_s: float = Field(8.0, ge=0.0, le=120.0)
-    entry_speed_mps: float = Field(11.5, ge=0.0, le=40.0)
-    """Speed of the leader and the follower as they enter the corridor."""
+    entry_speed_mps: float = Field(0.0, ge=0.0, le=40.0)
+    """Speed of the leader and the follower at the corridor start: the paper's travel time
+    runs "from the start point of the corridor from which the vehicle starts to move"."""
     duration_s: float = Field(600.0, gt=0.0, le=36000.0)
     """How long opposing vehicles keep being generated, from time 0."""
 
@@ -122,6 +123,82 @@ class MetricsSpec(_Spec):
     """Deceleration at or above which the follower is braking abruptly (about 0.3 g)."""
 
 
+class SensorSpec(_Spec):
+    """On-board sensors. Zero deviations are the paper's perfect sensors."""
+
+    gps_std_m: float = Field(0.0, ge=0.0, le=10.0)
+    speed_std_mps: float = Field(0.0, ge=0.0, le=5.0)
+    rear_camera_range_m: float = Field(200.0, gt=0.0, le=500.0)
+    rear_camera_std_m: float = Field(0.0, ge=0.0, le=10.0)
+    front_camera_range_m: float = Field(200.0, gt=0.0, le=500.0)
+    front_camera_distance_std_m: float = Field(0.0, ge=0.0, le=20.0)
+    front_camera_speed_std_mps: float = Field(0.0, ge=0.0, le=5.0)
+
+
+class AggressiveDriverSpec(_Spec):
+    """The paper's aggressive follower: speed limit, short headway, late hard braking."""
+
+    accel_mps2: float = Field(2.5, gt=0.0, le=6.0)
+    """Brisk acceleration up to the speed limit."""
+    headway_s: float = Field(1.0, gt=0.0, le=5.0)
+    """Time headway it closes up to behind a moving leader."""
+    standstill_gap_m: float = Field(1.5, ge=0.0, le=10.0)
+    trigger_decel_mps2: float = Field(3.5, gt=0.0, le=12.0)
+    """It keeps its speed until stopping behind the leader needs at least this much."""
+    hard_decel_mps2: float = Field(4.0, gt=0.0, le=12.0)
+    """Once it brakes, it brakes at least this hard."""
+    emergency_decel_mps2: float = Field(7.5, gt=0.0, le=12.0)
+
+    @model_validator(mode="after")
+    def _order(self) -> AggressiveDriverSpec:
+        if not self.hard_decel_mps2 <= self.emergency_decel_mps2:
+            raise ValueError("hard_decel_mps2 must not exceed emergency_decel_mps2")
+        return self
+
+
+class NormalDriverSpec(_Spec):
+    """A careful driver: the Intelligent Driver Model."""
+
+    accel_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    comfort_decel_mps2: float = Field(2.0, gt=0.0, le=6.0)
+    headway_s: float = Field(2.0, gt=0.0, le=5.0)
+    standstill_gap_m: float = Field(2.0, ge=0.0, le=10.0)
+    delta: float = Field(4.0, gt=0.0, le=10.0)
+    emergency_decel_mps2: float = Field(7.5, gt=0.0, le=12.0)
+
+
+class BaseAVSpec(_Spec):
+    """The two baseline AVs (Section IV): front-camera gap acceptance at the stop line."""
+
+    accepted_gap_s: float = Field(5.0, gt=0.0, le=20.0)
+    accel_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    """Base #1's acceleration up to the speed limit (no optimisation): a comfortable
+    value, the top of base #2's a_in range."""
+    decel_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    """Comfortable braking to the stop line (|a_dec| of eq. 18)."""
+    turn_accel_mps2: float = Field(2.0, gt=0.0, le=6.0)
+    """Acceleration into and through the turn."""
+    stop_margin_m: float = Field(0.3, ge=0.0, le=5.0)
+    """Stops this far before the stop line."""
+    conflict_sigma_m: float = Field(0.6, ge=0.0, le=5.0)
+    conflict_t_m: float = Field(1.2, ge=0.0, le=5.0)
+    reaction_time_s: float = Field(0.5, ge=0.0, le=3.0)
+    """t_r of eq. (18)."""
+    v_in_min_mps: float = Field(11.5, gt=0.0, le=40.0)
+    v_in_max_mps: float = Field(12.5, gt=0.0, le=40.0)
+    a_in_min_mps2: float = Field(0.5, gt=0.0, le=6.0)
+    a_in_max_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    t_max_s: float = Field(60.0, gt=0.0, le=600.0)
+
+    @model_validator(mode="after")
+    def _bounds(self) -> BaseAVSpec:
+        if not self.v_in_min_mps <= self.v_in_max_mps:
+            raise ValueError("v_in_min_mps must not exceed v_in_max_mps")
+        if not self.a_in_min_mps2 <= self.a_in_max_mps2:
+            raise ValueError("a_in_min_mps2 must not exceed a_in_max_mps2")
+        return self
+
+
 class ScenarioSpec(_Spec):
     """Everything that defines the study intersection and its traffic."""
 
@@ -131,6 +208,10 @@ class ScenarioSpec(_Spec):
     vehicle: VehicleSpec = VehicleSpec()
     simulation: SimulationSpec = SimulationSpec()
     metrics: MetricsSpec = MetricsSpec()
+    sensors: SensorSpec = SensorSpec()
+    aggressive: AggressiveDriverSpec = AggressiveDriverSpec()
+    normal: NormalDriverSpec = NormalDriverSpec()
+    base_av: BaseAVSpec = BaseAVSpec()
 
     @model_validator(mode="after")
     def _entry_within_limit(self) -> ScenarioSpec:

@@ -6,15 +6,25 @@ states, and its controller only ever sees what the sensors return.
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import numpy as np
+
 from leftturn.config import ScenarioSpec
+from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2
+from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
 from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
+from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
+from leftturn.scenario.geometry import JunctionMap
+from leftturn.sensing.perception import perceive_lead
+from leftturn.sensing.sensors import FrontCamera, Gps
 from leftturn.sim.backend import VehicleState
 
-STRATEGIES: tuple[str, ...] = ("sumo",)
-FOLLOWERS: tuple[str, ...] = ("sumo",)
+STRATEGIES: tuple[str, ...] = ("sumo", "base1", "base2")
+FOLLOWERS: tuple[str, ...] = ("aggressive", "normal", "sumo")
 
 
 class Agent(Protocol):
@@ -27,15 +37,108 @@ class Agent(Protocol):
     def summary(self, prefix: str) -> dict[str, Any]: ...
 
 
-def check_choice(field: str, value: str, allowed: tuple[str, ...]) -> None:
+class AVController(Protocol):
+    def act(self, obs: AVObservation) -> float: ...
+    def summary(self) -> dict[str, Any]: ...
+
+
+@dataclass
+class BaseAVAgent:
+    """A base AV: GPS and front camera in, speed out."""
+
+    vid: str
+    controller: AVController
+    gps: Gps
+    front: FrontCamera
+    dt_s: float
+    decision_times_s: list[float] = field(default_factory=list)
+
+    def act(self, t_s, states, nearby) -> float | None:
+        own = states[self.vid]
+        obs = AVObservation(
+            ego=self.gps.measure(t_s, own),
+            front=self.front.measure(t_s, own, nearby),
+            dt_s=self.dt_s,
+        )
+        t0 = time.perf_counter()
+        cmd = self.controller.act(obs)
+        self.decision_times_s.append(time.perf_counter() - t0)
+        return cmd
+
+    def summary(self, prefix: str) -> dict[str, Any]:
+        out = {f"{prefix}_{k}": v for k, v in self.controller.summary().items()}
+        if self.decision_times_s:
+            d = np.array(self.decision_times_s)
+            out[f"{prefix}_decision_median_s"] = float(np.median(d))
+            out[f"{prefix}_decision_p99_s"] = float(np.quantile(d, 0.99))
+        return out
+
+
+class DriverModel(Protocol):
+    def accel(self, obs: DriverObservation) -> float: ...
+
+
+@dataclass
+class FollowerAgent:
+    """A human driver model behind the leader; it perceives the leader directly."""
+
+    vid: str
+    leader_vid: str
+    driver: DriverModel
+    junction: JunctionMap
+    dt_s: float
+
+    def act(self, t_s, states, nearby) -> float | None:
+        own = states[self.vid]
+        lead = perceive_lead(own, states.get(self.leader_vid), self.junction)
+        obs = DriverObservation(
+            t_s=t_s,
+            speed_mps=own.speed_mps,
+            speed_limit_mps=self.junction.major_speed_mps,
+            lead=lead,
+            dt_s=self.dt_s,
+        )
+        return next_speed(own.speed_mps, self.driver.accel(obs), self.dt_s)
+
+    def summary(self, prefix: str) -> dict[str, Any]:
+        return {}
+
+
+def check_choice(field_name: str, value: str, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
-        raise InputError(f"{field}: unknown {value!r}; allowed: {', '.join(allowed)}")
+        raise InputError(f"{field_name}: unknown {value!r}; allowed: {', '.join(allowed)}")
+
+
+def check_names(strategy: str, follower: str) -> None:
+    check_choice("strategy", strategy, STRATEGIES)
+    check_choice("follower", follower, FOLLOWERS)
 
 
 def make_agents(
-    spec: ScenarioSpec, strategy: str, follower: str, rnd: EpisodeRandom
+    spec: ScenarioSpec,
+    strategy: str,
+    follower: str,
+    rnd: EpisodeRandom,
+    junction: JunctionMap,
 ) -> dict[str, Agent]:
-    """The agents of one episode, keyed by vehicle id (empty: SUMO drives everyone)."""
-    check_choice("strategy", strategy, STRATEGIES)
-    check_choice("follower", follower, FOLLOWERS)
-    return {}
+    """The agents of one episode, keyed by vehicle id (absent: SUMO drives it)."""
+    check_names(strategy, follower)
+    dt = spec.simulation.step_length_s
+    agents: dict[str, Agent] = {}
+    if strategy in ("base1", "base2"):
+        cls = BaseAV1 if strategy == "base1" else BaseAV2
+        agents[LEADER_ID] = BaseAVAgent(
+            vid=LEADER_ID,
+            controller=cls(spec.base_av, junction, spec.vehicle),
+            gps=Gps(spec.sensors, rnd.sensors),
+            front=FrontCamera(spec.sensors, junction, rnd.sensors),
+            dt_s=dt,
+        )
+    if follower != "sumo":
+        driver: DriverModel = (
+            AggressiveDriver(spec.aggressive)
+            if follower == "aggressive"
+            else NormalDriver(spec.normal)
+        )
+        agents[FOLLOWER_ID] = FollowerAgent(FOLLOWER_ID, LEADER_ID, driver, junction, dt)
+    return agents

@@ -15,11 +15,12 @@ import pandas as pd
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.experiment.agents import Agent, make_agents
+from leftturn.experiment.agents import Agent, check_names, make_agents
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
+from leftturn.scenario.geometry import read_junction_map
 from leftturn.scenario.network import (
     FOLLOWER_TARGET_EDGE,
     JUNCTION,
@@ -95,7 +96,7 @@ class _Recorder:
 def run_episode(
     spec: ScenarioSpec,
     strategy: str = "sumo",
-    follower: str = "sumo",
+    follower: str = "aggressive",
     seed: int = 0,
     backend: BackendName = "libsumo",
     out_dir: Path | None = None,
@@ -123,8 +124,8 @@ def run_episode(
     """
     if seed < 0 or seed > 2**31 - 1:
         raise InputError(f"seed: must be in 0..{2**31 - 1} (got {seed})")
+    check_names(strategy, follower)
     rnd = EpisodeRandom.from_seed(seed)
-    agents = make_agents(spec, strategy, follower, rnd)
     tmp = None
     if out_dir is None:
         tmp = Path(tempfile.mkdtemp(prefix="leftturn-"))
@@ -133,6 +134,8 @@ def run_episode(
         work = out_dir
     try:
         files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
+        junction = read_junction_map(files.network.net, spec)
+        agents = make_agents(spec, strategy, follower, rnd, junction)
         extra = []
         if out_dir is not None:
             extra = [

@@ -1,0 +1,203 @@
+"""The two baseline AVs of Section IV.
+
+Both approach on their own policy (base #1: up to the limit and hold it; base #2: the
+travel-time optimum of eq. 19), then share one stop-line rule: turn when the front camera
+shows every approaching opposing vehicle at least the accepted gap (5 s) from its conflict
+area at the moment the AV reaches the stop line; otherwise brake comfortably to a stop at
+the stop line and wait for such a gap.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from leftturn.config import BaseAVSpec, VehicleSpec
+from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
+from leftturn.scenario.geometry import JunctionMap
+from leftturn.sensing.sensors import EgoReading, FrontReading
+
+
+@dataclass(frozen=True, slots=True)
+class AVObservation:
+    """What a base AV knows at one step: its own state and its front camera."""
+
+    ego: EgoReading
+    front: FrontReading
+    dt_s: float
+
+
+def time_to_conflict_s(
+    front: FrontReading, junction: JunctionMap, buffer_in_m: float, buffer_out_m: float
+) -> float:
+    """Time until the first seen opposing vehicle occupies its lane's conflict area, s.
+
+    A vehicle occupies the area from when its front is ``buffer_in_m`` before the crossing
+    point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs. 8-11). 0 when
+    one occupies it now; infinity when the camera sees nobody coming.
+    """
+    best = math.inf
+    length = junction.vehicle_length_m
+    for d in front.detections:
+        crossing = next(c for c in junction.conflicts if c.opposing_lane == d.lane)
+        to_crossing = d.to_stop_line_m + crossing.opposing_s_m
+        if to_crossing > buffer_in_m:
+            best = min(best, (to_crossing - buffer_in_m) / max(d.speed_mps, 0.1))
+        elif -to_crossing < length + buffer_out_m:
+            return 0.0
+    return best
+
+
+@dataclass
+class StopLineRule:
+    """The base AVs' gap acceptance and stop-line behaviour (shared by composition)."""
+
+    spec: BaseAVSpec
+    junction: JunctionMap
+    emergency_decel_mps2: float
+    committed: bool = False
+    entry_gap_s: float | None = None
+    forced_commits: int = 0
+    _last_gap_s: float = field(default=math.inf, init=False)
+
+    @property
+    def buffers_m(self) -> tuple[float, float]:
+        half = self.junction.vehicle_width_m / 2.0
+        s = self.spec
+        return half + s.conflict_sigma_m + s.conflict_t_m, half + s.conflict_sigma_m
+
+    def gap_s(self, front: FrontReading) -> float:
+        return time_to_conflict_s(front, self.junction, *self.buffers_m)
+
+    def time_to_stop_line_s(self, d_m: float, v_mps: float, v_turn_mps: float) -> float:
+        """When it will be at the stop line if it goes: speeding up to, or braking towards,
+        the turning speed."""
+        if v_mps >= v_turn_mps:
+            return d_m / (0.5 * (v_mps + v_turn_mps))
+        a = self.spec.turn_accel_mps2
+        d_acc = (v_turn_mps**2 - v_mps**2) / (2.0 * a)
+        if d_m <= d_acc:
+            return (-v_mps + math.sqrt(v_mps * v_mps + 2.0 * a * d_m)) / a
+        return (v_turn_mps - v_mps) / a + (d_m - d_acc) / v_turn_mps
+
+    def speed(self, obs: AVObservation, approach_speed_mps: float) -> float:
+        """Speed command given the approach policy's wish for this step."""
+        s, j = self.spec, self.junction
+        ego, dt = obs.ego, obs.dt_s
+        v = ego.speed_mps
+        d = j.stop_line_route_m - ego.route_pos_m
+        if self.committed or d <= 0.0:
+            if not self.committed:
+                self.committed = True
+                self.entry_gap_s = self._last_gap_s
+            on_turn = ego.route_pos_m < j.stop_line_route_m + j.turn_length_m
+            target = min(j.turn_speed_mps, j.minor_speed_mps) if on_turn else j.minor_speed_mps
+            if v < target:
+                return min(target, v + s.turn_accel_mps2 * dt)
+            return max(target, v - s.decel_mps2 * dt)
+        v_turn = min(j.turn_speed_mps, j.minor_speed_mps)
+        gap = self.gap_s(obs.front)
+        self._last_gap_s = gap
+        go = gap - self.time_to_stop_line_s(d, v, v_turn) >= s.accepted_gap_s
+        v_line = v_turn if go else 0.0
+        room = max(d - s.stop_margin_m, 0.0)
+        if go and room <= 0.0:
+            # Pulling away from the stop line: the decision is taken, it will not stop again.
+            self.committed = True
+            self.entry_gap_s = gap
+            return min(v_turn, v + s.turn_accel_mps2 * dt)
+        allowed = math.sqrt(v_line**2 + 2.0 * s.decel_mps2 * room)
+        if go:
+            # Pulling away into the turn is not the approach policy's business.
+            approach_speed_mps = max(approach_speed_mps, min(v + s.turn_accel_mps2 * dt, v_turn))
+        cmd = min(approach_speed_mps, allowed)
+        if not go and cmd < v - self.emergency_decel_mps2 * dt:
+            # It cannot stop before the stop line any more: it has to go on (counted: a
+            # well-tuned approach never gets here).
+            self.forced_commits += 1
+            self.committed = True
+            self.entry_gap_s = gap
+            return v
+        return max(cmd, 0.0)
+
+
+@dataclass
+class BaseAV1:
+    """Base AV #1: up to the speed limit at a comfortable acceleration, no optimisation."""
+
+    spec: BaseAVSpec
+    junction: JunctionMap
+    vehicle: VehicleSpec
+    rule: StopLineRule = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.rule = StopLineRule(self.spec, self.junction, self.vehicle.emergency_decel_mps2)
+
+    def act(self, obs: AVObservation) -> float:
+        v = obs.ego.speed_mps
+        v_lim = self.junction.major_speed_mps
+        approach = min(v_lim, v + self.spec.accel_mps2 * obs.dt_s)
+        return self.rule.speed(obs, approach)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "entry_gap_s": self.rule.entry_gap_s,
+            "forced_commits": self.rule.forced_commits,
+        }
+
+
+@dataclass
+class BaseAV2:
+    """Base AV #2: eq. (19)'s (v_in, a_in), solved once on entering the corridor."""
+
+    spec: BaseAVSpec
+    junction: JunctionMap
+    vehicle: VehicleSpec
+    rule: StopLineRule = field(init=False)
+    plan: TravelTimeResult | None = field(default=None, init=False)
+    _v_in_reached: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self.rule = StopLineRule(self.spec, self.junction, self.vehicle.emergency_decel_mps2)
+
+    def problem(self, route_pos_m: float) -> TravelTimeProblem:
+        s, j = self.spec, self.junction
+        v_max = j.major_speed_mps
+        d_stop = stopping_distance_m(v_max, s.reaction_time_s, s.decel_mps2)
+        return TravelTimeProblem(
+            d_in_m=j.stop_line_route_m - route_pos_m - d_stop,
+            v_max_mps=v_max,
+            v_in_bounds_mps=(s.v_in_min_mps, min(s.v_in_max_mps, v_max)),
+            a_in_bounds_mps2=(s.a_in_min_mps2, s.a_in_max_mps2),
+            t_max_s=s.t_max_s,
+        )
+
+    def act(self, obs: AVObservation) -> float:
+        v = obs.ego.speed_mps
+        v_lim = self.junction.major_speed_mps
+        if self.plan is None:
+            self.plan = self.problem(obs.ego.route_pos_m).solve()
+        if not self.plan.success:
+            approach = min(v_lim, v + self.spec.accel_mps2 * obs.dt_s)
+        elif not self._v_in_reached and v < self.plan.v_in_mps - 1e-6:
+            # "Proceeds forward with v_in": take it at once (bounded by the vehicle's limit).
+            approach = min(self.plan.v_in_mps, v + self.vehicle.max_accel_mps2 * obs.dt_s)
+        else:
+            self._v_in_reached = True
+            approach = min(v_lim, v + self.plan.a_in_mps2 * obs.dt_s)
+        return self.rule.speed(obs, approach)
+
+    def summary(self) -> dict[str, Any]:
+        out = {
+            "entry_gap_s": self.rule.entry_gap_s,
+            "forced_commits": self.rule.forced_commits,
+        }
+        if self.plan is not None:
+            out.update(
+                plan_success=self.plan.success,
+                plan_v_in_mps=self.plan.v_in_mps,
+                plan_a_in_mps2=self.plan.a_in_mps2,
+                plan_t_stop_s=self.plan.t_stop_s,
+            )
+        return out

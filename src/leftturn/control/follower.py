@@ -1,0 +1,107 @@
+"""Human follower driver models: the paper's aggressive driver and a careful (IDM) one.
+
+A driver model maps what the driver perceives of the vehicle ahead to an acceleration. It
+is a model of a human, so it perceives the vehicle ahead directly (no sensor layer).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from leftturn.config import AggressiveDriverSpec, NormalDriverSpec
+from leftturn.sensing.perception import LeadPerception
+
+
+@dataclass(frozen=True, slots=True)
+class DriverObservation:
+    t_s: float
+    speed_mps: float
+    speed_limit_mps: float
+    lead: LeadPerception | None
+    dt_s: float
+
+
+def required_decel_mps2(v_mps: float, lead: LeadPerception, standstill_gap_m: float) -> float:
+    """Constant deceleration that stops the closing-in without contact, m/s^2 (>= 0).
+
+    Two readings, the larger wins: matching the leader's speed within the gap left, and,
+    when the leader brakes, stopping behind the point where the leader itself will stop.
+    """
+    space = lead.gap_m - standstill_gap_m
+    if space <= 0.0:
+        return float("inf") if v_mps > lead.speed_mps + 1e-9 or v_mps > 0.0 else 0.0
+    dv = v_mps - lead.speed_mps
+    need = dv * dv / (2.0 * space) if dv > 0.0 else 0.0
+    if lead.accel_mps2 < -0.1:
+        lead_stop = lead.speed_mps**2 / (2.0 * -lead.accel_mps2)
+        need = max(need, v_mps * v_mps / (2.0 * (space + lead_stop)))
+    return need
+
+
+@dataclass
+class AggressiveDriver:
+    """Holds the speed limit, closes up to a short headway, ignores the leader slowing down
+    until stopping behind it needs ``trigger_decel_mps2``, then brakes hard (at least
+    ``hard_decel_mps2``, up to ``emergency_decel_mps2``) until it has matched its speed.
+    """
+
+    spec: AggressiveDriverSpec
+    gap_gain_per_s2: float = 0.5
+    damping_per_s: float = 1.0
+    creep_speed_mps: float = 4.0
+    braking: bool = field(default=False, init=False)
+
+    def accel(self, obs: DriverObservation) -> float:
+        s = self.spec
+        v = obs.speed_mps
+        free = min(s.accel_mps2, (obs.speed_limit_mps - v) / obs.dt_s)
+        lead = obs.lead
+        if lead is None:
+            self.braking = False
+            return free
+        need = required_decel_mps2(v, lead, s.standstill_gap_m)
+        if self.braking and v <= lead.speed_mps + 0.3:
+            self.braking = False
+        if not self.braking and need >= s.trigger_decel_mps2:
+            self.braking = True
+        if self.braking:
+            # The hard floor is for braking from speed; creeping up in a queue is gentle.
+            floor = s.hard_decel_mps2 if v >= self.creep_speed_mps else 0.0
+            return -min(s.emergency_decel_mps2, max(need, floor))
+        # Closing up to (and then holding) a short time headway. Above queue speeds it does
+        # not anticipate the leader's speed (no relative-speed term), which is what makes it
+        # late to brake; creeping in a queue it does, like anyone.
+        damping = self.damping_per_s * float(
+            np.clip((2.0 * self.creep_speed_mps - v) / self.creep_speed_mps, 0.0, 1.0)
+        )
+        follow = self.gap_gain_per_s2 * (lead.gap_m - s.standstill_gap_m - v * s.headway_s)
+        follow += damping * (lead.speed_mps - v)
+        return float(np.clip(min(free, follow), -s.hard_decel_mps2, s.accel_mps2))
+
+
+@dataclass
+class NormalDriver:
+    """Intelligent Driver Model (Treiber et al. 2000) with a 2 s headway."""
+
+    spec: NormalDriverSpec
+
+    def accel(self, obs: DriverObservation) -> float:
+        s = self.spec
+        v = obs.speed_mps
+        v0 = max(obs.speed_limit_mps, 0.1)
+        a = s.accel_mps2 * (1.0 - (v / v0) ** s.delta)
+        if obs.lead is not None:
+            dv = v - obs.lead.speed_mps
+            s_star = s.standstill_gap_m + max(
+                0.0, v * s.headway_s + v * dv / (2.0 * np.sqrt(s.accel_mps2 * s.comfort_decel_mps2))
+            )
+            gap = max(obs.lead.gap_m, 0.1)
+            a -= s.accel_mps2 * (s_star / gap) ** 2
+        return float(np.clip(a, -s.emergency_decel_mps2, s.accel_mps2))
+
+
+def next_speed(v_mps: float, accel_mps2: float, dt_s: float) -> float:
+    """Speed after one step at ``accel_mps2``, never below zero."""
+    return max(0.0, v_mps + accel_mps2 * dt_s)

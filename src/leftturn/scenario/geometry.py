@@ -1,0 +1,209 @@
+"""The junction as a map: paths, stop lines and conflict points, read from the built network.
+
+This is static knowledge a vehicle has from its map (not simulation truth): where the stop
+line is, the left-turn path through the junction, where that path crosses each opposing
+lane, and how far along the path the leader is clear of the follower's through path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import sumolib
+
+from leftturn.config import ScenarioSpec
+from leftturn.scenario.network import (
+    APPROACH_EDGE,
+    FOLLOWER_TARGET_EDGE,
+    LEADER_TARGET_EDGE,
+    OPPOSING_EDGE,
+    OPPOSING_EXIT_EDGE,
+)
+
+Polyline = np.ndarray  # shape (n, 2), metres
+
+
+def polyline_length(p: Polyline) -> float:
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def _segment_intersections(a: Polyline, b: Polyline) -> list[tuple[float, float]]:
+    """Arc positions (along a, along b) of every crossing of two polylines, m."""
+    out = []
+    sa = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(a, axis=0), axis=1))))
+    sb = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(b, axis=0), axis=1))))
+    for i in range(len(a) - 1):
+        p, r = a[i], a[i + 1] - a[i]
+        for j in range(len(b) - 1):
+            q, s = b[j], b[j + 1] - b[j]
+            denom = r[0] * s[1] - r[1] * s[0]
+            if abs(denom) < 1e-12:
+                continue
+            qp = q - p
+            t = (qp[0] * s[1] - qp[1] * s[0]) / denom
+            u = (qp[0] * r[1] - qp[1] * r[0]) / denom
+            if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
+                out.append((sa[i] + t * (sa[i + 1] - sa[i]), sb[j] + u * (sb[j + 1] - sb[j])))
+    return out
+
+
+def point_at(p: Polyline, s_m: float) -> np.ndarray:
+    """The point at arc length ``s_m`` along ``p`` (clamped to its ends)."""
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    cum = np.concatenate(([0.0], np.cumsum(seg)))
+    s = min(max(s_m, 0.0), cum[-1])
+    i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+    f = (s - cum[i]) / seg[i] if seg[i] > 0 else 0.0
+    return p[i] + f * (p[i + 1] - p[i])
+
+
+def distance_to_polyline(p: Polyline, x: np.ndarray) -> float:
+    best = np.inf
+    for i in range(len(p) - 1):
+        a, b = p[i], p[i + 1]
+        ab = b - a
+        t = np.clip(np.dot(x - a, ab) / max(np.dot(ab, ab), 1e-12), 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(x - (a + t * ab))))
+    return best
+
+
+@dataclass(frozen=True)
+class ConflictPoint:
+    """Where the leader's left-turn path crosses one opposing through lane."""
+
+    opposing_lane: int
+    """SUMO index of the opposing lane (0 = outermost)."""
+    order: int
+    """1 = first opposing lane the leader crosses (nearest), 2 = second."""
+    leader_s_m: float
+    """Distance along the leader's path from its stop line to the crossing."""
+    opposing_s_m: float
+    """Distance along the opposing path from the opposing stop line to the crossing."""
+
+
+@dataclass(frozen=True)
+class JunctionMap:
+    """Static geometry a vehicle knows from its map (all distances in m)."""
+
+    stop_line_route_m: float
+    """Distance from the corridor start to the leader's stop line."""
+    turn_path: tuple[tuple[float, float], ...]
+    turn_length_m: float
+    """Left-turn path length inside the junction (stop line to the minor road)."""
+    turn_speed_mps: float
+    """Speed limit on the left-turn path (from its curvature, as netconvert set it)."""
+    through_length_m: float
+    """The follower's through path inside the junction."""
+    conflicts: tuple[ConflictPoint, ...]
+    clear_s_m: float
+    """Along the turn path, from the stop line: once the leader's rear is past this point
+    it no longer overlaps the follower's through path."""
+    opposing_approach_m: float
+    """Length of the opposing approach lane (its start to the opposing stop line)."""
+    opposing_via: tuple[tuple[int, str], ...]
+    """(opposing lane, internal lane id) of the opposing through paths."""
+    leader_via: tuple[str, ...]
+    """Internal lane ids of the left turn, in driving order."""
+    follower_via: tuple[str, ...]
+    approach_lane_index: int
+    """SUMO index of the shared left + through lane on the approach."""
+    minor_speed_mps: float
+    major_speed_mps: float
+    vehicle_length_m: float
+    vehicle_width_m: float
+
+    def conflict(self, order: int) -> ConflictPoint:
+        return next(c for c in self.conflicts if c.order == order)
+
+    def opposing_lane_of_via(self, lane_id: str) -> int | None:
+        for lane, via in self.opposing_via:
+            if via == lane_id:
+                return lane
+        return None
+
+
+def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
+    lane = net.getLane(from_lane)
+    for c in lane.getOutgoing():
+        if c.getTo().getID() == to_edge:
+            chain = [c.getViaLaneID()]
+            # An internal junction splits a path in two: the first part's connection to
+            # the target edge goes via the second part.
+            while True:
+                nxt = [
+                    cc.getViaLaneID()
+                    for cc in net.getLane(chain[-1]).getOutgoing()
+                    if cc.getViaLaneID()
+                ]
+                if not nxt:
+                    break
+                chain.append(nxt[0])
+            return chain
+    raise ValueError(f"no connection {from_lane} -> {to_edge}")
+
+
+def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
+    pts: list[tuple[float, float]] = []
+    for lid in lanes:
+        for p in net.getLane(lid).getShape():
+            if not pts or np.hypot(p[0] - pts[-1][0], p[1] - pts[-1][1]) > 1e-6:
+                pts.append((p[0], p[1]))
+    return np.array(pts)
+
+
+def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
+    net = sumolib.net.readNet(str(net_path), withInternal=True)
+    inner = spec.network.major_lanes - 1
+    approach = f"{APPROACH_EDGE}_{inner}"
+    leader_via = _via_chain(net, approach, LEADER_TARGET_EDGE)
+    follower_via = _via_chain(net, approach, FOLLOWER_TARGET_EDGE)
+    turn = _shape(net, leader_via)
+    through = _shape(net, follower_via)
+    conflicts = []
+    opposing_via = []
+    for lane in range(spec.network.major_lanes):
+        via = _via_chain(net, f"{OPPOSING_EDGE}_{lane}", OPPOSING_EXIT_EDGE)
+        opposing_via.append((lane, via[0]))
+        hits = _segment_intersections(turn, _shape(net, via))
+        if not hits:
+            raise ValueError(f"left-turn path does not cross opposing lane {lane}")
+        s_l, s_o = hits[0]
+        conflicts.append((s_l, lane, s_o))
+    conflicts.sort()
+    points = tuple(
+        ConflictPoint(
+            opposing_lane=lane, order=k + 1, leader_s_m=float(s_l), opposing_s_m=float(s_o)
+        )
+        for k, (s_l, lane, s_o) in enumerate(conflicts)
+    )
+    # Clear of the through path once the leader's body (half its width, plus half the
+    # follower's, plus 0.3 m) is beside it, not on it.
+    w = spec.vehicle.width_m
+    turn_len = polyline_length(turn)
+    clear = turn_len
+    for s in np.arange(0.0, turn_len, 0.1):
+        if distance_to_polyline(through, point_at(turn, s)) > w + 0.3:
+            clear = float(s)
+            break
+    lane_len = net.getLane(approach).getLength()
+    start = lane_len - spec.network.approach_length_m
+    return JunctionMap(
+        stop_line_route_m=lane_len - start,
+        turn_path=tuple((float(x), float(y)) for x, y in turn),
+        turn_length_m=sum(net.getLane(v).getLength() for v in leader_via),
+        turn_speed_mps=min(net.getLane(v).getSpeed() for v in leader_via),
+        through_length_m=sum(net.getLane(v).getLength() for v in follower_via),
+        conflicts=points,
+        clear_s_m=clear,
+        opposing_approach_m=net.getLane(f"{OPPOSING_EDGE}_0").getLength(),
+        opposing_via=tuple(opposing_via),
+        leader_via=tuple(leader_via),
+        follower_via=tuple(follower_via),
+        approach_lane_index=inner,
+        minor_speed_mps=spec.network.minor_speed_mps,
+        major_speed_mps=spec.network.major_speed_mps,
+        vehicle_length_m=spec.vehicle.length_m,
+        vehicle_width_m=w,
+    )

@@ -1,0 +1,168 @@
+"""On-board sensors: GPS (with odometry), rear camera, front camera.
+
+A sensor takes the simulator's ground truth and the map and returns a reading, or nothing
+when its target is out of range. Controllers only ever see readings. Noise is Gaussian
+with a given deviation, drawn from the episode's sensor generator; a deviation of zero
+(the paper's perfect sensors) draws nothing and returns the truth exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from leftturn.config import SensorSpec
+from leftturn.scenario.geometry import JunctionMap
+from leftturn.scenario.network import APPROACH_EDGE, OPPOSING_EDGE, OPPOSING_EXIT_EDGE
+from leftturn.sim.backend import VehicleState
+
+
+@dataclass(frozen=True)
+class GaussianNoise:
+    """Additive zero-mean Gaussian noise, std in the measured quantity's unit."""
+
+    std: float
+    rng: np.random.Generator
+
+    def __call__(self, value: float) -> float:
+        if self.std == 0.0:
+            return value
+        return float(value + self.rng.normal(0.0, self.std))
+
+
+@dataclass(frozen=True, slots=True)
+class EgoReading:
+    """The vehicle's own state: GPS position map-matched onto its route, odometry."""
+
+    t_s: float
+    route_pos_m: float
+    """Distance along the route from the corridor start."""
+    x_m: float
+    y_m: float
+    speed_mps: float
+    accel_mps2: float
+
+
+@dataclass(frozen=True, slots=True)
+class RearReading:
+    """The vehicle behind in the same lane, as the rear camera sees it."""
+
+    t_s: float
+    relative_position_m: float
+    """Front of the vehicle behind minus own front, along the road (negative), m."""
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One opposing vehicle seen ahead across the intersection."""
+
+    lane: int
+    """Opposing lane index (SUMO's: 0 = outermost)."""
+    range_m: float
+    """Straight-line distance from the sensor, m."""
+    to_stop_line_m: float
+    """Distance of its front to the opposing stop line along its lane (negative past it)."""
+    speed_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class FrontReading:
+    t_s: float
+    detections: tuple[Detection, ...]
+
+
+class Gps:
+    def __init__(self, spec: SensorSpec, rng: np.random.Generator) -> None:
+        self._pos = GaussianNoise(spec.gps_std_m, rng)
+        self._speed = GaussianNoise(spec.speed_std_mps, rng)
+
+    def measure(self, t_s: float, own: VehicleState) -> EgoReading:
+        err = self._pos(0.0)
+        return EgoReading(
+            t_s=t_s,
+            route_pos_m=own.odometer_m + err,
+            x_m=own.x_m,
+            y_m=own.y_m,
+            speed_mps=max(0.0, self._speed(own.speed_mps)),
+            accel_mps2=own.accel_mps2,
+        )
+
+
+class RearCamera:
+    """Sees the nearest vehicle behind in the same lane within its range."""
+
+    def __init__(self, spec: SensorSpec, junction: JunctionMap, rng: np.random.Generator):
+        self.range_m = spec.rear_camera_range_m
+        self._noise = GaussianNoise(spec.rear_camera_std_m, rng)
+        self._junction = junction
+
+    def _same_lane_behind(self, own: VehicleState, other: VehicleState) -> bool:
+        if other.edge == own.edge and other.lane_index == own.lane_index:
+            return other.odometer_m < own.odometer_m
+        # Turning inside the junction, the camera still sees the vehicle on the lane it left.
+        own_lane = f"{own.edge}_{own.lane_index}"
+        inner = self._junction.approach_lane_index
+        return (
+            own_lane in self._junction.leader_via
+            and other.edge == APPROACH_EDGE
+            and other.lane_index == inner
+        )
+
+    def measure(
+        self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
+    ) -> RearReading | None:
+        best: float | None = None
+        for other in others.values():
+            if other.vid == own.vid or not self._same_lane_behind(own, other):
+                continue
+            # Both vehicles enter the corridor at the same point: odometers share an origin.
+            rel = other.odometer_m - own.odometer_m
+            if -self.range_m <= rel < 0 and (best is None or rel > best):
+                best = rel
+        if best is None:
+            return None
+        return RearReading(t_s, min(0.0, self._noise(best)))
+
+
+class FrontCamera:
+    """Sees opposing vehicles ahead across the intersection within its range."""
+
+    def __init__(self, spec: SensorSpec, junction: JunctionMap, rng: np.random.Generator):
+        self.range_m = spec.front_camera_range_m
+        self._dist = GaussianNoise(spec.front_camera_distance_std_m, rng)
+        self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
+        self._junction = junction
+
+    def _to_stop_line(self, s: VehicleState) -> tuple[int, float] | None:
+        j = self._junction
+        if s.edge == OPPOSING_EDGE:
+            return s.lane_index, j.opposing_approach_m - s.lane_pos_m
+        lane = j.opposing_lane_of_via(f"{s.edge}_{s.lane_index}")
+        if lane is not None:
+            return lane, -s.lane_pos_m
+        if s.edge == OPPOSING_EXIT_EDGE:
+            return s.lane_index, -(j.through_length_m + s.lane_pos_m)
+        return None
+
+    def measure(
+        self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
+    ) -> FrontReading:
+        found = []
+        for other in others.values():
+            where = self._to_stop_line(other)
+            if where is None:
+                continue
+            rng_m = float(np.hypot(other.x_m - own.x_m, other.y_m - own.y_m))
+            if rng_m > self.range_m:
+                continue
+            err = self._dist(0.0)
+            found.append(
+                Detection(
+                    lane=where[0],
+                    range_m=rng_m + err,
+                    to_stop_line_m=where[1] + err,
+                    speed_mps=max(0.0, self._speed(other.speed_mps)),
+                )
+            )
+        return FrontReading(t_s, tuple(found))
