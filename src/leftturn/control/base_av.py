@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from leftturn.config import BaseAVSpec, VehicleSpec
+from leftturn.planning.conflicts import first_occupation_s
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading
@@ -31,22 +32,13 @@ class AVObservation:
 def time_to_conflict_s(
     front: FrontReading, junction: JunctionMap, buffer_in_m: float, buffer_out_m: float
 ) -> float:
-    """Time until the first seen opposing vehicle occupies its lane's conflict area, s.
-
-    A vehicle occupies the area from when its front is ``buffer_in_m`` before the crossing
-    point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs. 8-11). 0 when
-    one occupies it now; infinity when the camera sees nobody coming.
-    """
-    best = math.inf
-    length = junction.vehicle_length_m
-    for d in front.detections:
-        crossing = next(c for c in junction.conflicts if c.opposing_lane == d.lane)
-        to_crossing = d.to_stop_line_m + crossing.opposing_s_m
-        if to_crossing > buffer_in_m:
-            best = min(best, (to_crossing - buffer_in_m) / max(d.speed_mps, 0.1))
-        elif -to_crossing < length + buffer_out_m:
-            return 0.0
-    return best
+    """Time until the first opposing vehicle the camera sees occupies its conflict area, s."""
+    return first_occupation_s(
+        ((d.lane, d.to_stop_line_m, d.speed_mps) for d in front.detections),
+        junction,
+        buffer_in_m,
+        buffer_out_m,
+    )
 
 
 @dataclass
@@ -119,7 +111,9 @@ class StopLineRule:
             self.committed = True
             self.entry_gap_s = gap
             return v
-        return max(cmd, 0.0)
+        # Never brake beyond what the vehicle can (the go profile may ask for more when the
+        # approach arrives too fast; it then enters the turn a little faster).
+        return max(cmd, v - self.emergency_decel_mps2 * dt, 0.0)
 
 
 @dataclass

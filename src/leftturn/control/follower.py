@@ -56,7 +56,9 @@ class AggressiveDriver:
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
         v = obs.speed_mps
-        free = min(s.accel_mps2, (obs.speed_limit_mps - v) / obs.dt_s)
+        free = float(
+            np.clip((obs.speed_limit_mps - v) / obs.dt_s, -s.hard_decel_mps2, s.accel_mps2)
+        )
         lead = obs.lead
         if lead is None:
             self.braking = False

@@ -18,9 +18,10 @@ from leftturn.errors import InputError
 from leftturn.experiment.agents import Agent, check_names, make_agents
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
+from leftturn.metrics.safety import entry_gap_s
 from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
-from leftturn.scenario.geometry import read_junction_map
+from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.network import (
     FOLLOWER_TARGET_EDGE,
     JUNCTION,
@@ -152,7 +153,7 @@ def run_episode(
             nearby_range_m=max(spec.simulation.record_range_m, 300.0),
             extra_args=extra,
         ) as sim:
-            result = _loop(spec, sim, agents, files)
+            result = _loop(spec, sim, agents, files, junction)
         result.summary.update(
             strategy=strategy,
             follower=follower,
@@ -170,7 +171,11 @@ def run_episode(
 
 
 def _loop(
-    spec: ScenarioSpec, sim: SumoBackend, agents: dict[str, Agent], files: ScenarioFiles
+    spec: ScenarioSpec,
+    sim: SumoBackend,
+    agents: dict[str, Agent],
+    files: ScenarioFiles,
+    junction: JunctionMap,
 ) -> EpisodeResult:
     rec = _Recorder()
     dt = spec.simulation.step_length_s
@@ -214,7 +219,7 @@ def _loop(
         if t >= t_end - 1e-9:
             break
     traj, opp = rec.frames()
-    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents)
+    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, junction)
     return EpisodeResult(summary, traj, opp, collisions)
 
 
@@ -227,6 +232,7 @@ def _summarise(
     t_stop: float,
     dt: float,
     agents: dict[str, Agent],
+    junction: JunctionMap,
 ) -> dict[str, Any]:
     lead = traj[traj["vid"] == LEADER_ID]
     fol = traj[traj["vid"] == FOLLOWER_ID]
@@ -242,6 +248,7 @@ def _summarise(
         "follower_waiting_time_s": m.waiting_time_s(fol["speed_mps"].to_numpy(), dt),
         "leader_stops": m.stops(lead["speed_mps"].to_numpy()),
         "follower_stops": m.stops(fol["speed_mps"].to_numpy()),
+        "leader_entry_gap_true_s": entry_gap_s(lead, opp, junction, *conflict_buffers_m(spec)),
         "collisions": len(collisions),
         "controlled_collisions": sum(
             1 for c in collisions if c.collider in agents or c.victim in agents
@@ -256,6 +263,14 @@ def _summarise(
         first = collisions[0]
         summary["collision_detail"] = f"{first.collider} hit {first.victim} on {first.lane}"
     return summary
+
+
+def conflict_buffers_m(spec: ScenarioSpec) -> tuple[float, float]:
+    """(before, after) the crossing point that a vehicle occupies a conflict area, m:
+    w_car/2 + sigma + t and w_car/2 + sigma (interpretation.md)."""
+    half = spec.vehicle.width_m / 2.0
+    b = spec.base_av
+    return half + b.conflict_sigma_m + b.conflict_t_m, half + b.conflict_sigma_m
 
 
 def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:

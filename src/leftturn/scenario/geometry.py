@@ -123,6 +123,21 @@ class JunctionMap:
                 return lane
         return None
 
+    def opposing_to_stop_line(
+        self, edge: str, lane_index: int, lane_pos_m: float
+    ) -> tuple[int, float] | None:
+        """(opposing lane, distance of the front to the opposing stop line, m) for a vehicle
+        on the opposing through path (negative once past the stop line); ``None`` for any
+        other position."""
+        if edge == OPPOSING_EDGE:
+            return lane_index, self.opposing_approach_m - lane_pos_m
+        lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
+        if lane is not None:
+            return lane, -lane_pos_m
+        if edge == OPPOSING_EXIT_EDGE:
+            return lane_index, -(self.through_length_m + lane_pos_m)
+        return None
+
 
 def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
     lane = net.getLane(from_lane)

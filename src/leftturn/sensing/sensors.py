@@ -14,7 +14,7 @@ import numpy as np
 
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.scenario.network import APPROACH_EDGE, OPPOSING_EDGE, OPPOSING_EXIT_EDGE
+from leftturn.scenario.network import APPROACH_EDGE
 from leftturn.sim.backend import VehicleState
 
 
@@ -134,23 +134,14 @@ class FrontCamera:
         self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
         self._junction = junction
 
-    def _to_stop_line(self, s: VehicleState) -> tuple[int, float] | None:
-        j = self._junction
-        if s.edge == OPPOSING_EDGE:
-            return s.lane_index, j.opposing_approach_m - s.lane_pos_m
-        lane = j.opposing_lane_of_via(f"{s.edge}_{s.lane_index}")
-        if lane is not None:
-            return lane, -s.lane_pos_m
-        if s.edge == OPPOSING_EXIT_EDGE:
-            return s.lane_index, -(j.through_length_m + s.lane_pos_m)
-        return None
-
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
     ) -> FrontReading:
         found = []
         for other in others.values():
-            where = self._to_stop_line(other)
+            where = self._junction.opposing_to_stop_line(
+                other.edge, other.lane_index, other.lane_pos_m
+            )
             if where is None:
                 continue
             rng_m = float(np.hypot(other.x_m - own.x_m, other.y_m - own.y_m))

@@ -1,0 +1,96 @@
+"""Base AVs #1 and #2 on real SUMO, over seeds (counts stated in each test)."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+
+from leftturn.experiment.episode import run_episode
+from leftturn.planning.travel_time import stopping_distance_m
+
+pytestmark = pytest.mark.sumo
+
+SEEDS = range(1, 21)  # 20 seeds per (strategy, volume)
+VOLUMES = (600.0, 800.0, 1000.0)
+
+
+def _dstop_time_s(traj: pd.DataFrame, spec) -> float:
+    lead = traj[traj["vid"] == "leader"]
+    b = spec.base_av
+    d_stop = stopping_distance_m(spec.network.major_speed_mps, b.reaction_time_s, b.decel_mps2)
+    at = lead[lead["route_pos_m"] >= spec.network.approach_length_m - d_stop]
+    return float(at["time_s"].iloc[0] - lead["time_s"].iloc[0])
+
+
+@pytest.fixture(scope="module")
+def grid(spec, network_dir) -> pd.DataFrame:
+    rows = []
+    for volume in VOLUMES:
+        vspec = spec.with_volume(volume)
+        for strategy in ("base1", "base2"):
+            for seed in SEEDS:
+                res = run_episode(vspec, strategy=strategy, seed=seed, network_dir=network_dir)
+                rows.append({**res.summary, "dstop_time_s": _dstop_time_s(res.trajectories, spec)})
+    return pd.DataFrame(rows)
+
+
+def test_no_collision_and_every_run_completes(grid) -> None:
+    assert len(grid) == 2 * 3 * 20
+    assert (grid["collisions"] == 0).all()
+    assert grid["completed"].all()
+    assert (grid["leader_forced_commits"] == 0).all()
+
+
+def test_never_enter_on_a_gap_under_5_s(grid, spec) -> None:
+    # Measured from the recorded truth at the step before the leader crosses its stop line.
+    assert (grid["leader_entry_gap_true_s"] >= spec.base_av.accepted_gap_s).all()
+    # And from the AV's own camera at its decision.
+    assert (grid["leader_entry_gap_s"] >= spec.base_av.accepted_gap_s).all()
+
+
+def test_base2_reaches_dstop_no_later_than_base1(grid) -> None:
+    b1 = grid[grid["strategy"] == "base1"].set_index(["volume_vphpl", "seed"])
+    b2 = grid[grid["strategy"] == "base2"].set_index(["volume_vphpl", "seed"])
+    assert (b2["dstop_time_s"] <= b1["dstop_time_s"] + 1e-9).all()
+    assert (b2["dstop_time_s"] < b1["dstop_time_s"]).mean() == 1.0
+    assert b2["leader_plan_success"].all()
+
+
+def test_followers_behind_a_leader_that_stops(grid, spec, network_dir) -> None:
+    """Seeds where base #1 stops at the stop line with the follower behind it: the
+    aggressive follower brakes >= 3 m/s^2, the normal one stays under it."""
+    stopped = grid[
+        (grid["strategy"] == "base1")
+        & (grid["volume_vphpl"] == 1000.0)
+        & (grid["leader_stops"] > 0)
+        & (grid["follower_stops"] > 0)
+    ]
+    assert len(stopped) >= 10
+    assert (stopped["follower_max_decel_mps2"] >= 3.0).all()
+    vspec = spec.with_volume(1000.0)
+    for seed in stopped["seed"]:
+        res = run_episode(
+            vspec, strategy="base1", follower="normal", seed=int(seed), network_dir=network_dir
+        )
+        assert res.summary["follower_max_decel_mps2"] < 3.0, seed
+        assert res.summary["follower_abrupt_brakes"] == 0
+        assert res.summary["collisions"] == 0
+
+
+def test_paired_opposing_traffic_across_strategies(spec, network_dir) -> None:
+    """One seed, one opposing stream, whatever the leader does."""
+    a = run_episode(spec, strategy="base1", seed=7, network_dir=network_dir).opposing
+    b = run_episode(spec, strategy="base2", seed=7, network_dir=network_dir).opposing
+
+    def far(o: pd.DataFrame) -> pd.DataFrame:
+        # Far upstream, where no leader can influence them.
+        return o[(o["edge"] == "E2C") & (o["lane_pos_m"] < 250.0)].reset_index(drop=True)
+
+    assert len(far(a)) > 1000
+    pd.testing.assert_frame_equal(far(a), far(b))
+
+
+def test_traci_and_libsumo_agree_with_controllers(spec, network_dir) -> None:
+    a = run_episode(spec, strategy="base2", seed=5, network_dir=network_dir)
+    b = run_episode(spec, strategy="base2", seed=5, backend="traci", network_dir=network_dir)
+    pd.testing.assert_frame_equal(a.trajectories, b.trajectories, check_exact=True)

@@ -1,0 +1,105 @@
+"""Follower driver models: known behaviour behind a stopping leader (pure kinematics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.config import AggressiveDriverSpec, NormalDriverSpec
+from leftturn.control.follower import (
+    AggressiveDriver,
+    DriverObservation,
+    NormalDriver,
+    next_speed,
+    required_decel_mps2,
+)
+from leftturn.sensing.perception import LeadPerception
+
+DT = 0.1
+LENGTH = 4.8
+
+
+def follow_a_stopping_leader(driver, headway_s: float, leader_decel: float = 1.5, v0: float = 13.4):
+    """Both at 13.4 m/s, the follower at its own time headway; the leader brakes to a stop."""
+    xl, vl = 30.0, v0
+    xf, vf = 30.0 - LENGTH - v0 * headway_s - 2.0, v0
+    decels, min_gap = [], np.inf
+    for _ in range(int(60 / DT)):
+        al = -leader_decel if vl > 0 else 0.0
+        gap = xl - LENGTH - xf
+        lead = LeadPerception(gap_m=gap, speed_mps=vl, accel_mps2=al)
+        a = driver.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
+        vf_new = next_speed(vf, a, DT)
+        decels.append((vf - vf_new) / DT)
+        vf = vf_new
+        xf += vf * DT
+        vl = max(0.0, vl + al * DT)
+        xl += vl * DT
+        min_gap = min(min_gap, xl - LENGTH - xf)
+    return max(decels), min_gap, vf
+
+
+def test_aggressive_brakes_hard_behind_a_stopping_leader() -> None:
+    hardest, min_gap, v_end = follow_a_stopping_leader(
+        AggressiveDriver(AggressiveDriverSpec()), 1.0
+    )
+    assert hardest >= 3.0
+    assert min_gap > 0.0 and v_end == pytest.approx(0.0, abs=1e-6)
+
+
+def test_normal_stays_under_abrupt_behind_a_stopping_leader() -> None:
+    hardest, min_gap, v_end = follow_a_stopping_leader(NormalDriver(NormalDriverSpec()), 2.0)
+    assert hardest < 3.0
+    assert min_gap > 0.0 and v_end == pytest.approx(0.0, abs=1e-6)
+
+
+def test_aggressive_never_hits_an_emergency_braking_leader() -> None:
+    _, min_gap, _ = follow_a_stopping_leader(
+        AggressiveDriver(AggressiveDriverSpec()), 1.0, leader_decel=6.0
+    )
+    assert min_gap > 0.0
+
+
+def test_required_decel_known_answers() -> None:
+    # 10 m/s onto a standing car 27 m ahead with 2 m standstill gap: 100 / (2 * 25) = 2.
+    lead = LeadPerception(gap_m=27.0, speed_mps=0.0, accel_mps2=0.0)
+    assert required_decel_mps2(10.0, lead, 2.0) == pytest.approx(2.0)
+    # Leader braking at 2 from 10 m/s stops in 25 m: the follower has 25 + 25 = 50 m.
+    lead = LeadPerception(gap_m=27.0, speed_mps=10.0, accel_mps2=-2.0)
+    assert required_decel_mps2(10.0, lead, 2.0) == pytest.approx(1.0)
+    assert required_decel_mps2(5.0, LeadPerception(27.0, 10.0, 0.0), 2.0) == 0.0
+
+
+def test_free_road_holds_the_limit() -> None:
+    for driver in (AggressiveDriver(AggressiveDriverSpec()), NormalDriver(NormalDriverSpec())):
+        v = 0.0
+        for _ in range(600):
+            v = next_speed(v, driver.accel(DriverObservation(0.0, v, 13.4, None, DT)), DT)
+        assert v == pytest.approx(13.4, abs=0.05)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    v=st.floats(0.0, 20.0),
+    gap=st.floats(-2.0, 250.0),
+    vl=st.floats(0.0, 20.0),
+    al=st.floats(-8.0, 3.0),
+    aggressive=st.booleans(),
+)
+def test_driver_contract(v, gap, vl, al, aggressive) -> None:
+    """Any perception gives an acceleration within the driver's limits and speed >= 0."""
+    if aggressive:
+        spec = AggressiveDriverSpec()
+        driver = AggressiveDriver(spec)
+        lo, hi = -spec.emergency_decel_mps2, spec.accel_mps2
+    else:
+        nspec = NormalDriverSpec()
+        driver = NormalDriver(nspec)
+        lo, hi = -nspec.emergency_decel_mps2, nspec.accel_mps2
+    lead = None if gap > 200 else LeadPerception(gap, vl, al)
+    a = driver.accel(DriverObservation(0.0, v, 13.4, lead, DT))
+    assert np.isfinite(a)
+    assert lo - 1e-9 <= a <= hi + 1e-9
+    assert next_speed(v, a, DT) >= 0.0

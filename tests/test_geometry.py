@@ -1,0 +1,37 @@
+"""The junction map read from the built network."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from leftturn.scenario.geometry import _segment_intersections, point_at, polyline_length
+
+pytestmark = pytest.mark.sumo
+
+
+def test_polyline_helpers_known_answers() -> None:
+    a = np.array([[0.0, 0.0], [10.0, 0.0]])
+    b = np.array([[5.0, -5.0], [5.0, 5.0]])
+    assert _segment_intersections(a, b) == [(5.0, 5.0)]
+    assert polyline_length(np.array([[0, 0], [3, 4], [3, 10]])) == pytest.approx(11.0)
+    assert point_at(a, 2.5) == pytest.approx([2.5, 0.0])
+
+
+def test_conflicts_in_driving_order(junction) -> None:
+    first, second = junction.conflict(1), junction.conflict(2)
+    # The first opposing lane the leader crosses is the inner one (SUMO index 1).
+    assert first.opposing_lane == 1 and second.opposing_lane == 0
+    assert 0 < first.leader_s_m < second.leader_s_m < junction.turn_length_m
+    # Lanes are 3.6 m apart: the crossings are about a lane width apart along the path.
+    assert 3.0 < second.leader_s_m - first.leader_s_m < 6.0
+    # On the opposing side, the inner lane's crossing is farther from its stop line.
+    assert first.opposing_s_m > second.opposing_s_m
+
+
+def test_turn_and_clearance(junction) -> None:
+    assert junction.stop_line_route_m == pytest.approx(337.0)
+    assert 10.0 < junction.turn_length_m < 30.0
+    assert junction.turn_speed_mps > 0
+    # The leader leaves the through path before it reaches the first opposing lane.
+    assert 0 < junction.clear_s_m < junction.conflict(1).leader_s_m

@@ -1,0 +1,102 @@
+"""Contract tests for every sensor: range, noise, nothing for what is out of range."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.config import SensorSpec
+from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
+from leftturn.sim.backend import VehicleState
+
+pytestmark = pytest.mark.sumo  # the map comes from a real network
+
+
+def vs(vid, edge, lane, pos, odo, x, y, v=10.0, a=0.0) -> VehicleState:
+    return VehicleState(vid, edge, lane, pos, x, y, v, a, odo)
+
+
+def leader_at(route_pos: float, junction) -> VehicleState:
+    start = junction.stop_line_route_m
+    # On the approach, x runs towards the junction; position along the lane = odometer + start.
+    lane_len = 369.0
+    x = -7.6 - (start - route_pos)
+    return vs("leader", "W2C", 1, lane_len - (start - route_pos), route_pos, x, -1.8)
+
+
+def test_gps_perfect_by_default(junction) -> None:
+    g = Gps(SensorSpec(), np.random.default_rng(0))
+    own = leader_at(100.0, junction)
+    r = g.measure(1.0, own)
+    assert r.route_pos_m == 100.0 and r.speed_mps == 10.0
+
+
+def test_gps_noise_has_the_asked_spread(junction) -> None:
+    g = Gps(SensorSpec(gps_std_m=2.0), np.random.default_rng(1))
+    own = leader_at(100.0, junction)
+    err = np.array([g.measure(0.0, own).route_pos_m - 100.0 for _ in range(4000)])
+    assert err.mean() == pytest.approx(0.0, abs=0.15)
+    assert err.std() == pytest.approx(2.0, rel=0.05)
+
+
+def test_rear_camera_sees_the_follower_within_range(junction) -> None:
+    cam = RearCamera(SensorSpec(), junction, np.random.default_rng(0))
+    own = leader_at(250.0, junction)
+    near = leader_at(150.0, junction)
+    near = replace(near, vid="follower")
+    r = cam.measure(0.0, own, {"leader": own, "follower": near})
+    assert r is not None and r.relative_position_m == pytest.approx(-100.0)
+    far = leader_at(40.0, junction)
+    far = replace(far, vid="follower")
+    assert cam.measure(0.0, own, {"leader": own, "follower": far}) is None  # 210 m back
+    other_lane = VehicleState(
+        "follower", "W2C", 0, near.lane_pos_m, near.odometer_m, near.x_m, -5.4, 10.0, 0.0
+    )
+    assert cam.measure(0.0, own, {"follower": other_lane}) is None
+    ahead = leader_at(260.0, junction)
+    ahead = replace(ahead, vid="follower")
+    assert cam.measure(0.0, own, {"follower": ahead}) is None
+
+
+def test_front_camera_range_and_projection(junction) -> None:
+    cam = FrontCamera(SensorSpec(), junction, np.random.default_rng(0))
+    own = leader_at(330.0, junction)  # 7 m before the stop line
+    near = vs("opp0_1", "E2C", 0, junction.opposing_approach_m - 50.0, 0.0, 57.6, 5.4, 12.0)
+    far = vs("opp1_1", "E2C", 1, 10.0, 0.0, 399.6, 1.8, 12.0)
+    same_dir = vs("follower", "W2C", 1, 300.0, 300.0, -70.0, -1.8)
+    r = cam.measure(0.0, own, {v.vid: v for v in (near, far, same_dir)})
+    assert len(r.detections) == 1
+    d = r.detections[0]
+    assert d.lane == 0 and d.to_stop_line_m == pytest.approx(50.0)
+    assert d.speed_mps == 12.0
+    assert d.range_m == pytest.approx(np.hypot(57.6 - own.x_m, 5.4 + 1.8))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    std=st.floats(0.0, 5.0),
+    pos=st.floats(0.0, 390.0),
+    speed=st.floats(0.0, 20.0),
+    seed=st.integers(0, 2**16),
+)
+def test_front_camera_contract(junction, std, pos, speed, seed) -> None:
+    cam = FrontCamera(
+        SensorSpec(front_camera_distance_std_m=std, front_camera_speed_std_mps=std),
+        junction,
+        np.random.default_rng(seed),
+    )
+    own = leader_at(330.0, junction)
+    opp = vs("opp0_0", "E2C", 0, pos, 0.0, 409.6 - pos, 5.4, speed)
+    r = cam.measure(0.0, own, {"opp0_0": opp})
+    true_range = np.hypot(opp.x_m - own.x_m, opp.y_m - own.y_m)
+    if true_range > cam.range_m:
+        assert r.detections == ()
+    else:
+        (d,) = r.detections
+        assert d.speed_mps >= 0.0
+        if std == 0.0:
+            assert d.to_stop_line_m == pytest.approx(junction.opposing_approach_m - pos)
