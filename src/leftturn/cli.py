@@ -119,17 +119,18 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
     seeds: Annotated[int, typer.Option(help="Seeds per cell (1..N).")] = 30,
 ) -> None:
-    """Run every implemented strategy at 600/800/1000 veh/h/lane and write a summary."""
+    """Every leader strategy behind the aggressive follower at 600/800/1000 veh/h/lane."""
     from rich.progress import Progress
 
     from leftturn.config import ScenarioSpec
-    from leftturn.experiment.agents import FOLLOWERS, STRATEGIES
+    from leftturn.experiment.agents import STRATEGIES
     from leftturn.experiment.study import PAPER_VOLUMES_VPHPL, run_grid
 
     if seeds < 1:
         raise InputError(f"--seeds: must be at least 1 (got {seeds})")
     out.mkdir(parents=True, exist_ok=True)
-    total = len(PAPER_VOLUMES_VPHPL) * len(STRATEGIES) * len(FOLLOWERS) * seeds
+    followers = ("aggressive",)
+    total = len(PAPER_VOLUMES_VPHPL) * len(STRATEGIES) * len(followers) * seeds
     with Progress() as bar:
         task = bar.add_task("episodes", total=total)
         frame = run_grid(
