@@ -136,7 +136,7 @@ def reproduce(
         frame = run_grid(
             ScenarioSpec(),
             STRATEGIES,
-            FOLLOWERS,
+            followers,
             PAPER_VOLUMES_VPHPL,
             range(1, seeds + 1),
             network_dir=out / "networks",
