@@ -35,7 +35,7 @@ detections = st.lists(
 )
 def test_av_command_within_limits(junction, pos, v, dets, steps, kind) -> None:
     veh = VehicleSpec()
-    ctrl = kind(BaseAVSpec(), junction, veh)
+    ctrl = kind(BaseAVSpec(), junction, veh, (2.7, 1.5))
     for k in range(steps):
         ego = EgoReading(k * DT, pos, 0.0, 0.0, v, 0.0)
         cmd = ctrl.act(AVObservation(ego, FrontReading(k * DT, tuple(dets)), DT))

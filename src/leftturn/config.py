@@ -180,8 +180,6 @@ class BaseAVSpec(_Spec):
     """Acceleration into and through the turn."""
     stop_margin_m: float = Field(0.3, ge=0.0, le=5.0)
     """Stops this far before the stop line."""
-    conflict_sigma_m: float = Field(0.6, ge=0.0, le=5.0)
-    conflict_t_m: float = Field(1.2, ge=0.0, le=5.0)
     reaction_time_s: float = Field(0.5, ge=0.0, le=3.0)
     """t_r of eq. (18)."""
     v_in_min_mps: float = Field(11.5, gt=0.0, le=40.0)
@@ -199,6 +197,97 @@ class BaseAVSpec(_Spec):
         return self
 
 
+class ConflictSpec(_Spec):
+    """Extent of a conflict area around a crossing point (eqs. 8-11, interpretation.md):
+    occupied from a front ``w_car/2 + sigma + t`` before it to a rear ``w_car/2 + sigma``
+    past it."""
+
+    sigma_m: float = Field(0.6, ge=0.0, le=5.0)
+    t_m: float = Field(1.2, ge=0.0, le=5.0)
+
+    def buffers_m(self, vehicle_width_m: float) -> tuple[float, float]:
+        """(before, after) the crossing point, m."""
+        half = vehicle_width_m / 2.0
+        return half + self.sigma_m + self.t_m, half + self.sigma_m
+
+
+class CAVSpec(_Spec):
+    """The situation-aware CAV (Section III)."""
+
+    accel_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    """Rate of the trapezoid's speed change towards the cruise speed."""
+    peak_margin_mps: float = Field(2.24, ge=0.0, le=10.0)
+    """The cruise speed may exceed the limit by this much (5 mph), only to catch a gap."""
+    min_cruise_mps: float = Field(3.0, gt=0.0, le=20.0)
+    time_margin_s: float = Field(0.5, ge=0.0, le=5.0)
+    """Spare time on each side of every conflict-area occupation."""
+    stop_margin_m: float = Field(0.3, ge=0.0, le=5.0)
+    check_decel_mps2: float = Field(3.0, gt=0.0, le=10.0)
+    """The camera check runs from where a stop at this deceleration is still possible."""
+    replan_s: float = Field(0.5, gt=0.0, le=10.0)
+    inflow_speed_min_mps: float = Field(0.1, ge=0.0, le=10.0)
+    inflow_speed_max_mps: float = Field(2.5, gt=0.0, le=10.0)
+    inflow_jerk_slope_min_mps4: float = Field(0.1, gt=0.0, le=5.0)
+    inflow_jerk_slope_max_mps4: float = Field(0.8, gt=0.0, le=5.0)
+    inflow_max_duration_s: float = Field(60.0, gt=0.0, le=600.0)
+    aggressive_inflow_max_duration_s: float = Field(7.0, gt=0.0, le=600.0)
+    """T_min-inflow,max "can vary based on the traffic conditions": behind an aggressive
+    follower the CAV keeps its speed longer and slows more briskly (still within every
+    jerk bound), so the follower is not caught behind a crawling CAV."""
+    plan_beyond_coverage: bool = True
+    """Plan on the gaps the roadside unit reports even where a car not yet seen could
+    still arrive; re-planning and the camera check cover it."""
+    initial_jerk_max_mps3: float = Field(1.5, gt=0.0, le=10.0)
+    outflow_speed_min_mps: float = Field(6.0, gt=0.0, le=40.0)
+    outflow_speed_max_mps: float = Field(7.0, gt=0.0, le=40.0)
+    outflow_jerk_slope_min_mps4: float = Field(-0.6, ge=-5.0, lt=0.0)
+    outflow_jerk_slope_max_mps4: float = Field(-0.2, ge=-5.0, lt=0.0)
+    outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
+    outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
+
+    @model_validator(mode="after")
+    def _bounds(self) -> CAVSpec:
+        pairs = [
+            ("inflow_speed_min_mps", "inflow_speed_max_mps"),
+            ("inflow_jerk_slope_min_mps4", "inflow_jerk_slope_max_mps4"),
+            ("outflow_speed_min_mps", "outflow_speed_max_mps"),
+            ("outflow_jerk_slope_min_mps4", "outflow_jerk_slope_max_mps4"),
+            ("outflow_min_duration_s", "outflow_max_duration_s"),
+        ]
+        for lo, hi in pairs:
+            if getattr(self, lo) >= getattr(self, hi):
+                raise ValueError(f"{lo} must be below {hi}")
+        return self
+
+
+class V2ISpec(_Spec):
+    """The roadside unit and its channel. Perfect by default, as in the paper."""
+
+    range_m: float = Field(300.0, gt=0.0, le=2000.0)
+    """Radio range around the intersection (DSRC)."""
+    coverage_m: float = Field(300.0, gt=0.0, le=2000.0)
+    """How far up the opposing approach the unit's camera sees."""
+    delay_s: float = Field(0.0, ge=0.0, le=5.0)
+    loss: float = Field(0.0, ge=0.0, lt=1.0)
+    """Probability that one message is lost."""
+
+
+class IntentSpec(_Spec):
+    """Bayes classification of the follower (Section III-A, interpretation.md)."""
+
+    accel_aggressive_mean_mps2: float = Field(2.0, gt=0.0, le=6.0)
+    accel_normal_mean_mps2: float = Field(-2.0, ge=-6.0, lt=0.0)
+    accel_std_mps2: float = Field(4.0 / 3.0, gt=0.0, le=5.0)
+    headway_aggressive_mean_s: float = Field(1.0, gt=0.0, le=10.0)
+    headway_normal_mean_s: float = Field(2.0, gt=0.0, le=10.0)
+    headway_std_s: float = Field(0.5, gt=0.0, le=5.0)
+    prior: float = Field(0.5, gt=0.0, lt=1.0)
+    latch_s: float = Field(0.5, ge=0.0, le=10.0)
+    """A certainty held this long settles the class."""
+    estimator: Literal["kalman", "raw"] = "kalman"
+    kalman_jerk_psd: float = Field(4.0, gt=0.0, le=1000.0)
+
+
 class ScenarioSpec(_Spec):
     """Everything that defines the study intersection and its traffic."""
 
@@ -212,6 +301,10 @@ class ScenarioSpec(_Spec):
     aggressive: AggressiveDriverSpec = AggressiveDriverSpec()
     normal: NormalDriverSpec = NormalDriverSpec()
     base_av: BaseAVSpec = BaseAVSpec()
+    intent: IntentSpec = IntentSpec()
+    v2i: V2ISpec = V2ISpec()
+    conflict: ConflictSpec = ConflictSpec()
+    cav: CAVSpec = CAVSpec()
 
     @model_validator(mode="after")
     def _entry_within_limit(self) -> ScenarioSpec:

@@ -48,16 +48,12 @@ class StopLineRule:
     spec: BaseAVSpec
     junction: JunctionMap
     emergency_decel_mps2: float
+    buffers_m: tuple[float, float]
+    """(before, after) a crossing point that a conflict area spans, m."""
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
     _last_gap_s: float = field(default=math.inf, init=False)
-
-    @property
-    def buffers_m(self) -> tuple[float, float]:
-        half = self.junction.vehicle_width_m / 2.0
-        s = self.spec
-        return half + s.conflict_sigma_m + s.conflict_t_m, half + s.conflict_sigma_m
 
     def gap_s(self, front: FrontReading) -> float:
         return time_to_conflict_s(front, self.junction, *self.buffers_m)
@@ -123,10 +119,13 @@ class BaseAV1:
     spec: BaseAVSpec
     junction: JunctionMap
     vehicle: VehicleSpec
+    buffers_m: tuple[float, float]
     rule: StopLineRule = field(init=False)
 
     def __post_init__(self) -> None:
-        self.rule = StopLineRule(self.spec, self.junction, self.vehicle.emergency_decel_mps2)
+        self.rule = StopLineRule(
+            self.spec, self.junction, self.vehicle.emergency_decel_mps2, self.buffers_m
+        )
 
     def act(self, obs: AVObservation) -> float:
         v = obs.ego.speed_mps
@@ -148,12 +147,15 @@ class BaseAV2:
     spec: BaseAVSpec
     junction: JunctionMap
     vehicle: VehicleSpec
+    buffers_m: tuple[float, float]
     rule: StopLineRule = field(init=False)
     plan: TravelTimeResult | None = field(default=None, init=False)
     _v_in_reached: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
-        self.rule = StopLineRule(self.spec, self.junction, self.vehicle.emergency_decel_mps2)
+        self.rule = StopLineRule(
+            self.spec, self.junction, self.vehicle.emergency_decel_mps2, self.buffers_m
+        )
 
     def problem(self, route_pos_m: float) -> TravelTimeProblem:
         s, j = self.spec, self.junction

@@ -15,15 +15,17 @@ import numpy as np
 from leftturn.config import ScenarioSpec
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
+from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.perception import perceive_lead
-from leftturn.sensing.sensors import FrontCamera, Gps
+from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
+from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
 from leftturn.sim.backend import VehicleState
 
-STRATEGIES: tuple[str, ...] = ("sumo", "base1", "base2")
+STRATEGIES: tuple[str, ...] = ("sumo", "base1", "base2", "situation-aware")
 FOLLOWERS: tuple[str, ...] = ("aggressive", "normal", "sumo")
 
 
@@ -67,11 +69,60 @@ class BaseAVAgent:
 
     def summary(self, prefix: str) -> dict[str, Any]:
         out = {f"{prefix}_{k}": v for k, v in self.controller.summary().items()}
-        if self.decision_times_s:
-            d = np.array(self.decision_times_s)
-            out[f"{prefix}_decision_median_s"] = float(np.median(d))
-            out[f"{prefix}_decision_p99_s"] = float(np.quantile(d, 0.99))
+        out.update(_timing(prefix, self.decision_times_s))
         return out
+
+
+@dataclass
+class SituationAwareAgent:
+    """The CAV: GPS, rear and front cameras, and the V2I radio in; speed out."""
+
+    vid: str
+    controller: SituationAwareCAV
+    gps: Gps
+    rear: RearCamera
+    front: FrontCamera
+    rsu: RoadsideUnit
+    radio: V2IReceiver
+    center_xy: tuple[float, float]
+    dt_s: float
+    decision_times_s: list[float] = field(default_factory=list)
+
+    def act(self, t_s, states, nearby) -> float | None:
+        own = states[self.vid]
+        others = {**nearby, **states}
+        dist = float(np.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1]))
+        obs = CAVObservation(
+            ego=self.gps.measure(t_s, own),
+            rear=self.rear.measure(t_s, own, others),
+            front=self.front.measure(t_s, own, nearby),
+            v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
+            dt_s=self.dt_s,
+        )
+        t0 = time.perf_counter()
+        cmd = self.controller.act(obs)
+        self.decision_times_s.append(time.perf_counter() - t0)
+        return cmd
+
+    def summary(self, prefix: str) -> dict[str, Any]:
+        out = {f"{prefix}_{k}": v for k, v in self.controller.summary().items()}
+        out[f"{prefix}_v2i_received"] = self.radio.received
+        out[f"{prefix}_v2i_lost"] = self.radio.lost
+        out.update(_timing(prefix, self.decision_times_s))
+        return out
+
+    def intent_history(self) -> list[tuple[float, float]]:
+        return list(self.controller.recogniser.history)
+
+
+def _timing(prefix: str, times: list[float]) -> dict[str, float]:
+    if not times:
+        return {}
+    d = np.array(times)
+    return {
+        f"{prefix}_decision_median_s": float(np.median(d)),
+        f"{prefix}_decision_p99_s": float(np.quantile(d, 0.99)),
+    }
 
 
 class DriverModel(Protocol):
@@ -129,9 +180,33 @@ def make_agents(
         cls = BaseAV1 if strategy == "base1" else BaseAV2
         agents[LEADER_ID] = BaseAVAgent(
             vid=LEADER_ID,
-            controller=cls(spec.base_av, junction, spec.vehicle),
+            controller=cls(
+                spec.base_av, junction, spec.vehicle, spec.conflict.buffers_m(spec.vehicle.width_m)
+            ),
             gps=Gps(spec.sensors, rnd.sensors),
             front=FrontCamera(spec.sensors, junction, rnd.sensors),
+            dt_s=dt,
+        )
+    if strategy == "situation-aware":
+        sens = spec.sensors
+        agents[LEADER_ID] = SituationAwareAgent(
+            vid=LEADER_ID,
+            controller=SituationAwareCAV(
+                spec=spec.cav,
+                junction=junction,
+                vehicle=spec.vehicle,
+                conflict=spec.conflict,
+                intent=spec.intent,
+                v2i=spec.v2i,
+                camera_range_m=sens.front_camera_range_m,
+                opposing_max_speed_mps=spec.network.major_speed_mps * spec.demand.speed_factor_max,
+            ),
+            gps=Gps(sens, rnd.sensors),
+            rear=RearCamera(sens, junction, rnd.sensors),
+            front=FrontCamera(sens, junction, rnd.sensors),
+            rsu=RoadsideUnit(spec.v2i, junction),
+            radio=V2IReceiver(spec.v2i, rnd.v2i),
+            center_xy=junction.center_xy,
             dt_s=dt,
         )
     if follower != "sumo":

@@ -266,11 +266,8 @@ def _summarise(
 
 
 def conflict_buffers_m(spec: ScenarioSpec) -> tuple[float, float]:
-    """(before, after) the crossing point that a vehicle occupies a conflict area, m:
-    w_car/2 + sigma + t and w_car/2 + sigma (interpretation.md)."""
-    half = spec.vehicle.width_m / 2.0
-    b = spec.base_av
-    return half + b.conflict_sigma_m + b.conflict_t_m, half + b.conflict_sigma_m
+    """(before, after) the crossing point that a vehicle occupies a conflict area, m."""
+    return spec.conflict.buffers_m(spec.vehicle.width_m)
 
 
 def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:

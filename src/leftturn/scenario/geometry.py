@@ -17,6 +17,7 @@ from leftturn.config import ScenarioSpec
 from leftturn.scenario.network import (
     APPROACH_EDGE,
     FOLLOWER_TARGET_EDGE,
+    JUNCTION,
     LEADER_TARGET_EDGE,
     OPPOSING_EDGE,
     OPPOSING_EXIT_EDGE,
@@ -89,6 +90,8 @@ class JunctionMap:
 
     stop_line_route_m: float
     """Distance from the corridor start to the leader's stop line."""
+    center_xy: tuple[float, float]
+    """The junction's centre (where the roadside unit stands), m."""
     turn_path: tuple[tuple[float, float], ...]
     turn_length_m: float
     """Left-turn path length inside the junction (stop line to the minor road)."""
@@ -204,8 +207,10 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
             break
     lane_len = net.getLane(approach).getLength()
     start = lane_len - spec.network.approach_length_m
+    cx, cy = net.getNode(JUNCTION).getCoord()
     return JunctionMap(
         stop_line_route_m=lane_len - start,
+        center_xy=(float(cx), float(cy)),
         turn_path=tuple((float(x), float(y)) for x, y in turn),
         turn_length_m=sum(net.getLane(v).getLength() for v in leader_via),
         turn_speed_mps=min(net.getLane(v).getSpeed() for v in leader_via),

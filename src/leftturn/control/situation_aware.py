@@ -1,0 +1,306 @@
+"""The situation-aware left-turning CAV (Section III, steps A to D).
+
+Every step it (A) updates its estimate of the follower from the rear camera and its GPS and
+classifies it with Bayes' theorem; (B) takes the roadside unit's latest report of the
+opposing traffic and predicts each vehicle's occupation of its conflict area; (C) finds the
+earliest stop-line arrival at which its own occupations, on its outflow profile, overlap
+none; and (D) follows a trapezoid to the initial point of deceleration, the inflow profile
+to the stop line and the outflow profile into the minor road.
+
+Behind an aggressive follower it may cruise up to the limit + 2.24 m/s to catch the
+earliest gap and clear the shared lane; behind a careful one (or before it knows) it stays
+within the limit. With no gap it can reach, it approaches to stop at the stop line and
+turns at the first moment one opens. Whatever the plan says, near the stop line its own
+front camera must confirm the gap, or it stops; it re-plans when the prediction changes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from leftturn.config import CAVSpec, ConflictSpec, IntentSpec, V2ISpec, VehicleSpec
+from leftturn.intent.bayes import Recogniser
+from leftturn.intent.estimation import KalmanEstimator, RawEstimator
+from leftturn.planning.approach import (
+    ApproachPlan,
+    ProfileBounds,
+    outflow_for,
+    plan_for_arrival,
+    reachable_plans,
+)
+from leftturn.planning.gaps import (
+    Interval,
+    earliest_gap_s,
+    is_gap,
+    occupation_offsets,
+    predicted_occupations,
+)
+from leftturn.planning.profiles import ProfileResult
+from leftturn.scenario.geometry import JunctionMap
+from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
+from leftturn.sensing.v2i import V2IMessage
+
+
+@dataclass(frozen=True, slots=True)
+class CAVObservation:
+    """What the CAV knows at one step: GPS, both cameras and the latest V2I message."""
+
+    ego: EgoReading
+    rear: RearReading | None
+    front: FrontReading
+    v2i: V2IMessage | None
+    dt_s: float
+
+
+def profile_bounds(spec: CAVSpec) -> ProfileBounds:
+    j = spec.initial_jerk_max_mps3
+    return ProfileBounds(
+        inflow_final_speed_mps=(spec.inflow_speed_min_mps, spec.inflow_speed_max_mps),
+        inflow_initial_jerk_mps3=(-j, j),
+        inflow_jerk_slope_mps4=(spec.inflow_jerk_slope_min_mps4, spec.inflow_jerk_slope_max_mps4),
+        inflow_max_duration_s=spec.inflow_max_duration_s,
+        outflow_final_speed_mps=(spec.outflow_speed_min_mps, spec.outflow_speed_max_mps),
+        outflow_initial_jerk_mps3=(-j, j),
+        outflow_jerk_slope_mps4=(
+            spec.outflow_jerk_slope_min_mps4,
+            spec.outflow_jerk_slope_max_mps4,
+        ),
+        outflow_duration_s=(spec.outflow_min_duration_s, spec.outflow_max_duration_s),
+    )
+
+
+@dataclass
+class SituationAwareCAV:
+    """The paper's controller; returns a speed command every step."""
+
+    spec: CAVSpec
+    junction: JunctionMap
+    vehicle: VehicleSpec
+    conflict: ConflictSpec
+    intent: IntentSpec
+    v2i: V2ISpec
+    camera_range_m: float
+    opposing_max_speed_mps: float
+    """Top speed assumed for an opposing vehicle nobody has seen yet."""
+    recogniser: Recogniser = field(init=False)
+    plan: ApproachPlan | None = field(default=None, init=False)
+    mode: str = field(default="approach", init=False)
+    crossed_s: float | None = field(default=None, init=False)
+    outflow: ProfileResult | None = field(default=None, init=False)
+    aggressive_at_entry: bool | None = field(default=None, init=False)
+    posterior_at_entry: float | None = field(default=None, init=False)
+    plans_made: int = field(default=0, init=False)
+    camera_aborts: int = field(default=0, init=False)
+    hurried: bool = field(default=False, init=False)
+    _last_plan_s: float = field(default=-math.inf, init=False)
+    _pull_s: float | None = field(default=None, init=False)
+    _planned_class: bool | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        self.recogniser = Recogniser(self.intent)
+        self._estimator = (
+            KalmanEstimator(jerk_psd=self.intent.kalman_jerk_psd)
+            if self.intent.estimator == "kalman"
+            else RawEstimator()
+        )
+        self._bounds = profile_bounds(self.spec)
+        self._hurry_bounds = replace(
+            self._bounds, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
+        )
+        self._buffers = self.conflict.buffers_m(self.vehicle.width_m)
+
+    # -- A: intent ------------------------------------------------------------------------
+    def _update_intent(self, obs: CAVObservation) -> None:
+        if obs.rear is None:
+            return
+        est = self._estimator.update(obs.ego.t_s, obs.ego.route_pos_m, obs.rear.relative_position_m)
+        if est.accel_mps2 is not None or est.headway_s is not None:
+            self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
+
+    # -- B: prediction --------------------------------------------------------------------
+    def _v2i_occupations(self, msg: V2IMessage) -> dict[int, list[Interval]]:
+        return predicted_occupations(
+            ((r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles),
+            msg.sent_s,
+            self.junction,
+            *self._buffers,
+            coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
+            max_speed_mps=self.opposing_max_speed_mps,
+        )
+
+    def _camera_occupations(self, front: FrontReading) -> dict[int, list[Interval]]:
+        # The camera confirms what it sees; what lies beyond its range is the roadside
+        # unit's to report.
+        return predicted_occupations(
+            ((x.lane, x.to_stop_line_m, x.speed_mps) for x in front.detections),
+            front.t_s,
+            self.junction,
+            *self._buffers,
+        )
+
+    def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
+        """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short)."""
+        return occupation_offsets(
+            lambda t: outflow.position(t) - lead_m, self.junction, *self._buffers
+        )
+
+    # -- C + D: the plan ------------------------------------------------------------------
+    def _cruise_bounds(self) -> tuple[float, float]:
+        limit = self.junction.major_speed_mps
+        hurry = self.recogniser.aggressive is True
+        return self.spec.min_cruise_mps, limit + (self.spec.peak_margin_mps if hurry else 0.0)
+
+    def _make_plan(self, t: float, v: float, d: float, occ) -> ApproachPlan | None:
+        bounds = self._hurry_bounds if self.recogniser.aggressive is True else self._bounds
+        plans = reachable_plans(t, v, d, self._cruise_bounds(), self.spec.accel_mps2, bounds)
+        if not plans:
+            return None
+        offsets = self._offsets(plans[0].outflow)
+        margin = self.spec.time_margin_s
+        target = earliest_gap_s(occ, offsets, plans[0].arrival_s, plans[-1].arrival_s, margin)
+        if target is None:
+            return None
+        later = [p for p in plans if p.arrival_s >= target]
+        earlier = [p for p in plans if p.arrival_s < target]
+        chosen = later[0]
+        if earlier:
+            chosen = plan_for_arrival(
+                t,
+                v,
+                d,
+                target + 0.05,
+                (earlier[-1], later[0]),
+                self.spec.accel_mps2,
+                bounds,
+            )
+        if not is_gap(occ, self._offsets(chosen.outflow), chosen.arrival_s, margin):
+            return None
+        self.plans_made += 1
+        self.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
+        return chosen
+
+    def _plan_still_good(self, occ) -> bool:
+        p = self.plan
+        return p is not None and is_gap(
+            occ, self._offsets(p.outflow), p.arrival_s, self.spec.time_margin_s
+        )
+
+    # -- the step -------------------------------------------------------------------------
+    def act(self, obs: CAVObservation) -> float:
+        ego, dt = obs.ego, obs.dt_s
+        t, v = ego.t_s, ego.speed_mps
+        d = self.junction.stop_line_route_m - ego.route_pos_m
+        self._update_intent(obs)
+        if self.mode != "turn" and d <= 0.0:
+            self._enter(t, v)
+        if self.mode == "turn":
+            return self._limit(v, self._turn_speed(t + dt), dt)
+        if self.mode == "pulling" and self.outflow is not None:
+            # Committed: pulling away from the stop line on the outflow profile.
+            return self._limit(v, self.outflow.speed(t + dt - self._pull_s), dt)
+        if obs.v2i is None:
+            # Not yet in radio range: get going, within the limit.
+            cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)
+            return self._limit(v, cruise, dt)
+        occ = self._v2i_occupations(obs.v2i)
+        cls = self.recogniser.aggressive
+        replan = (
+            self.plan is None
+            or not self._plan_still_good(occ)
+            or cls != self._planned_class
+            or t - self._last_plan_s >= self.spec.replan_s
+        )
+        if replan and d > self.spec.stop_margin_m + 1.0:
+            fresh = self._make_plan(t, v, d, occ)
+            if fresh is not None or not self._plan_still_good(occ):
+                self.plan = fresh
+            self._last_plan_s, self._planned_class = t, cls
+        if self.plan is not None and not self._plan_still_good(occ):
+            self.plan = None
+        if self.plan is not None and self._within_check(v, d):
+            cam = self._camera_occupations(obs.front)
+            if not is_gap(
+                cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self.spec.time_margin_s
+            ):
+                self.plan = None
+                self.camera_aborts += 1
+        if self.plan is not None:
+            self.mode = "approach"
+            # Track the plan's position, not just its speed: SUMO integrates each step at
+            # the commanded speed, and the timing at the conflict areas is the plan's point.
+            cmd = (self.plan.position(t + dt) + d) / dt
+            if d <= max(cmd, 0.0) * dt + 1e-6 and not self._entry_confirmed(obs, occ, t, d, cmd):
+                self.plan = None
+                self.camera_aborts += 1
+            else:
+                return self._limit(v, cmd, dt)
+        return self._stop_line(obs, occ, t, v, d, dt)
+
+    def _entry_confirmed(self, obs: CAVObservation, occ, t: float, d: float, cmd: float) -> bool:
+        """About to cross the stop line this step: is it a gap now, by the latest V2I
+        prediction and by the camera, for the crossing as it will really happen?"""
+        if self.plan is None:
+            return False
+        arrival = t + d / max(cmd, 1e-3)
+        offsets = self._offsets(self.plan.outflow)
+        margin = self.spec.time_margin_s
+        cam = self._camera_occupations(obs.front)
+        return is_gap(occ, offsets, arrival, margin) and is_gap(cam, offsets, arrival, margin)
+
+    def _within_check(self, v: float, d: float) -> bool:
+        return d <= v * v / (2.0 * self.spec.check_decel_mps2) + 2.0 * v + 2.0
+
+    def _stop_line(self, obs: CAVObservation, occ, t: float, v: float, d: float, dt: float):
+        """No gap it can reach: be at the stop line, go the first moment one opens."""
+        self.mode = "stopline"
+        room = d - self.spec.stop_margin_m
+        if room <= 0.5 and v <= 0.5:
+            pull = outflow_for(round(v, 6), self._bounds)
+            if pull.success:
+                offsets = self._offsets(pull, lead_m=d)
+                cam = self._camera_occupations(obs.front)
+                margin = self.spec.time_margin_s
+                if is_gap(occ, offsets, t, margin) and is_gap(cam, offsets, t, margin):
+                    self.mode = "pulling"
+                    self.outflow = pull
+                    self._pull_s = t
+                    return self._limit(v, pull.speed(dt), dt)
+            return self._limit(v, 0.0, dt)
+        allowed = math.sqrt(2.0 * self.vehicle.comfort_decel_mps2 * max(room, 0.0))
+        cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)
+        return self._limit(v, min(cruise, allowed), dt)
+
+    def _enter(self, t: float, v: float) -> None:
+        self.mode = "turn"
+        self.crossed_s = t
+        self.aggressive_at_entry = self.recogniser.aggressive
+        self.posterior_at_entry = self.recogniser.posterior
+        if self.outflow is not None and self._pull_s is not None:
+            self.crossed_s = self._pull_s  # the outflow started when it pulled away
+        elif self.plan is not None:
+            self.outflow = self.plan.outflow
+        else:
+            self.outflow = outflow_for(round(v, 6), self._bounds)
+
+    def _turn_speed(self, t: float) -> float:
+        out = self.outflow
+        if out is None or not out.success or self.crossed_s is None:
+            return self.junction.minor_speed_mps
+        return min(out.speed(t - self.crossed_s), self.junction.minor_speed_mps)
+
+    def _limit(self, v: float, cmd: float, dt: float) -> float:
+        lo = v - self.vehicle.emergency_decel_mps2 * dt
+        hi = v + self.vehicle.max_accel_mps2 * dt
+        return max(0.0, min(max(cmd, lo), hi))
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "intent_aggressive": self.aggressive_at_entry,
+            "intent_posterior": self.posterior_at_entry,
+            "intent_latched": self.recogniser.latched,
+            "plans": self.plans_made,
+            "camera_aborts": self.camera_aborts,
+            "hurried": self.hurried,
+        }

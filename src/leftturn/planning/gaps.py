@@ -1,0 +1,138 @@
+"""Gaps at the conflict areas (Sections III-B and III-C).
+
+An opposing vehicle occupies its lane's conflict area from when its front is ``buffer_in``
+before the crossing point until its rear is ``buffer_out`` past it, at constant speed
+(interpretation.md). The CAV occupies the same area while its own front is ``buffer_in``
+before its crossing point until its rear is ``buffer_out`` past it, on its outflow profile.
+A gap is an arrival time at the stop line at which no occupation of the CAV overlaps one of
+an opposing vehicle, with ``margin_s`` to spare on both sides.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+from scipy.optimize import brentq
+
+from leftturn.scenario.geometry import JunctionMap
+
+
+@dataclass(frozen=True, slots=True)
+class Interval:
+    start_s: float
+    end_s: float
+
+    def overlaps(self, other: Interval) -> bool:
+        return self.start_s < other.end_s and other.start_s < self.end_s
+
+
+def predicted_occupations(
+    vehicles: Iterable[tuple[int, float, float]],
+    t_ref_s: float,
+    junction: JunctionMap,
+    buffer_in_m: float,
+    buffer_out_m: float,
+    coverage_m: float | None = None,
+    max_speed_mps: float | None = None,
+) -> dict[int, list[Interval]]:
+    """Absolute occupation intervals of each opposing lane's conflict area.
+
+    ``vehicles`` are (lane, distance of the front to the opposing stop line, speed) seen at
+    ``t_ref_s``. With ``coverage_m`` and ``max_speed_mps`` an unseen vehicle just beyond
+    the coverage is assumed at the top speed: the area is occupied from then on, so no gap
+    is promised beyond what the observer can see.
+    """
+    length = junction.vehicle_length_m
+    out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
+    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    for lane, to_stop_line_m, speed_mps in vehicles:
+        to_crossing = to_stop_line_m + crossing[lane]
+        v = max(speed_mps, 0.1)
+        leave = (to_crossing + length + buffer_out_m) / v
+        if leave <= 0.0:
+            continue  # already past the area
+        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        out[lane].append(Interval(t_ref_s + enter, t_ref_s + leave))
+    if coverage_m is not None and max_speed_mps is not None:
+        for lane, s_o in crossing.items():
+            t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
+            out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
+    for lane in out:
+        out[lane].sort(key=lambda iv: iv.start_s)
+    return out
+
+
+def occupation_offsets(
+    position_m: Callable[[float], float],
+    junction: JunctionMap,
+    buffer_in_m: float,
+    buffer_out_m: float,
+    t_end_s: float = 60.0,
+) -> dict[int, Interval]:
+    """When the CAV occupies each conflict area, relative to crossing its stop line, s.
+
+    ``position_m(t)`` is the distance driven past the stop line ``t`` seconds after
+    crossing it (non-decreasing).
+    """
+    length = junction.vehicle_length_m
+
+    def first_time(target_m: float) -> float:
+        if position_m(0.0) >= target_m:
+            return 0.0
+        if position_m(t_end_s) < target_m:
+            return math.inf
+        return brentq(lambda t: position_m(t) - target_m, 0.0, t_end_s, xtol=1e-6)
+
+    return {
+        c.opposing_lane: Interval(
+            first_time(c.leader_s_m - buffer_in_m),
+            first_time(c.leader_s_m + buffer_out_m + length),
+        )
+        for c in junction.conflicts
+    }
+
+
+def forbidden_arrivals(
+    occupations: dict[int, list[Interval]], offsets: dict[int, Interval], margin_s: float
+) -> list[Interval]:
+    """Stop-line arrival times at which some own occupation meets an opposing one."""
+    bad = []
+    for lane, own in offsets.items():
+        for opp in occupations.get(lane, []):
+            bad.append(
+                Interval(opp.start_s - own.end_s - margin_s, opp.end_s - own.start_s + margin_s)
+            )
+    bad.sort(key=lambda iv: iv.start_s)
+    return bad
+
+
+def earliest_gap_s(
+    occupations: dict[int, list[Interval]],
+    offsets: dict[int, Interval],
+    earliest_s: float,
+    latest_s: float,
+    margin_s: float,
+) -> float | None:
+    """The first stop-line arrival time in [earliest_s, latest_s] that is a gap, or None."""
+    t = earliest_s
+    for iv in forbidden_arrivals(occupations, offsets, margin_s):
+        if iv.end_s <= t:
+            continue
+        if iv.start_s > t:
+            break
+        t = iv.end_s
+    return t if t <= latest_s else None
+
+
+def is_gap(
+    occupations: dict[int, list[Interval]],
+    offsets: dict[int, Interval],
+    arrival_s: float,
+    margin_s: float,
+) -> bool:
+    return all(
+        not (iv.start_s <= arrival_s < iv.end_s)
+        for iv in forbidden_arrivals(occupations, offsets, margin_s)
+    )
