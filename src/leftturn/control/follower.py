@@ -44,14 +44,21 @@ def required_decel_mps2(v_mps: float, lead: LeadPerception, standstill_gap_m: fl
 class AggressiveDriver:
     """Holds the speed limit, closes up to a short headway, ignores the leader slowing down
     until stopping behind it needs ``trigger_decel_mps2``, then brakes hard (at least
-    ``hard_decel_mps2``, up to ``emergency_decel_mps2``) until it has matched its speed.
+    ``hard_decel_mps2``, up to ``emergency_decel_mps2``) until it has matched the leader's
+    speed; after that it keeps braking just as much as it needs until it needs no more.
     """
 
     spec: AggressiveDriverSpec
     gap_gain_per_s2: float = 0.5
     damping_per_s: float = 1.0
     creep_speed_mps: float = 4.0
-    braking: bool = field(default=False, init=False)
+    release_decel_mps2: float = 0.5
+    state: str = field(default="cruise", init=False)
+    """``cruise``, ``hard`` (the late hard braking) or ``matched`` (braking as needed)."""
+
+    @property
+    def braking(self) -> bool:
+        return self.state != "cruise"
 
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
@@ -61,17 +68,21 @@ class AggressiveDriver:
         )
         lead = obs.lead
         if lead is None:
-            self.braking = False
+            self.state = "cruise"
             return free
         need = required_decel_mps2(v, lead, s.standstill_gap_m)
-        if self.braking and v <= lead.speed_mps + 0.3:
-            self.braking = False
-        if not self.braking and need >= s.trigger_decel_mps2:
-            self.braking = True
-        if self.braking:
+        if self.state == "hard" and v <= lead.speed_mps + 0.3:
+            self.state = "matched"
+        if self.state == "matched" and need < self.release_decel_mps2:
+            self.state = "cruise"
+        if self.state == "cruise" and need >= s.trigger_decel_mps2:
+            self.state = "hard"
+        if self.state == "hard":
             # The hard floor is for braking from speed; creeping up in a queue is gentle.
             floor = s.hard_decel_mps2 if v >= self.creep_speed_mps else 0.0
             return -min(s.emergency_decel_mps2, max(need, floor))
+        if self.state == "matched":
+            return -min(s.emergency_decel_mps2, need)
         # Closing up to (and then holding) a short time headway. Above queue speeds it does
         # not anticipate the leader's speed (no relative-speed term), which is what makes it
         # late to brake; creeping in a queue it does, like anyone.
