@@ -122,7 +122,7 @@ def earliest_gap_s(
             continue
         if iv.start_s > t:
             break
-        t = iv.end_s
+        t = iv.end_s + 1e-6  # just past the boundary, whatever the rounding
     return t if t <= latest_s else None
 
 

@@ -1,0 +1,112 @@
+"""Conflict-area occupations and gaps: known answers and the no-overlap invariant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.config import V2ISpec
+from leftturn.planning import plan_outflow
+from leftturn.planning.gaps import (
+    Interval,
+    earliest_gap_s,
+    is_gap,
+    occupation_offsets,
+    predicted_occupations,
+)
+from leftturn.sensing.v2i import OpposingReport, V2IMessage, V2IReceiver
+
+pytestmark = pytest.mark.sumo  # the junction map comes from a real network
+BUF = (2.7, 1.5)
+
+
+def test_predicted_occupation_known_answer(junction) -> None:
+    c = junction.conflict(1)
+    occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0)], 100.0, junction, *BUF)
+    (iv,) = occ[c.opposing_lane]
+    to_cross = 50.0 + c.opposing_s_m
+    assert iv.start_s == pytest.approx(100.0 + (to_cross - 2.7) / 10.0)
+    assert iv.end_s == pytest.approx(100.0 + (to_cross + 4.8 + 1.5) / 10.0)
+    assert occ[junction.conflict(2).opposing_lane] == []
+
+
+def test_unseen_traffic_closes_the_horizon(junction) -> None:
+    occ = predicted_occupations([], 0.0, junction, *BUF, coverage_m=300.0, max_speed_mps=15.0)
+    for c in junction.conflicts:
+        (iv,) = occ[c.opposing_lane]
+        assert iv.start_s == pytest.approx((300.0 + c.opposing_s_m - 2.7) / 15.0)
+        assert iv.end_s == math.inf
+
+
+def test_offsets_follow_the_outflow(junction) -> None:
+    out = plan_outflow(2.5)
+    off = occupation_offsets(out.position, junction, *BUF)
+    first, second = junction.conflict(1), junction.conflict(2)
+    a, b = off[first.opposing_lane], off[second.opposing_lane]
+    assert out.position(a.start_s) == pytest.approx(first.leader_s_m - 2.7, abs=1e-4)
+    assert out.position(a.end_s) == pytest.approx(first.leader_s_m + 1.5 + 4.8, abs=1e-4)
+    assert a.start_s < b.start_s and a.end_s < b.end_s
+
+
+def test_earliest_gap_known_answer() -> None:
+    occ = {0: [Interval(10.0, 12.0)], 1: []}
+    off = {0: Interval(1.0, 2.0), 1: Interval(0.5, 1.5)}
+    # Arrivals in (10 - 2 - 0.5, 12 - 1 + 0.5) = (7.5, 11.5) meet the opposing car.
+    assert earliest_gap_s(occ, off, 0.0, 60.0, 0.5) == 0.0
+    assert earliest_gap_s(occ, off, 8.0, 60.0, 0.5) == pytest.approx(11.5, abs=1e-5)
+    assert earliest_gap_s(occ, off, 8.0, 11.0, 0.5) is None
+
+
+intervals = st.lists(
+    st.tuples(st.floats(0.0, 60.0), st.floats(0.1, 5.0)).map(lambda p: Interval(p[0], p[0] + p[1])),
+    max_size=12,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    lane0=intervals,
+    lane1=intervals,
+    o0=st.tuples(st.floats(0.0, 4.0), st.floats(0.1, 3.0)),
+    o1=st.tuples(st.floats(0.0, 4.0), st.floats(0.1, 3.0)),
+    t0=st.floats(0.0, 30.0),
+    margin=st.floats(0.0, 1.0),
+)
+def test_a_gap_never_overlaps_an_occupation(lane0, lane1, o0, o1, t0, margin) -> None:
+    occ = {0: sorted(lane0, key=lambda i: i.start_s), 1: sorted(lane1, key=lambda i: i.start_s)}
+    off = {0: Interval(o0[0], o0[0] + o0[1]), 1: Interval(o1[0], o1[0] + o1[1])}
+    t = earliest_gap_s(occ, off, t0, 200.0, margin)
+    assert t is not None and t >= t0
+    assert is_gap(occ, off, t, margin)
+    for lane, own in off.items():
+        mine = Interval(t + own.start_s - margin, t + own.end_s + margin)
+        for opp in occ[lane]:
+            assert not mine.overlaps(opp)
+    # Nothing earlier was a gap: check a grid of earlier arrivals.
+    for s in np.arange(t0, t, 0.05):
+        assert not is_gap(occ, off, float(s), margin) or abs(s - t) < 1e-5
+
+
+def _msg(t: float) -> V2IMessage:
+    return V2IMessage(t, (OpposingReport(0, 50.0, 10.0),))
+
+
+def test_v2i_perfect_channel_delivers_every_step_in_range() -> None:
+    rx = V2IReceiver(V2ISpec(), np.random.default_rng(0))
+    assert rx.step(0.0, _msg(0.0), 400.0) is None  # out of range
+    assert rx.step(0.1, _msg(0.1), 250.0).sent_s == 0.1
+    assert rx.received == 1 and rx.lost == 0
+
+
+def test_v2i_delay_and_loss() -> None:
+    rx = V2IReceiver(V2ISpec(delay_s=0.3), np.random.default_rng(0))
+    got = [rx.step(round(0.1 * k, 1), _msg(round(0.1 * k, 1)), 100.0) for k in range(6)]
+    assert got[2] is None and got[3].sent_s == 0.0 and got[5].sent_s == 0.2
+    lossy = V2IReceiver(V2ISpec(loss=0.3), np.random.default_rng(1))
+    for k in range(2000):
+        lossy.step(0.1 * k, _msg(0.1 * k), 100.0)
+    assert lossy.lost / 2000 == pytest.approx(0.3, abs=0.04)

@@ -1,0 +1,126 @@
+"""Speed profiles, eqs. (12)-(17), and the parabolic path, eq. (7)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.planning import (
+    inflow_problem,
+    outflow_problem,
+    parabolic_arc_length,
+    plan_inflow,
+    plan_outflow,
+)
+from leftturn.planning.profiles import JerkProfile
+
+
+def test_eq12_to_eq14_and_eq17_known_answers() -> None:
+    p = JerkProfile(v0_mps=10.0, initial_jerk_mps3=-1.0, jerk_slope_mps4=0.2, duration_s=5.0)
+    t = 2.0
+    assert p.jerk(t) == pytest.approx(-1.0 + 0.2 * 2)  # (12)
+    assert p.acceleration(t) == pytest.approx(-1.0 * 2 + 0.5 * 0.2 * 4)  # (13)
+    assert p.speed(t) == pytest.approx(10 + 0.5 * -1 * 4 + 0.2 * 8 / 6)  # (14)
+    assert p.position(t) == pytest.approx(10 * 2 + -1 * 8 / 6 + 0.2 * 16 / 24)  # (17)
+
+
+def test_eq7_known_answer() -> None:
+    w = 3.6
+    a, b = 2.5 * w, 3.0 * w
+    root = math.sqrt(b * b + 16 * a * a)
+    expected = root / 2 + b * b / (8 * a) * math.log((4 * a + root) / b)
+    assert parabolic_arc_length(a, b) == pytest.approx(expected)
+    # Against the arc length of y = 4 a x (b - x) / b^2 summed numerically.
+    x = np.linspace(0.0, b, 100001)
+    y = 4 * a * x * (b - x) / b**2
+    assert parabolic_arc_length(a, b) == pytest.approx(np.hypot(np.diff(x), np.diff(y)).sum())
+    # A flat parabola tends to its chord.
+    assert parabolic_arc_length(1e-4, 10.0) == pytest.approx(10.0, rel=1e-6)
+
+
+def test_inflow_paper_case() -> None:
+    res = plan_inflow(13.4, 200.0)
+    assert res.success
+    # Not distance-bound: v_T at its top bound, j' at its lowest, J_T = j' T / 2.
+    assert res.final_speed_mps == pytest.approx(2.5)
+    assert res.jerk_slope_mps4 == pytest.approx(0.1)
+    assert res.duration_s == pytest.approx((12 * (13.4 - 2.5) / 0.1) ** (1 / 3))
+    assert res.final_jerk_mps3 == pytest.approx(0.1 * res.duration_s / 2)
+    assert res.distance_m == pytest.approx(res.duration_s * (13.4 + 2.5) / 2)
+
+
+def test_outflow_paper_case() -> None:
+    res = plan_outflow(2.5)
+    assert res.success
+    assert res.final_speed_mps == pytest.approx(6.0)
+    assert res.jerk_slope_mps4 == pytest.approx(-0.2)
+    assert 5.0 <= res.duration_s <= 10.0
+    assert res.acceleration(res.duration_s) == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    "v0,dist", [(13.4, 200.0), (13.4, 60.0), (15.64, 300.0), (8.0, 30.0), (3.0, 10.0)]
+)
+def test_inflow_scipy_equals_analytic(v0: float, dist: float) -> None:
+    p = inflow_problem(v0, dist)
+    a, s = p.solve_analytic(), p.solve()
+    assert a.success and s.success
+    assert s.final_jerk_mps3 == pytest.approx(a.final_jerk_mps3, abs=1e-5)
+    assert s.duration_s == pytest.approx(a.duration_s, abs=1e-3)
+
+
+@pytest.mark.parametrize("v0", [0.0, 0.1, 1.0, 2.5, 4.0])
+def test_outflow_scipy_equals_analytic(v0: float) -> None:
+    p = outflow_problem(v0)
+    a, s = p.solve_analytic(), p.solve()
+    assert a.success and s.success
+    assert s.final_jerk_mps3 == pytest.approx(a.final_jerk_mps3, abs=1e-5)
+
+
+def test_infeasible_inflow_says_so() -> None:
+    # 13.4 m/s down to 2.5 m/s in 5 m is beyond every jerk bound.
+    assert not plan_inflow(13.4, 5.0).success
+    assert not inflow_problem(13.4, 5.0).solve().success
+
+
+def _check_bounds(res, problem, distance: float | None) -> None:
+    tol = 1e-7
+    lo, hi = problem.final_speed_bounds_mps
+    assert lo - tol <= res.final_speed_mps <= hi + tol
+    jlo, jhi = problem.jerk_slope_bounds_mps4
+    assert jlo - tol <= res.jerk_slope_mps4 <= jhi + tol
+    j0lo, j0hi = problem.initial_jerk_bounds_mps3
+    assert j0lo - tol <= res.initial_jerk_mps3 <= j0hi + tol
+    tlo, thi = problem.duration_bounds_s
+    assert tlo - tol <= res.duration_s <= thi + tol
+    assert res.acceleration(res.duration_s) == pytest.approx(0.0, abs=1e-9)  # a(T) = 0
+    ts = np.linspace(0.0, res.duration_s, 200)
+    assert min(res.speed(t) for t in ts) >= -tol  # v >= 0
+    p = res.profile
+    T = res.duration_s
+    eq17 = p.v0_mps * T + p.initial_jerk_mps3 * T**3 / 6 + p.jerk_slope_mps4 * T**4 / 24
+    assert res.distance_m == pytest.approx(eq17)
+    if distance is not None:
+        assert res.distance_m <= distance + 1e-6
+
+
+@settings(max_examples=150, deadline=None)
+@given(v0=st.floats(2.6, 20.0), dist=st.floats(1.0, 400.0))
+def test_inflow_properties(v0: float, dist: float) -> None:
+    problem = inflow_problem(v0, dist)
+    res = problem.solve_analytic()
+    if res.success:
+        _check_bounds(res, problem, dist)
+
+
+@settings(max_examples=100, deadline=None)
+@given(v0=st.floats(0.0, 4.9))
+def test_outflow_properties(v0: float) -> None:
+    problem = outflow_problem(v0)
+    res = problem.solve_analytic()
+    assert res.success
+    _check_bounds(res, problem, None)

@@ -1,0 +1,113 @@
+"""The situation-aware CAV on real SUMO, over 30 seeds per volume (perfect sensors)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.config import ScenarioSpec
+from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
+from leftturn.experiment.episode import run_episode
+from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearReading
+from leftturn.sensing.v2i import OpposingReport, V2IMessage
+
+pytestmark = pytest.mark.sumo
+
+SEEDS = range(1, 31)  # 30 seeds per (volume, follower)
+VOLUMES = (600.0, 800.0, 1000.0)
+
+
+@pytest.fixture(scope="module")
+def runs(spec, network_dir) -> pd.DataFrame:
+    rows = []
+    for volume in VOLUMES:
+        vspec = spec.with_volume(volume)
+        for follower in ("aggressive", "normal"):
+            for seed in SEEDS:
+                res = run_episode(
+                    vspec,
+                    strategy="situation-aware",
+                    follower=follower,
+                    seed=seed,
+                    network_dir=network_dir,
+                )
+                rows.append(res.summary)
+    return pd.DataFrame(rows)
+
+
+def test_zero_collisions_and_completion(runs) -> None:
+    assert len(runs) == 3 * 2 * 30
+    assert (runs["collisions"] == 0).all()
+    assert runs["completed"].all()
+
+
+@pytest.mark.parametrize("volume", VOLUMES)
+def test_recogniser_classifies_both_followers(runs, volume) -> None:
+    at = runs[runs["volume_vphpl"] == volume]
+    aggressive = at[at["follower"] == "aggressive"]["leader_intent_aggressive"]
+    normal = at[at["follower"] == "normal"]["leader_intent_aggressive"]
+    assert (aggressive == True).sum() >= 28  # noqa: E712 (None is neither)
+    assert (normal == False).sum() >= 28  # noqa: E712
+
+
+def test_better_than_base2_at_800_with_the_aggressive_follower(runs, spec, network_dir):
+    """30 paired seeds: same opposing traffic for both strategies."""
+    sa = runs[(runs["volume_vphpl"] == 800.0) & (runs["follower"] == "aggressive")]
+    vspec = spec.with_volume(800.0)
+    b2 = pd.DataFrame(
+        [
+            run_episode(vspec, strategy="base2", seed=s, network_dir=network_dir).summary
+            for s in SEEDS
+        ]
+    )
+    assert sa["follower_abrupt_brakes"].sum() < b2["follower_abrupt_brakes"].sum()
+    assert sa["leader_travel_time_s"].mean() < b2["leader_travel_time_s"].mean()
+    assert sa["follower_travel_time_s"].mean() < b2["follower_travel_time_s"].mean()
+
+
+@settings(max_examples=120, deadline=None)
+@given(
+    pos=st.floats(0.0, 380.0),
+    v=st.floats(0.0, 15.6),
+    rel=st.one_of(st.none(), st.floats(-200.0, -5.0)),
+    opp=st.lists(
+        st.tuples(st.integers(0, 1), st.floats(-30.0, 300.0), st.floats(0.0, 16.0)), max_size=10
+    ),
+    steps=st.integers(1, 6),
+    with_v2i=st.booleans(),
+)
+def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
+    """Any observation gives a speed command within the vehicle's limits."""
+    spec = ScenarioSpec()
+    cav = SituationAwareCAV(
+        spec=spec.cav,
+        junction=junction,
+        vehicle=spec.vehicle,
+        conflict=spec.conflict,
+        intent=spec.intent,
+        v2i=spec.v2i,
+        camera_range_m=200.0,
+        opposing_max_speed_mps=14.74,
+    )
+    dt = 0.1
+    veh = spec.vehicle
+    for k in range(steps):
+        t = 100.0 + k * dt
+        reports = tuple(OpposingReport(lane, d, s) for lane, d, s in opp)
+        dets = tuple(Detection(lane, abs(d) + 10, d, s) for lane, d, s in opp if d < 190)
+        obs = CAVObservation(
+            ego=EgoReading(t, pos, 0.0, 0.0, v, 0.0),
+            rear=None if rel is None else RearReading(t, rel),
+            front=FrontReading(t, dets),
+            v2i=V2IMessage(t, reports) if with_v2i else None,
+            dt_s=dt,
+        )
+        cmd = cav.act(obs)
+        assert np.isfinite(cmd) and cmd >= 0.0
+        assert (cmd - v) / dt <= veh.max_accel_mps2 + 1e-6
+        assert (v - cmd) / dt <= veh.emergency_decel_mps2 + 1e-6
+        pos += cmd * dt
+        v = cmd
