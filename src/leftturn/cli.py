@@ -151,6 +151,87 @@ def reproduce(
     typer.echo(f"results written to {path.resolve()}")
 
 
+@app.command("sweep")
+def sweep(
+    spec: Annotated[Path | None, typer.Argument(help="Sweep TOML (default: the paper's).")] = None,
+    db: Annotated[Path, typer.Option(help="Results database (SQLite).")] = Path("results.sqlite"),
+    volumes: Annotated[str | None, typer.Option(help="e.g. 600,800")] = None,
+    seeds: Annotated[str | None, typer.Option(help="e.g. 1-5 or 1,2,7")] = None,
+    strategies: Annotated[str | None, typer.Option(help="e.g. base1,situation-aware")] = None,
+    followers: Annotated[str | None, typer.Option(help="e.g. aggressive,normal")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Worker processes (default: all cores).")
+    ] = None,
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
+) -> None:
+    """Run volumes x seeds x strategies x followers into a results database (resumable)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from leftturn.config import load_sweep, parse_list, parse_seeds
+    from leftturn.experiment.sweep import describe, run_sweep
+    from leftturn.store.sqlite import ResultsStore
+
+    overrides = {
+        "volumes_vphpl": None
+        if volumes is None
+        else tuple(_number("--volumes", x) for x in parse_list("--volumes", volumes)),
+        "seeds": None if seeds is None else parse_seeds(seeds),
+        "strategies": None if strategies is None else parse_list("--strategies", strategies),
+        "followers": None if followers is None else parse_list("--followers", followers),
+    }
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers: must be at least 1 (got {workers})")
+    resolved = load_sweep(spec, overrides)
+    with ResultsStore(db) as store:
+        columns = (
+            *Progress.get_default_columns()[:1],
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+        )
+        with Progress(*columns) as bar:
+            task = bar.add_task("episodes", total=None)
+
+            def tick(done: int, total: int) -> None:
+                bar.update(task, completed=done, total=total)
+
+            report = run_sweep(resolved, store, workers=workers, scheduler=scheduler, progress=tick)
+    typer.echo(describe(report))
+    typer.echo(f"results in {db.resolve()}")
+    if report.failed:
+        typer.secho(
+            f"{report.failed} episodes FAILED (safety or time limit): see the database",
+            fg="red",
+            err=True,
+        )
+
+
+def _number(flag: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"{flag}: {text!r} is not a number") from None
+
+
+@app.command("export")
+def export(
+    db: Annotated[Path, typer.Option(help="Results database.")],
+    to: Annotated[Path, typer.Option(help="runs.parquet or runs.csv")],
+) -> None:
+    """One row per episode, with the field names of `run --json`."""
+    from leftturn.store.sqlite import ResultsStore
+
+    if to.suffix not in (".parquet", ".csv"):
+        raise InputError(f"--to: must end in .parquet or .csv (got {to.name!r})")
+    with ResultsStore(db, create=False) as store:
+        frame = store.episodes()
+    if to.suffix == ".parquet":
+        frame.to_parquet(to, index=False)
+    else:
+        frame.to_csv(to, index=False)
+    typer.echo(f"{len(frame)} episodes written to {to}")
+
+
 def main() -> None:
     try:
         app()

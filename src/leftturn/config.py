@@ -386,3 +386,77 @@ def _toml_scalar(value: Any) -> str:
     if isinstance(value, int | float):
         return repr(value)
     return json.dumps(str(value))
+
+
+STRATEGY_NAMES = ("sumo", "base1", "base2", "situation-aware")
+FOLLOWER_NAMES = ("aggressive", "normal", "sumo")
+
+
+class SweepSpec(_Spec):
+    """Volumes x seeds x strategies x follower types over one scenario; the paper's study
+    by default. One seed gives every strategy the same opposing traffic (paired)."""
+
+    volumes_vphpl: tuple[float, ...] = (600.0, 800.0, 1000.0)
+    seeds: tuple[int, ...] = tuple(range(1, 31))
+    strategies: tuple[str, ...] = ("base1", "base2", "situation-aware")
+    followers: tuple[str, ...] = ("aggressive",)
+    scenario: ScenarioSpec = ScenarioSpec()
+
+    @model_validator(mode="after")
+    def _names(self) -> SweepSpec:
+        for field, allowed in (("strategies", STRATEGY_NAMES), ("followers", FOLLOWER_NAMES)):
+            values = getattr(self, field)
+            if not values:
+                raise ValueError(f"{field} must name at least one")
+            for v in values:
+                if v not in allowed:
+                    raise ValueError(f"{field}: unknown {v!r}; allowed: {', '.join(allowed)}")
+        if not self.seeds or min(self.seeds) < 0 or max(self.seeds) > 2**31 - 1:
+            raise ValueError("seeds must be at least one integer in 0..2147483647")
+        if not self.volumes_vphpl:
+            raise ValueError("volumes_vphpl must name at least one volume")
+        for v in self.volumes_vphpl:
+            if not 0.0 < v <= SATURATION_VPHPL:
+                raise ValueError(f"volumes_vphpl: {v} is outside (0, {SATURATION_VPHPL:g}]")
+            self.scenario.with_volume(v)  # the volume must fit the rest of the scenario
+        return self
+
+    def n_episodes(self) -> int:
+        return (
+            len(self.volumes_vphpl) * len(self.seeds) * len(self.strategies) * len(self.followers)
+        )
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"1-5"``, ``"1,3,7"`` or a mix (``"1-3,10"``) -> seeds, in order, without repeats."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                lo, hi = (int(x) for x in part.split("-", 1))
+                if hi < lo:
+                    raise ValueError
+                out.extend(range(lo, hi + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {text!r})") from None
+    return tuple(dict.fromkeys(out))
+
+
+def parse_list(flag: str, text: str) -> tuple[str, ...]:
+    items = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not items:
+        raise InputError(f"{flag}: expected a comma-separated list (got {text!r})")
+    return items
+
+
+def load_sweep(path: Path | None, overrides: dict[str, Any]) -> SweepSpec:
+    """A sweep spec from TOML (top-level lists plus a ``[scenario.*]`` table), then flags."""
+    data: dict[str, Any] = load_toml(path) if path is not None else {}
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return SweepSpec.model_validate(data)
+    except ValidationError as err:
+        raise InputError(_format_validation_error(err, str(path) if path else "sweep")) from None

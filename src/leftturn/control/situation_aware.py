@@ -17,8 +17,11 @@ front camera must confirm the gap, or it stops; it re-plans when the prediction 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+import numpy as np
 
 from leftturn.config import CAVSpec, ConflictSpec, IntentSpec, V2ISpec, VehicleSpec
 from leftturn.intent.bayes import Recogniser
@@ -94,6 +97,7 @@ class SituationAwareCAV:
     plans_made: int = field(default=0, init=False)
     camera_aborts: int = field(default=0, init=False)
     hurried: bool = field(default=False, init=False)
+    solve_times_s: list[float] = field(default_factory=list, init=False)
     _last_plan_s: float = field(default=-math.inf, init=False)
     _pull_s: float | None = field(default=None, init=False)
     _planned_class: bool | None = field(default=None, init=False)
@@ -213,7 +217,9 @@ class SituationAwareCAV:
             or t - self._last_plan_s >= self.spec.replan_s
         )
         if replan and d > self.spec.stop_margin_m + 1.0:
+            t_solve = time.perf_counter()
             fresh = self._make_plan(t, v, d, occ)
+            self.solve_times_s.append(time.perf_counter() - t_solve)
             if fresh is not None or not self._plan_still_good(occ):
                 self.plan = fresh
             self._last_plan_s, self._planned_class = t, cls
@@ -303,4 +309,10 @@ class SituationAwareCAV:
             "plans": self.plans_made,
             "camera_aborts": self.camera_aborts,
             "hurried": self.hurried,
+            "plan_solve_median_s": float(np.median(self.solve_times_s))
+            if self.solve_times_s
+            else math.nan,
+            "plan_solve_p99_s": float(np.quantile(self.solve_times_s, 0.99))
+            if self.solve_times_s
+            else math.nan,
         }

@@ -12,7 +12,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from leftturn.config import ScenarioSpec
+from leftturn.config import FOLLOWER_NAMES, STRATEGY_NAMES, ScenarioSpec
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
@@ -25,8 +25,8 @@ from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
 from leftturn.sim.backend import VehicleState
 
-STRATEGIES: tuple[str, ...] = ("sumo", "base1", "base2", "situation-aware")
-FOLLOWERS: tuple[str, ...] = ("aggressive", "normal", "sumo")
+STRATEGIES: tuple[str, ...] = STRATEGY_NAMES
+FOLLOWERS: tuple[str, ...] = FOLLOWER_NAMES
 
 
 class Agent(Protocol):

@@ -19,6 +19,7 @@ from leftturn.experiment.agents import Agent, check_names, make_agents
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.metrics.safety import entry_gap_s
+from leftturn.metrics.ssm import ssm_pair
 from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
@@ -54,6 +55,10 @@ class EpisodeResult:
     opposing: pd.DataFrame
     collisions: list[Collision] = field(default_factory=list)
     scenario_dir: Path | None = None
+    intent: pd.DataFrame = field(
+        default_factory=lambda: pd.DataFrame(columns=["t_s", "p_aggressive"])
+    )
+    """P(aggressive) over time, as the situation-aware CAV updated it."""
 
     def to_frame(self) -> pd.DataFrame:
         """One row: the summary."""
@@ -137,9 +142,21 @@ def run_episode(
         files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
         junction = read_junction_map(files.network.net, spec)
         agents = make_agents(spec, strategy, follower, rnd, junction)
-        extra = []
+        ssm_file = work / "ssm.xml"
+        extra = [
+            "--device.ssm.explicit",
+            f"{LEADER_ID},{FOLLOWER_ID}",
+            "--device.ssm.measures",
+            "TTC DRAC",
+            "--device.ssm.thresholds",
+            "1000 0",
+            "--device.ssm.range",
+            "100",
+            "--device.ssm.file",
+            str(ssm_file),
+        ]
         if out_dir is not None:
-            extra = [
+            extra += [
                 "--tripinfo-output",
                 str(work / "tripinfo.xml"),
                 "--fcd-output",
@@ -154,6 +171,13 @@ def run_episode(
             extra_args=extra,
         ) as sim:
             result = _loop(spec, sim, agents, files, junction)
+        ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
+        opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
+        result.summary.update(
+            follower_min_ttc_s=ttc,
+            follower_max_drac_mps2=drac,
+            leader_min_ttc_opposing_s=opp_ttc,
+        )
         result.summary.update(
             strategy=strategy,
             follower=follower,
@@ -220,7 +244,11 @@ def _loop(
             break
     traj, opp = rec.frames()
     summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, junction)
-    return EpisodeResult(summary, traj, opp, collisions)
+    intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
+    lead_agent = agents.get(LEADER_ID)
+    if lead_agent is not None and hasattr(lead_agent, "intent_history"):
+        intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
+    return EpisodeResult(summary, traj, opp, collisions, intent=intent)
 
 
 def _summarise(

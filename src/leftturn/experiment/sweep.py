@@ -1,0 +1,250 @@
+"""Sweeps: many episodes in parallel worker processes or on a Dask cluster, into the store.
+
+Each worker process runs one SUMO at a time. The parent alone writes the results database,
+one transaction per finished episode, so killing the sweep at any moment loses nothing that
+finished and a re-run skips it (resume). An episode that raises, or whose worker process
+dies, is recorded with its error and the sweep goes on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+
+from leftturn.config import ScenarioSpec, SweepSpec
+from leftturn.errors import InputError
+from leftturn.store.sqlite import EpisodeRecord, ResultsStore, frame_to_parquet
+
+
+@dataclass(frozen=True)
+class Task:
+    key: str
+    scenario_json: str
+    strategy: str
+    follower: str
+    volume_vphpl: float
+    seed: int
+
+
+def episode_key(scenario_json: str, strategy: str, follower: str, seed: int) -> str:
+    """The identity of an episode: everything that determines its result."""
+    blob = json.dumps([json.loads(scenario_json), strategy, follower, seed], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:24]
+
+
+def tasks_of(spec: SweepSpec) -> list[Task]:
+    out = []
+    for volume in spec.volumes_vphpl:
+        scen = spec.scenario.with_volume(volume).model_dump_json()
+        for strategy in spec.strategies:
+            for follower in spec.followers:
+                for seed in spec.seeds:
+                    key = episode_key(scen, strategy, follower, seed)
+                    out.append(Task(key, scen, strategy, follower, volume, seed))
+    return out
+
+
+def run_task(task: Task) -> EpisodeRecord:
+    """Run one episode in this process; never raises (errors become records)."""
+    from leftturn.experiment.episode import run_episode
+
+    try:
+        spec = ScenarioSpec.model_validate_json(task.scenario_json)
+        net_dir = Path(tempfile.gettempdir()) / f"leftturn-networks-{os.getuid()}"
+        net_dir.mkdir(exist_ok=True)
+        res = run_episode(
+            spec,
+            strategy=task.strategy,
+            follower=task.follower,
+            seed=task.seed,
+            network_dir=net_dir,
+        )
+        s = res.summary
+        safe = s["controlled_collisions"] == 0
+        status = "ok" if safe and s["completed"] else "failed"
+        error = None
+        if not safe:
+            error = f"SAFETY FAILURE: {s.get('collision_detail')}"
+        elif not s["completed"]:
+            error = "time limit reached before both vehicles reached their target roads"
+        traj = res.trajectories.assign(role=res.trajectories["vid"])
+        return EpisodeRecord(
+            task.key,
+            task.strategy,
+            task.follower,
+            task.volume_vphpl,
+            task.seed,
+            task.scenario_json,
+            status,
+            error,
+            s,
+            frame_to_parquet(traj),
+            frame_to_parquet(res.intent) if not res.intent.empty else None,
+        )
+    except Exception as err:  # isolation: one broken episode must not stop the sweep
+        msg = f"{type(err).__name__}: {err}"
+        return EpisodeRecord(
+            task.key,
+            task.strategy,
+            task.follower,
+            task.volume_vphpl,
+            task.seed,
+            task.scenario_json,
+            "error",
+            msg + "\n" + traceback.format_exc(limit=5),
+            None,
+        )
+
+
+@dataclass
+class SweepReport:
+    total: int
+    skipped: int
+    ok: int
+    failed: int
+    errors: int
+
+
+Runner = Callable[[Task], EpisodeRecord]
+
+
+def run_sweep(
+    spec: SweepSpec,
+    store: ResultsStore,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    runner: Runner = run_task,
+) -> SweepReport:
+    """Run every episode of ``spec`` not already in ``store``.
+
+    Parameters
+    ----------
+    workers
+        Worker processes (default: all cores); 1 runs in this process.
+    scheduler
+        Address of a Dask distributed scheduler; the episodes run on its workers.
+    progress
+        Called with (done, to_do) after each finished episode.
+    """
+    tasks = tasks_of(spec)
+    done = store.done_keys()
+    todo = [t for t in tasks if t.key not in done]
+    sweep_id = store.add_sweep(spec.model_dump_json())
+    counts = {"ok": 0, "failed": 0, "error": 0}
+
+    def record(rec: EpisodeRecord) -> None:
+        store.put(sweep_id, rec)
+        counts[rec.status] += 1
+        if progress is not None:
+            progress(sum(counts.values()), len(todo))
+
+    if scheduler is not None:
+        results = _dask(todo, scheduler, runner)
+    elif (workers or os.cpu_count() or 1) <= 1:
+        results = (runner(t) for t in todo)
+    else:
+        results = _processes(todo, workers or os.cpu_count() or 1, runner)
+    for rec in results:
+        record(rec)
+    return SweepReport(
+        len(tasks), len(tasks) - len(todo), counts["ok"], counts["failed"], counts["error"]
+    )
+
+
+def _processes(todo: list[Task], workers: int, runner: Runner) -> Iterator[EpisodeRecord]:
+    """A process pool that survives its workers dying. When the pool breaks, the episodes
+    that were in flight are run again one by one, each in a process of its own, so that the
+    one that kills its process is recorded as an error and the others complete."""
+    pending = list(reversed(todo))
+    while pending:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        running: dict[Future, Task] = {}
+        suspects: list[Task] = []
+        try:
+            while (pending or running) and not suspects:
+                while pending and len(running) < 2 * workers:
+                    t = pending.pop()
+                    running[pool.submit(runner, t)] = t
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    task = running.pop(fut)
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool:
+                        suspects.append(task)
+                if suspects:
+                    suspects.extend(running.values())
+                    running.clear()
+        finally:
+            pool.shutdown(wait=not suspects, cancel_futures=True)
+        for task in suspects:
+            yield _isolated(task, runner)
+
+
+def _isolated(task: Task, runner: Runner) -> EpisodeRecord:
+    with ProcessPoolExecutor(max_workers=1) as pool:
+        try:
+            return pool.submit(runner, task).result()
+        except BrokenProcessPool:
+            return _crashed(task)
+
+
+def _crashed(task: Task) -> EpisodeRecord:
+    return EpisodeRecord(
+        task.key,
+        task.strategy,
+        task.follower,
+        task.volume_vphpl,
+        task.seed,
+        task.scenario_json,
+        "error",
+        "worker process died while running this episode",
+        None,
+    )
+
+
+def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeRecord]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as err:  # pragma: no cover - a declared dependency
+        raise InputError(f"--scheduler needs dask distributed: {err}") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as err:
+        raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
+    try:
+        futures = {client.submit(runner, t, pure=False, key=f"episode-{t.key}"): t for t in todo}
+        for fut in as_completed(futures):
+            try:
+                yield fut.result()
+            except Exception as err:  # the worker died: record it, go on
+                task = futures[fut]
+                yield EpisodeRecord(
+                    task.key,
+                    task.strategy,
+                    task.follower,
+                    task.volume_vphpl,
+                    task.seed,
+                    task.scenario_json,
+                    "error",
+                    f"dask worker failed: {err}",
+                    None,
+                )
+    finally:
+        client.close()
+
+
+def describe(report: SweepReport) -> str:
+    return (
+        f"{report.total} episodes: {report.skipped} already done, {report.ok} ok, "
+        f"{report.failed} failed, {report.errors} errors"
+    )
