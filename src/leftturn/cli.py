@@ -232,6 +232,24 @@ def export(
     typer.echo(f"{len(frame)} episodes written to {to}")
 
 
+@app.command("report")
+def report(
+    db: Annotated[Path, typer.Option(help="Results database.")] = Path("results.sqlite"),
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("report"),
+) -> None:
+    """Write an HTML page with the paper's Figs. 7-9 and its headline table beside ours."""
+    from leftturn.report.study import build_report
+    from leftturn.store.sqlite import ResultsStore
+
+    with ResultsStore(db, create=False) as store:
+        episodes = store.episodes()
+        if episodes.empty:
+            raise InputError(f"--db {db}: no episodes yet (run `leftturn sweep` first)")
+        traj = store.trajectories()
+    page = build_report(episodes, traj, out)
+    typer.echo(f"report written to {page.resolve()}")
+
+
 def main() -> None:
     try:
         app()

@@ -1,0 +1,342 @@
+"""The study's report: the paper's Figs. 7-9 and its headline table beside ours.
+
+Only this package imports matplotlib. Figures are PNG files next to one self-contained
+HTML page (images referenced relatively, styles inline).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+# The IEEE version's headline figures (interpretation.md), per volume, in %.
+PAPER = {
+    "follower abrupt braking": {600.0: 27.0, 800.0: 20.0, 1000.0: 27.0},
+    "leader travel time": {600.0: 51.0, 800.0: 47.0, 1000.0: 57.0},
+    "follower travel time": {600.0: 58.0, 800.0: 52.0, 1000.0: 62.0},
+}
+SA = "situation-aware"
+COLORS = {"base1": "#7f7f7f", "base2": "#1f77b4", SA: "#d62728", "sumo": "#2ca02c"}
+
+
+def reduction_pct(sa: np.ndarray, base: np.ndarray) -> float:
+    """100 (1 - mean(sa) / mean(base)); NaN if the base mean is 0."""
+    mb = float(np.mean(base))
+    return math.nan if mb == 0 else 100.0 * (1.0 - float(np.mean(sa)) / mb)
+
+
+def bootstrap_ci(
+    sa: np.ndarray, base: np.ndarray, n: int = 2000, seed: int = 0, level: float = 0.95
+) -> tuple[float, float]:
+    """Percentile bootstrap of :func:`reduction_pct` over paired seeds."""
+    rng = np.random.default_rng(seed)
+    k = len(sa)
+    idx = rng.integers(0, k, size=(n, k))
+    mb = base[idx].mean(axis=1)
+    ms = sa[idx].mean(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vals = 100.0 * (1.0 - ms / mb)
+    vals = vals[np.isfinite(vals)]
+    if vals.size == 0:
+        return math.nan, math.nan
+    lo, hi = np.quantile(vals, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
+@dataclass(frozen=True)
+class Row:
+    metric: str
+    volume: float
+    versus: str
+    paper_pct: float
+    ours_pct: float
+    ci: tuple[float, float]
+    n: int
+    why: str
+
+
+_WHY = {
+    "follower abrupt braking": (
+        "Here the follower departs 8 s behind a leader that starts from rest and, holding the "
+        "limit, only closes in when the leader slows for the turn; the paper's inflow still "
+        "ends at 0.1-2.5 m/s at the stop line, so the aggressive follower brakes whenever "
+        "the gap is not there on arrival, whoever leads it."
+    ),
+    "leader travel time": (
+        "Travel time is dominated by waiting for a gap; the base AVs wait at the stop line "
+        "for a 5 s camera gap, the situation-aware CAV times its arrival to a V2I gap that "
+        "its own jerk-limited pull-away needs (about 3-4 s per lane)."
+    ),
+    "follower travel time": (
+        "The follower is held up exactly as long as the leader blocks the shared lane, so it "
+        "follows the leader's saving, less the seconds it waits behind a crawling CAV."
+    ),
+}
+
+
+def _direction(ours: float, paper: float, ci: tuple[float, float]) -> str:
+    if math.isnan(ours):
+        return "No value: the base's mean is zero at this volume."
+    lo, hi = ci
+    if lo <= paper <= hi:
+        return "The paper's figure lies inside our 95% interval."
+    side = "smaller" if ours < paper else "larger"
+    return f"Our reduction is {side} than the paper's, beyond our 95% interval."
+
+
+def headline_rows(episodes: pd.DataFrame) -> list[Row]:
+    """Paired by seed: every (volume, seed) present for the situation-aware CAV and the
+    base it is compared with."""
+    rows = []
+    ok = episodes[episodes["status"] != "error"]
+    metrics = {
+        "follower abrupt braking": ("follower_abrupt_brakes", ("base1", "base2")),
+        "leader travel time": ("leader_travel_time_s", ("base2",)),
+        "follower travel time": ("follower_travel_time_s", ("base2",)),
+    }
+    aggressive = ok[ok["follower"] == "aggressive"]
+    for name, (col, bases) in metrics.items():
+        for volume in sorted(aggressive["volume_vphpl"].unique()):
+            at = aggressive[aggressive["volume_vphpl"] == volume]
+            sa = at[at["strategy"] == SA].set_index("seed")[col]
+            for base in bases:
+                b = at[at["strategy"] == base].set_index("seed")[col]
+                seeds = sa.index.intersection(b.index)
+                if len(seeds) == 0:
+                    continue
+                x, y = sa.loc[seeds].to_numpy(float), b.loc[seeds].to_numpy(float)
+                ours = reduction_pct(x, y)
+                ci = bootstrap_ci(x, y)
+                paper = PAPER[name].get(float(volume), math.nan)
+                why = _direction(ours, paper, ci) + " " + _WHY[name]
+                rows.append(Row(name, float(volume), base, paper, ours, ci, len(seeds), why))
+    return rows
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig7(rows: list[Row], path: Path) -> Path:
+    plt = _plt()
+    brake = [r for r in rows if r.metric == "follower abrupt braking"]
+    vols = sorted({r.volume for r in brake})
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    width = 0.27
+    for k, (label, versus) in enumerate((("vs base #1", "base1"), ("vs base #2", "base2"))):
+        vals = [
+            next((r.ours_pct for r in brake if r.volume == v and r.versus == versus), np.nan)
+            for v in vols
+        ]
+        ax.bar(
+            np.arange(len(vols)) + (k - 1) * width,
+            vals,
+            width,
+            label=f"ours {label}",
+            color=COLORS["base1" if versus == "base1" else "base2"],
+        )
+    ax.bar(
+        np.arange(len(vols)) + width,
+        [PAPER["follower abrupt braking"].get(v, np.nan) for v in vols],
+        width,
+        label="paper",
+        color="#ffbb78",
+    )
+    ax.set_xticks(np.arange(len(vols)), [f"{v:g}" for v in vols])
+    ax.set_xlabel("opposing flow (veh/h/lane)")
+    ax.set_ylabel("abrupt braking reduction (%)")
+    ax.axhline(0, color="black", lw=0.8)
+    ax.set_title("Fig. 7: follower abrupt braking, situation-aware CAV vs base AVs")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
+    """Box plots per strategy and volume (a, c) and mean savings of the CAV (b, d)."""
+    plt = _plt()
+    agg = episodes[(episodes["follower"] == "aggressive") & (episodes["status"] != "error")]
+    vols = sorted(agg["volume_vphpl"].unique())
+    strategies = [s for s in ("base1", "base2", SA) if s in set(agg["strategy"])]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    pos, data, colors = [], [], []
+    for i, v in enumerate(vols):
+        for j, s in enumerate(strategies):
+            vals = agg[(agg["volume_vphpl"] == v) & (agg["strategy"] == s)][col].dropna()
+            pos.append(i * (len(strategies) + 1) + j)
+            data.append(vals.to_numpy())
+            colors.append(COLORS[s])
+    bp = ax1.boxplot(data, positions=pos, widths=0.7, showmeans=True, patch_artist=True)
+    for patch, c in zip(bp["boxes"], colors, strict=True):
+        patch.set_facecolor(c)
+        patch.set_alpha(0.6)
+    centers = [i * (len(strategies) + 1) + (len(strategies) - 1) / 2 for i in range(len(vols))]
+    ax1.set_xticks(centers, [f"{v:g}" for v in vols])
+    ax1.set_xlabel("opposing flow (veh/h/lane)")
+    ax1.set_ylabel("travel time (s)")
+    ax1.set_title(f"{title}: travel time (triangle = mean)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=COLORS[s], alpha=0.6) for s in strategies]
+    ax1.legend(handles, strategies, fontsize=8)
+    width = 0.35
+    for k, base in enumerate(b for b in ("base1", "base2") if b in strategies):
+        vals = []
+        for v in vols:
+            at = agg[agg["volume_vphpl"] == v]
+            sa = at[at["strategy"] == SA].set_index("seed")[col]
+            b = at[at["strategy"] == base].set_index("seed")[col]
+            seeds = sa.index.intersection(b.index)
+            vals.append(
+                reduction_pct(sa.loc[seeds].to_numpy(), b.loc[seeds].to_numpy())
+                if len(seeds)
+                else np.nan
+            )
+        ax2.bar(
+            np.arange(len(vols)) + (k - 0.5) * width,
+            vals,
+            width,
+            label=f"vs {base}",
+            color=COLORS[base],
+        )
+    ax2.set_xticks(np.arange(len(vols)), [f"{v:g}" for v in vols])
+    ax2.set_xlabel("opposing flow (veh/h/lane)")
+    ax2.set_ylabel("saving of the situation-aware CAV (%)")
+    ax2.axhline(0, color="black", lw=0.8)
+    ax2.set_title(f"{title}: saving")
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path) -> Path:
+    """The follower's distance over time behind each strategy, one panel per volume, for
+    the first seed all strategies share."""
+    plt = _plt()
+    agg = episodes[(episodes["follower"] == "aggressive") & (episodes["status"] != "error")]
+    vols = sorted(agg["volume_vphpl"].unique())
+    fig, axes = plt.subplots(1, len(vols), figsize=(4.2 * len(vols), 3.8), squeeze=False)
+    for ax, v in zip(axes[0], vols, strict=True):
+        at = agg[agg["volume_vphpl"] == v]
+        shared = set.intersection(*(set(g["seed"]) for _, g in at.groupby("strategy")))
+        if not shared:
+            continue
+        seed = min(shared)
+        for s, g in at[at["seed"] == seed].groupby("strategy"):
+            key = g["key"].iloc[0]
+            f = traj[(traj["key"] == key) & (traj["vid"] == "follower")]
+            if f.empty:
+                continue
+            ax.plot(
+                f["time_s"] - f["time_s"].iloc[0],
+                f["route_pos_m"],
+                label=s,
+                color=COLORS.get(s, "black"),
+                ls="--" if s == SA else "-",
+            )
+        ax.axhline(337.0, color="black", lw=0.6, ls=":")
+        ax.set_title(f"{v:g} veh/h/lane (seed {seed})")
+        ax.set_xlabel("time since departure (s)")
+        ax.set_ylabel("follower position (m)")
+        ax.legend(fontsize=8)
+    fig.suptitle("Fig. 9: following vehicle progression (dotted: stop line)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
+    """Write ``index.html`` and its PNG figures into ``out``; return the page's path."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = headline_rows(episodes)
+    figs = [
+        ("Fig. 7", fig7(rows, out / "fig7_abrupt_braking.png")),
+        (
+            "Fig. 8 (a)-(b)",
+            fig8(
+                episodes,
+                "leader_travel_time_s",
+                "Leader (AV/CAV)",
+                out / "fig8ab_leader_travel_time.png",
+            ),
+        ),
+        (
+            "Fig. 8 (c)-(d)",
+            fig8(
+                episodes,
+                "follower_travel_time_s",
+                "Follower",
+                out / "fig8cd_follower_travel_time.png",
+            ),
+        ),
+        ("Fig. 9", fig9(episodes, traj, out / "fig9_follower_progression.png")),
+    ]
+    page = out / "index.html"
+    page.write_text(_html(episodes, rows, figs))
+    return page
+
+
+def _html(episodes: pd.DataFrame, rows: list[Row], figs: list[tuple[str, Path]]) -> str:
+    e = html.escape
+    counts = episodes.groupby(["strategy", "follower", "volume_vphpl"]).size()
+    failed = episodes[episodes["status"] != "ok"]
+    table = "".join(
+        f"<tr><td>{e(r.metric)}</td><td>{r.volume:g}</td><td>{e(r.versus)}</td>"
+        f"<td>{r.paper_pct:.0f}%</td><td><b>{r.ours_pct:.1f}%</b></td>"
+        f"<td>[{r.ci[0]:.1f}, {r.ci[1]:.1f}]</td><td>{r.n}</td><td>{e(r.why)}</td></tr>"
+        for r in rows
+    )
+    means = (
+        episodes[episodes["status"] != "error"]
+        .groupby(["strategy", "follower", "volume_vphpl"])[
+            [
+                "leader_travel_time_s",
+                "follower_travel_time_s",
+                "follower_abrupt_brakes",
+                "collisions",
+            ]
+        ]
+        .mean()
+        .round(2)
+    )
+    imgs = "".join(
+        f'<h2>{e(name)}</h2><img src="{e(p.name)}" alt="{e(name)}" style="max-width:100%">'
+        for name, p in figs
+    )
+    fail_txt = (
+        f"<p style='color:#b00'><b>{len(failed)} episodes did not finish cleanly</b> "
+        "(status failed or error); they are listed in the database.</p>"
+        if len(failed)
+        else "<p>Every episode finished without a collision.</p>"
+    )
+    return f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>leftturn: the study</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
+table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:4px 6px;
+vertical-align:top}}th{{background:#eee}}</style></head><body>
+<h1>Situation-aware left-turning CAV: the paper beside us</h1>
+<p>{len(episodes)} episodes in the database; reductions are paired by seed (one seed, one
+opposing traffic, for every strategy), with 95% percentile-bootstrap intervals over seeds.
+Paper: Khan &amp; Chowdhury (2020), IEEE version.</p>
+{fail_txt}
+<h2>Headline figures</h2>
+<table><tr><th>metric</th><th>veh/h/lane</th><th>vs</th><th>paper</th><th>ours</th>
+<th>95% CI</th><th>seeds</th><th>why they differ</th></tr>{table}</table>
+{imgs}
+<h2>Means per cell</h2>{means.to_html()}
+<h2>Episodes per cell</h2>{counts.to_frame("episodes").to_html()}
+</body></html>
+"""
