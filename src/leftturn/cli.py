@@ -250,6 +250,29 @@ def report(
     typer.echo(f"report written to {page.resolve()}")
 
 
+@app.command("bench")
+def bench(
+    volumes: Annotated[str, typer.Option(help="Volumes, veh/h/lane.")] = "600,1000",
+    seeds: Annotated[str, typer.Option(help="Seeds.")] = "1-2",
+    strategies: Annotated[str, typer.Option(help="Strategies.")] = "base1,base2,situation-aware",
+) -> None:
+    """Time the stack against bare sumo, libsumo against TraCI, and the CAV's decisions."""
+    from leftturn.config import load_sweep, parse_list, parse_seeds
+    from leftturn.experiment.bench import format_rows, run_bench
+
+    spec = load_sweep(
+        None,
+        {
+            "volumes_vphpl": tuple(
+                _number("--volumes", x) for x in parse_list("--volumes", volumes)
+            ),
+            "seeds": parse_seeds(seeds),
+            "strategies": parse_list("--strategies", strategies),
+        },
+    )
+    typer.echo(format_rows(run_bench(spec)))
+
+
 def main() -> None:
     try:
         app()

@@ -59,6 +59,8 @@ class EpisodeResult:
         default_factory=lambda: pd.DataFrame(columns=["t_s", "p_aggressive"])
     )
     """P(aggressive) over time, as the situation-aware CAV updated it."""
+    decision_times_s: tuple[float, ...] = ()
+    """Wall time of each of the leader controller's decisions, s."""
 
     def to_frame(self) -> pd.DataFrame:
         """One row: the summary."""
@@ -248,7 +250,8 @@ def _loop(
     lead_agent = agents.get(LEADER_ID)
     if lead_agent is not None and hasattr(lead_agent, "intent_history"):
         intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
-    return EpisodeResult(summary, traj, opp, collisions, intent=intent)
+    times = tuple(getattr(lead_agent, "decision_times_s", ()) or ())
+    return EpisodeResult(summary, traj, opp, collisions, intent=intent, decision_times_s=times)
 
 
 def _summarise(

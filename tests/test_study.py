@@ -1,0 +1,279 @@
+"""Sweeps, the results store, export and report, as a user runs them."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from leftturn.config import SweepSpec, load_sweep
+from leftturn.experiment.sweep import Task, run_sweep, run_task, tasks_of
+from leftturn.store.sqlite import EpisodeRecord, ResultsStore
+
+LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
+# Fields that measure this machine, not the episode.
+MACHINE = {
+    "wall_time_s",
+    "leader_decision_median_s",
+    "leader_decision_p99_s",
+    "leader_plan_solve_median_s",
+    "leader_plan_solve_p99_s",
+}
+
+
+def cli(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=900, **kw)
+
+
+def _metrics(db: Path) -> pd.DataFrame:
+    with ResultsStore(db, create=False) as s:
+        df = s.episodes()
+    return df.drop(columns=[c for c in df.columns if c in MACHINE]).set_index("key").sort_index()
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# -- sweep specs -----------------------------------------------------------------------
+def test_default_sweep_is_the_papers() -> None:
+    s = SweepSpec()
+    assert s.volumes_vphpl == (600.0, 800.0, 1000.0)
+    assert s.seeds == tuple(range(1, 31))
+    assert s.strategies == ("base1", "base2", "situation-aware")
+    assert s.n_episodes() == 270
+    # Paired seeds: the scenario of one (volume, seed) is the same for every strategy.
+    tasks = tasks_of(SweepSpec(seeds=(1,), volumes_vphpl=(800.0,)))
+    assert len({t.scenario_json for t in tasks}) == 1
+
+
+def test_sweep_toml_and_flags(tmp_path: Path) -> None:
+    p = tmp_path / "s.toml"
+    p.write_text("volumes_vphpl = [700.0]\nseeds = [1, 2]\n[scenario.demand]\nwarmup_s = 60.0\n")
+    s = load_sweep(p, {"strategies": ("base1",)})
+    assert s.volumes_vphpl == (700.0,) and s.seeds == (1, 2) and s.strategies == ("base1",)
+    assert s.scenario.demand.warmup_s == 60.0
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("--seeds", "5-1"), "--seeds"),
+        (("--strategies", "warp"), "strategies"),
+        (("--volumes", "600,lots"), "--volumes"),
+        (("--volumes", "5000"), "volumes_vphpl"),
+        (("--workers", "0"), "--workers"),
+    ],
+)
+def test_bad_sweep_flags(tmp_path: Path, args, needle) -> None:
+    proc = cli("sweep", "--db", str(tmp_path / "x.sqlite"), *args)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert needle in proc.stderr.strip().splitlines()[-1]
+
+
+# -- the store refuses what is not its own ---------------------------------------------------
+@pytest.mark.parametrize("kind", ["garbage", "foreign", "truncated"])
+@pytest.mark.parametrize("command", ["sweep", "export", "report"])
+def test_corrupt_or_foreign_db_is_refused_and_untouched(tmp_path: Path, kind, command) -> None:
+    db = tmp_path / "results.sqlite"
+    if kind == "garbage":
+        db.write_bytes(os.urandom(4096))
+    else:
+        con = sqlite3.connect(db)
+        con.execute("CREATE TABLE invoices (id INTEGER, amount REAL)")
+        con.execute("INSERT INTO invoices VALUES (1, 9.5)")
+        con.commit()
+        con.close()
+        if kind == "truncated":
+            data = db.read_bytes()
+            db.write_bytes(data[:100] + os.urandom(len(data) - 100))
+    before = _digest(db)
+    args = {
+        "sweep": (
+            "sweep",
+            "--db",
+            str(db),
+            "--seeds",
+            "1",
+            "--volumes",
+            "600",
+            "--strategies",
+            "base1",
+        ),
+        "export": ("export", "--db", str(db), "--to", str(tmp_path / "o.csv")),
+        "report": ("report", "--db", str(db), "--out", str(tmp_path / "r")),
+    }[command]
+    proc = cli(*args)
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert str(db) in lines[0]
+    assert _digest(db) == before
+
+
+def test_missing_db_for_export(tmp_path: Path) -> None:
+    proc = cli("export", "--db", str(tmp_path / "none.sqlite"), "--to", str(tmp_path / "a.csv"))
+    assert proc.returncode == 2 and "no such file" in proc.stderr
+
+
+# -- crash isolation -------------------------------------------------------------------------
+def _raises_on_seed_2(task: Task) -> EpisodeRecord:
+    if task.seed == 2:
+        raise RuntimeError("boom")
+    return run_task(task)
+
+
+def _dies_on_seed_3(task: Task) -> EpisodeRecord:
+    if task.seed == 3:
+        os._exit(13)  # the worker process dies, as a segfaulting SUMO would
+    return run_task(task)
+
+
+def _isolating(task: Task) -> EpisodeRecord:
+    try:
+        return _raises_on_seed_2(task)
+    except RuntimeError as err:
+        return EpisodeRecord(
+            task.key,
+            task.strategy,
+            task.follower,
+            task.volume_vphpl,
+            task.seed,
+            task.scenario_json,
+            "error",
+            str(err),
+            None,
+        )
+
+
+@pytest.mark.sumo
+def test_a_crashing_episode_is_isolated_and_recorded(tmp_path: Path) -> None:
+    spec = SweepSpec(volumes_vphpl=(600.0,), seeds=(1, 2, 3, 4), strategies=("base1",))
+    with ResultsStore(tmp_path / "a.sqlite") as store:
+        rep = run_sweep(spec, store, workers=2, runner=_dies_on_seed_3)
+        df = store.episodes().set_index("seed")
+    assert (rep.ok, rep.errors) == (3, 1)
+    assert df.loc[3, "status"] == "error" and "died" in df.loc[3, "error"]
+    assert (df.drop(index=3)["status"] == "ok").all()
+    with ResultsStore(tmp_path / "b.sqlite") as store:
+        rep = run_sweep(spec, store, workers=1, runner=_isolating)
+        df = store.episodes().set_index("seed")
+    assert (rep.ok, rep.errors) == (3, 1)
+    assert df.loc[2, "error"] == "boom"
+
+
+@pytest.mark.sumo
+def test_run_task_turns_an_exception_into_a_record() -> None:
+    task = tasks_of(SweepSpec(volumes_vphpl=(600.0,), seeds=(1,), strategies=("base1",)))[0]
+    bad = Task(task.key, "{not json", "base1", "aggressive", 600.0, 1)
+    rec = run_task(bad)
+    assert rec.status == "error" and "ValidationError" in rec.error
+
+
+# -- resume after a real SIGKILL -------------------------------------------------------------
+SMALL = ("--volumes", "800", "--seeds", "1-6", "--strategies", "base1,situation-aware")
+
+
+@pytest.mark.sumo
+def test_resume_after_sigkill(tmp_path: Path) -> None:
+    killed = tmp_path / "killed.sqlite"
+    proc = subprocess.Popen(
+        [*LEFTTURN, "sweep", "--db", str(killed), *SMALL, "--workers", "2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    deadline = time.time() + 300
+    n = 0
+    while time.time() < deadline:
+        if killed.exists():
+            try:
+                con = sqlite3.connect(f"file:{killed}?mode=ro", uri=True, timeout=1)
+                n = con.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+                con.close()
+            except sqlite3.Error:
+                n = 0
+        if n >= 3:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 3 <= n < 12, "the sweep should have been killed mid-way"
+    again = cli("sweep", "--db", str(killed), *SMALL, "--workers", "2")
+    assert again.returncode == 0, again.stderr
+    assert "already done" in again.stdout
+    whole = tmp_path / "whole.sqlite"
+    assert cli("sweep", "--db", str(whole), *SMALL, "--workers", "2").returncode == 0
+    a, b = _metrics(killed), _metrics(whole)
+    assert len(a) == 12 and a.index.is_unique
+    pd.testing.assert_frame_equal(a.drop(columns=["error"]), b.drop(columns=["error"]))
+
+
+# -- Dask ------------------------------------------------------------------------------------
+@pytest.mark.sumo
+def test_sweep_on_a_local_dask_cluster(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    spec = SweepSpec(volumes_vphpl=(600.0,), seeds=(1, 2), strategies=("base1", "base2"))
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        with ResultsStore(tmp_path / "dask.sqlite") as store:
+            rep = run_sweep(spec, store, scheduler=cluster.scheduler_address)
+    assert rep.ok == 4
+    with ResultsStore(tmp_path / "local.sqlite") as store:
+        run_sweep(spec, store, workers=1)
+    pd.testing.assert_frame_equal(
+        _metrics(tmp_path / "dask.sqlite"), _metrics(tmp_path / "local.sqlite")
+    )
+
+
+# -- export and report -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_db(tmp_path_factory) -> Path:
+    db = tmp_path_factory.mktemp("study") / "small.sqlite"
+    proc = cli("sweep", "--db", str(db), "--volumes", "600,800", "--seeds", "1-3", "--workers", "2")
+    assert proc.returncode == 0, proc.stderr
+    return db
+
+
+@pytest.mark.sumo
+def test_export_has_the_run_json_fields(small_db: Path, tmp_path: Path) -> None:
+    run = cli("run", "--volume", "600", "--seed", "1", "--strategy", "base1", "--json")
+    fields = set(json.loads(run.stdout))
+    for suffix in (".csv", ".parquet"):
+        out = tmp_path / f"runs{suffix}"
+        assert cli("export", "--db", str(small_db), "--to", str(out)).returncode == 0
+        df = pd.read_csv(out) if suffix == ".csv" else pd.read_parquet(out)
+        assert len(df) == 18
+        assert fields <= set(df.columns)
+
+
+@pytest.mark.sumo
+def test_report_has_every_figure_and_the_table(small_db: Path, tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    proc = cli("report", "--db", str(small_db), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    page = (out / "index.html").read_text()
+    for fig in (
+        "fig7_abrupt_braking.png",
+        "fig8ab_leader_travel_time.png",
+        "fig8cd_follower_travel_time.png",
+        "fig9_follower_progression.png",
+    ):
+        assert (out / fig).stat().st_size > 10_000
+        assert f'src="{fig}"' in page
+    assert "Headline figures" in page and "95% CI" in page
+    # A row per (metric, volume, base): 2 volumes x (2 + 1 + 1).
+    assert page.count("<tr><td>") >= 8
+    assert "why they differ" in page
