@@ -117,38 +117,39 @@ def run(
 @app.command("reproduce")
 def reproduce(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
-    seeds: Annotated[int, typer.Option(help="Seeds per cell (1..N).")] = 30,
+    workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
 ) -> None:
-    """Every leader strategy behind the aggressive follower at 600/800/1000 veh/h/lane."""
-    from rich.progress import Progress
+    """The paper's whole study: the default sweep into OUT/results.sqlite, then the report."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from leftturn.config import ScenarioSpec
-    from leftturn.experiment.agents import STRATEGIES
-    from leftturn.experiment.study import PAPER_VOLUMES_VPHPL, run_grid
+    from leftturn.config import SweepSpec
+    from leftturn.experiment.sweep import describe, run_sweep
+    from leftturn.report.study import build_report
+    from leftturn.store.sqlite import ResultsStore
 
-    if seeds < 1:
-        raise InputError(f"--seeds: must be at least 1 (got {seeds})")
     out.mkdir(parents=True, exist_ok=True)
-    followers = ("aggressive",)
-    total = len(PAPER_VOLUMES_VPHPL) * len(STRATEGIES) * len(followers) * seeds
-    with Progress() as bar:
-        task = bar.add_task("episodes", total=total)
-        frame = run_grid(
-            ScenarioSpec(),
-            STRATEGIES,
-            followers,
-            PAPER_VOLUMES_VPHPL,
-            range(1, seeds + 1),
-            network_dir=out / "networks",
-            progress=lambda: bar.advance(task),
+    db = out / "results.sqlite"
+    with ResultsStore(db) as store:
+        cols = (
+            *Progress.get_default_columns()[:1],
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
         )
-    path = out / "episodes.csv"
-    frame.to_csv(path, index=False)
-    means = frame.groupby(["strategy", "follower", "volume_vphpl"])[
-        ["leader_travel_time_s", "follower_travel_time_s", "follower_abrupt_brakes", "collisions"]
-    ].mean()
-    typer.echo(means.to_string())
-    typer.echo(f"results written to {path.resolve()}")
+        with Progress(*cols) as bar:
+            task = bar.add_task("episodes", total=None)
+            rep = run_sweep(
+                SweepSpec(),
+                store,
+                workers=workers,
+                progress=lambda d, t: bar.update(task, completed=d, total=t),
+            )
+        episodes = store.episodes()
+        traj = store.trajectories()
+    typer.echo(describe(rep))
+    page = build_report(episodes, traj, out / "report")
+    typer.echo(f"results database: {db.resolve()}")
+    typer.echo(f"report: {page.resolve()}")
 
 
 @app.command("sweep")
