@@ -5,8 +5,11 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
+from leftturn.config import SweepSpec
 from leftturn.experiment.episode import run_episode
+from leftturn.experiment.sweep import run_sweep
 from leftturn.planning.travel_time import stopping_distance_m
+from leftturn.store.sqlite import ResultsStore
 
 pytestmark = pytest.mark.sumo
 
@@ -23,21 +26,23 @@ def _dstop_time_s(traj: pd.DataFrame, spec) -> float:
 
 
 @pytest.fixture(scope="module")
-def grid(spec, network_dir) -> pd.DataFrame:
-    rows = []
-    for volume in VOLUMES:
-        vspec = spec.with_volume(volume)
-        for strategy in ("base1", "base2"):
-            for seed in SEEDS:
-                res = run_episode(vspec, strategy=strategy, seed=seed, network_dir=network_dir)
-                rows.append({**res.summary, "dstop_time_s": _dstop_time_s(res.trajectories, spec)})
-    return pd.DataFrame(rows)
+def grid(spec, tmp_path_factory) -> pd.DataFrame:
+    """Through the sweep machinery, on both cores."""
+    sweep = SweepSpec(
+        volumes_vphpl=VOLUMES, seeds=tuple(SEEDS), strategies=("base1", "base2"), scenario=spec
+    )
+    with ResultsStore(tmp_path_factory.mktemp("base") / "base.sqlite") as store:
+        run_sweep(sweep, store, workers=2)
+        episodes = store.episodes()
+        traj = store.trajectories()
+    times = {k: _dstop_time_s(g, spec) for k, g in traj.groupby("key")}
+    return episodes.assign(dstop_time_s=episodes["key"].map(times))
 
 
 def test_no_collision_and_every_run_completes(grid) -> None:
     assert len(grid) == 2 * 3 * 20
     assert (grid["collisions"] == 0).all()
-    assert grid["completed"].all()
+    assert grid["completed"].astype(bool).all()
     assert (grid["leader_forced_commits"] == 0).all()
 
 

@@ -8,11 +8,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from leftturn.config import ScenarioSpec
+from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.experiment.episode import run_episode
+from leftturn.experiment.sweep import run_sweep
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import OpposingReport, V2IMessage
+from leftturn.store.sqlite import ResultsStore
 
 pytestmark = pytest.mark.sumo
 
@@ -21,27 +23,25 @@ VOLUMES = (600.0, 800.0, 1000.0)
 
 
 @pytest.fixture(scope="module")
-def runs(spec, network_dir) -> pd.DataFrame:
-    rows = []
-    for volume in VOLUMES:
-        vspec = spec.with_volume(volume)
-        for follower in ("aggressive", "normal"):
-            for seed in SEEDS:
-                res = run_episode(
-                    vspec,
-                    strategy="situation-aware",
-                    follower=follower,
-                    seed=seed,
-                    network_dir=network_dir,
-                )
-                rows.append(res.summary)
-    return pd.DataFrame(rows)
+def runs(spec, tmp_path_factory) -> pd.DataFrame:
+    """Through the sweep machinery, on both cores."""
+    sweep = SweepSpec(
+        volumes_vphpl=VOLUMES,
+        seeds=tuple(SEEDS),
+        strategies=("situation-aware",),
+        followers=("aggressive", "normal"),
+        scenario=spec,
+    )
+    with ResultsStore(tmp_path_factory.mktemp("sa") / "sa.sqlite") as store:
+        run_sweep(sweep, store, workers=2)
+        return store.episodes()
 
 
 def test_zero_collisions_and_completion(runs) -> None:
     assert len(runs) == 3 * 2 * 30
     assert (runs["collisions"] == 0).all()
-    assert runs["completed"].all()
+    assert runs["completed"].astype(bool).all()
+    assert (runs["status"] == "ok").all()
 
 
 @pytest.mark.parametrize("volume", VOLUMES)
@@ -82,16 +82,7 @@ def test_better_than_base2_at_800_with_the_aggressive_follower(runs, spec, netwo
 def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
     """Any observation gives a speed command within the vehicle's limits."""
     spec = ScenarioSpec()
-    cav = SituationAwareCAV(
-        spec=spec.cav,
-        junction=junction,
-        vehicle=spec.vehicle,
-        conflict=spec.conflict,
-        intent=spec.intent,
-        v2i=spec.v2i,
-        camera_range_m=200.0,
-        opposing_max_speed_mps=14.74,
-    )
+    cav = SituationAwareCAV.from_scenario(spec, junction)
     dt = 0.1
     veh = spec.vehicle
     for k in range(steps):

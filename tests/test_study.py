@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 
 from leftturn.config import SweepSpec, load_sweep
-from leftturn.experiment.sweep import Task, run_sweep, run_task, tasks_of
+from leftturn.experiment.sweep import Task, error_record, run_sweep, run_task, tasks_of
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore
 
 LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
@@ -143,17 +143,7 @@ def _isolating(task: Task) -> EpisodeRecord:
     try:
         return _raises_on_seed_2(task)
     except RuntimeError as err:
-        return EpisodeRecord(
-            task.key,
-            task.strategy,
-            task.follower,
-            task.volume_vphpl,
-            task.seed,
-            task.scenario_json,
-            "error",
-            str(err),
-            None,
-        )
+        return error_record(task, str(err))
 
 
 @pytest.mark.sumo

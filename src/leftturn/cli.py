@@ -120,30 +120,15 @@ def reproduce(
     workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
 ) -> None:
     """The paper's whole study: the default sweep into OUT/results.sqlite, then the report."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
     from leftturn.config import SweepSpec
-    from leftturn.experiment.sweep import describe, run_sweep
+    from leftturn.experiment.sweep import describe
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore
 
     out.mkdir(parents=True, exist_ok=True)
     db = out / "results.sqlite"
     with ResultsStore(db) as store:
-        cols = (
-            *Progress.get_default_columns()[:1],
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-        )
-        with Progress(*cols) as bar:
-            task = bar.add_task("episodes", total=None)
-            rep = run_sweep(
-                SweepSpec(),
-                store,
-                workers=workers,
-                progress=lambda d, t: bar.update(task, completed=d, total=t),
-            )
+        rep = _sweep_with_progress(SweepSpec(), store, workers, None)
         episodes = store.episodes()
         traj = store.trajectories()
     typer.echo(describe(rep))
@@ -166,10 +151,8 @@ def sweep(
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
 ) -> None:
     """Run volumes x seeds x strategies x followers into a results database (resumable)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
     from leftturn.config import load_sweep, parse_list, parse_seeds
-    from leftturn.experiment.sweep import describe, run_sweep
+    from leftturn.experiment.sweep import describe
     from leftturn.store.sqlite import ResultsStore
 
     overrides = {
@@ -184,19 +167,7 @@ def sweep(
         raise InputError(f"--workers: must be at least 1 (got {workers})")
     resolved = load_sweep(spec, overrides)
     with ResultsStore(db) as store:
-        columns = (
-            *Progress.get_default_columns()[:1],
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-        )
-        with Progress(*columns) as bar:
-            task = bar.add_task("episodes", total=None)
-
-            def tick(done: int, total: int) -> None:
-                bar.update(task, completed=done, total=total)
-
-            report = run_sweep(resolved, store, workers=workers, scheduler=scheduler, progress=tick)
+        report = _sweep_with_progress(resolved, store, workers, scheduler)
     typer.echo(describe(report))
     typer.echo(f"results in {db.resolve()}")
     if report.failed:
@@ -204,6 +175,29 @@ def sweep(
             f"{report.failed} episodes FAILED (safety or time limit): see the database",
             fg="red",
             err=True,
+        )
+
+
+def _sweep_with_progress(spec, store, workers: int | None, scheduler: str | None):
+    """Run a sweep behind a Rich progress bar (counts and ETA)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from leftturn.experiment.sweep import run_sweep
+
+    columns = (
+        *Progress.get_default_columns()[:1],
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns) as bar:
+        task = bar.add_task("episodes", total=None)
+        return run_sweep(
+            spec,
+            store,
+            workers=workers,
+            scheduler=scheduler,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
 
 

@@ -23,7 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from leftturn.config import CAVSpec, ConflictSpec, IntentSpec, V2ISpec, VehicleSpec
+from leftturn.config import (
+    CAVSpec,
+    ConflictSpec,
+    IntentSpec,
+    ScenarioSpec,
+    V2ISpec,
+    VehicleSpec,
+)
 from leftturn.intent.bayes import Recogniser
 from leftturn.intent.estimation import KalmanEstimator, RawEstimator
 from leftturn.planning.approach import (
@@ -101,6 +108,20 @@ class SituationAwareCAV:
     _last_plan_s: float = field(default=-math.inf, init=False)
     _pull_s: float | None = field(default=None, init=False)
     _planned_class: bool | None = field(default=None, init=False)
+
+    @classmethod
+    def from_scenario(cls, spec: ScenarioSpec, junction: JunctionMap) -> SituationAwareCAV:
+        """The CAV as a scenario configures it."""
+        return cls(
+            spec=spec.cav,
+            junction=junction,
+            vehicle=spec.vehicle,
+            conflict=spec.conflict,
+            intent=spec.intent,
+            v2i=spec.v2i,
+            camera_range_m=spec.sensors.front_camera_range_m,
+            opposing_max_speed_mps=spec.network.major_speed_mps * spec.demand.speed_factor_max,
+        )
 
     def __post_init__(self) -> None:
         self.recogniser = Recogniser(self.intent)

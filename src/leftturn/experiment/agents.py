@@ -7,6 +7,7 @@ states, and its controller only ever sees what the sensors return.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -62,15 +63,10 @@ class BaseAVAgent:
             front=self.front.measure(t_s, own, nearby),
             dt_s=self.dt_s,
         )
-        t0 = time.perf_counter()
-        cmd = self.controller.act(obs)
-        self.decision_times_s.append(time.perf_counter() - t0)
-        return cmd
+        return _timed(self.controller.act, obs, self.decision_times_s)
 
     def summary(self, prefix: str) -> dict[str, Any]:
-        out = {f"{prefix}_{k}": v for k, v in self.controller.summary().items()}
-        out.update(_timing(prefix, self.decision_times_s))
-        return out
+        return _prefixed(prefix, self.controller.summary(), self.decision_times_s)
 
 
 @dataclass
@@ -99,30 +95,33 @@ class SituationAwareAgent:
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
             dt_s=self.dt_s,
         )
-        t0 = time.perf_counter()
-        cmd = self.controller.act(obs)
-        self.decision_times_s.append(time.perf_counter() - t0)
-        return cmd
+        return _timed(self.controller.act, obs, self.decision_times_s)
 
     def summary(self, prefix: str) -> dict[str, Any]:
-        out = {f"{prefix}_{k}": v for k, v in self.controller.summary().items()}
+        out = _prefixed(prefix, self.controller.summary(), self.decision_times_s)
         out[f"{prefix}_v2i_received"] = self.radio.received
         out[f"{prefix}_v2i_lost"] = self.radio.lost
-        out.update(_timing(prefix, self.decision_times_s))
         return out
 
     def intent_history(self) -> list[tuple[float, float]]:
         return list(self.controller.recogniser.history)
 
 
-def _timing(prefix: str, times: list[float]) -> dict[str, float]:
-    if not times:
-        return {}
-    d = np.array(times)
-    return {
-        f"{prefix}_decision_median_s": float(np.median(d)),
-        f"{prefix}_decision_p99_s": float(np.quantile(d, 0.99)),
-    }
+def _timed(act: Callable[[Any], float], obs: Any, times: list[float]) -> float:
+    """One controller decision, its wall time appended to ``times``."""
+    t0 = time.perf_counter()
+    cmd = act(obs)
+    times.append(time.perf_counter() - t0)
+    return cmd
+
+
+def _prefixed(prefix: str, summary: dict[str, Any], times: list[float]) -> dict[str, Any]:
+    out = {f"{prefix}_{k}": v for k, v in summary.items()}
+    if times:
+        d = np.array(times)
+        out[f"{prefix}_decision_median_s"] = float(np.median(d))
+        out[f"{prefix}_decision_p99_s"] = float(np.quantile(d, 0.99))
+    return out
 
 
 class DriverModel(Protocol):
@@ -191,16 +190,7 @@ def make_agents(
         sens = spec.sensors
         agents[LEADER_ID] = SituationAwareAgent(
             vid=LEADER_ID,
-            controller=SituationAwareCAV(
-                spec=spec.cav,
-                junction=junction,
-                vehicle=spec.vehicle,
-                conflict=spec.conflict,
-                intent=spec.intent,
-                v2i=spec.v2i,
-                camera_range_m=sens.front_camera_range_m,
-                opposing_max_speed_mps=spec.network.major_speed_mps * spec.demand.speed_factor_max,
-            ),
+            controller=SituationAwareCAV.from_scenario(spec, junction),
             gps=Gps(sens, rnd.sensors),
             rear=RearCamera(sens, junction, rnd.sensors),
             front=FrontCamera(sens, junction, rnd.sensors),

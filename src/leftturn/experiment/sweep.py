@@ -91,17 +91,7 @@ def run_task(task: Task) -> EpisodeRecord:
         )
     except Exception as err:  # isolation: one broken episode must not stop the sweep
         msg = f"{type(err).__name__}: {err}"
-        return EpisodeRecord(
-            task.key,
-            task.strategy,
-            task.follower,
-            task.volume_vphpl,
-            task.seed,
-            task.scenario_json,
-            "error",
-            msg + "\n" + traceback.format_exc(limit=5),
-            None,
-        )
+        return error_record(task, msg + "\n" + traceback.format_exc(limit=5))
 
 
 @dataclass
@@ -198,7 +188,8 @@ def _isolated(task: Task, runner: Runner) -> EpisodeRecord:
             return _crashed(task)
 
 
-def _crashed(task: Task) -> EpisodeRecord:
+def error_record(task: Task, message: str) -> EpisodeRecord:
+    """The record of an episode that did not run to its end."""
     return EpisodeRecord(
         task.key,
         task.strategy,
@@ -207,9 +198,13 @@ def _crashed(task: Task) -> EpisodeRecord:
         task.seed,
         task.scenario_json,
         "error",
-        "worker process died while running this episode",
+        message,
         None,
     )
+
+
+def _crashed(task: Task) -> EpisodeRecord:
+    return error_record(task, "worker process died while running this episode")
 
 
 def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeRecord]:
@@ -227,18 +222,7 @@ def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeR
             try:
                 yield fut.result()
             except Exception as err:  # the worker died: record it, go on
-                task = futures[fut]
-                yield EpisodeRecord(
-                    task.key,
-                    task.strategy,
-                    task.follower,
-                    task.volume_vphpl,
-                    task.seed,
-                    task.scenario_json,
-                    "error",
-                    f"dask worker failed: {err}",
-                    None,
-                )
+                yield error_record(futures[fut], f"dask worker failed: {err}")
     finally:
         client.close()
 
