@@ -35,3 +35,15 @@ def test_turn_and_clearance(junction) -> None:
     assert junction.turn_speed_mps > 0
     # The leader leaves the through path before it reaches the first opposing lane.
     assert 0 < junction.clear_s_m < junction.conflict(1).leader_s_m
+
+
+def test_parabolic_path_model(junction) -> None:
+    from leftturn.planning import paper_turn_length_m
+    from leftturn.scenario.geometry import with_parabolic_path
+
+    p = with_parabolic_path(junction, 3.6)
+    assert p.turn_length_m == pytest.approx(paper_turn_length_m(3.6))
+    scale = p.turn_length_m / junction.turn_length_m
+    for a, b in zip(junction.conflicts, p.conflicts, strict=True):
+        assert b.leader_s_m == pytest.approx(a.leader_s_m * scale)
+        assert b.opposing_s_m == a.opposing_s_m  # the opposing side is the network's

@@ -204,6 +204,9 @@ class ConflictSpec(_Spec):
 
     sigma_m: float = Field(0.6, ge=0.0, le=5.0)
     t_m: float = Field(1.2, ge=0.0, le=5.0)
+    path_model: Literal["network", "parabola"] = "network"
+    """Where the controllers think the left-turn path runs: the built network's junction
+    geometry (default), or the paper's parabola (eq. 7, a = 2.5 w_l, b = 3 w_l)."""
 
     def buffers_m(self, vehicle_width_m: float) -> tuple[float, float]:
         """(before, after) the crossing point, m."""

@@ -7,7 +7,7 @@ lane, and how far along the path the leader is clear of the follower's through p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -208,7 +208,7 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
     lane_len = net.getLane(approach).getLength()
     start = lane_len - spec.network.approach_length_m
     cx, cy = net.getNode(JUNCTION).getCoord()
-    return JunctionMap(
+    junction = JunctionMap(
         stop_line_route_m=lane_len - start,
         center_xy=(float(cx), float(cy)),
         turn_path=tuple((float(x), float(y)) for x, y in turn),
@@ -226,4 +226,24 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
         major_speed_mps=spec.network.major_speed_mps,
         vehicle_length_m=spec.vehicle.length_m,
         vehicle_width_m=w,
+    )
+    if spec.conflict.path_model == "parabola":
+        return with_parabolic_path(junction, spec.network.lane_width_m)
+    return junction
+
+
+def with_parabolic_path(junction: JunctionMap, lane_width_m: float) -> JunctionMap:
+    """The paper's path model: the turn is a parabola of length eq. (7) with a = 2.5 w_l and
+    b = 3 w_l, and each crossing point (and the clearance point) lies at the same fraction
+    of it as on the network's own path. Only the controllers' picture changes; SUMO still
+    drives the network's junction lanes."""
+    from leftturn.planning.path import paper_turn_length_m
+
+    length = paper_turn_length_m(lane_width_m)
+    scale = length / junction.turn_length_m
+    return replace(
+        junction,
+        turn_length_m=length,
+        clear_s_m=junction.clear_s_m * scale,
+        conflicts=tuple(replace(c, leader_s_m=c.leader_s_m * scale) for c in junction.conflicts),
     )
