@@ -102,3 +102,38 @@ def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
         assert (v - cmd) / dt <= veh.emergency_decel_mps2 + 1e-6
         pos += cmd * dt
         v = cmd
+
+
+def test_noisy_sensors_and_a_lossy_delayed_channel(tmp_path) -> None:
+    """10 seeds at 800 veh/h/lane, 0.5 m GPS and rear-camera noise, 1 m / 0.3 m/s front
+    camera noise, 0.2 s V2I delay and 10% loss: still no collision, and the filter keeps
+    the classification mostly right."""
+    from leftturn.config import validate_scenario
+
+    noisy = validate_scenario(
+        {
+            "sensors": {
+                "gps_std_m": 0.5,
+                "rear_camera_std_m": 0.5,
+                "front_camera_distance_std_m": 1.0,
+                "front_camera_speed_std_mps": 0.3,
+            },
+            "v2i": {"delay_s": 0.2, "loss": 0.1},
+        }
+    )
+    sweep = SweepSpec(
+        volumes_vphpl=(800.0,),
+        seeds=tuple(range(1, 11)),
+        strategies=("situation-aware",),
+        followers=("aggressive", "normal"),
+        scenario=noisy,
+    )
+    with ResultsStore(tmp_path / "noisy.sqlite") as store:
+        run_sweep(sweep, store, workers=2)
+        e = store.episodes()
+    assert len(e) == 20 and (e["collisions"] == 0).all() and (e["status"] == "ok").all()
+    assert (e["leader_v2i_lost"] > 0).all()
+    agg = e[e["follower"] == "aggressive"]["leader_intent_aggressive"]
+    nor = e[e["follower"] == "normal"]["leader_intent_aggressive"]
+    assert (agg == True).sum() >= 9  # noqa: E712
+    assert (nor == False).sum() >= 7  # noqa: E712

@@ -94,6 +94,8 @@ class SituationAwareCAV:
     camera_range_m: float
     opposing_max_speed_mps: float
     """Top speed assumed for an opposing vehicle nobody has seen yet."""
+    follower_position_std_m: float = 0.05
+    """Error of eq. (1)'s follower position (GPS and rear camera together), m."""
     recogniser: Recogniser = field(init=False)
     plan: ApproachPlan | None = field(default=None, init=False)
     mode: str = field(default="approach", init=False)
@@ -121,12 +123,18 @@ class SituationAwareCAV:
             v2i=spec.v2i,
             camera_range_m=spec.sensors.front_camera_range_m,
             opposing_max_speed_mps=spec.network.major_speed_mps * spec.demand.speed_factor_max,
+            follower_position_std_m=math.hypot(
+                spec.sensors.gps_std_m, spec.sensors.rear_camera_std_m
+            ),
         )
 
     def __post_init__(self) -> None:
         self.recogniser = Recogniser(self.intent)
         self._estimator = (
-            KalmanEstimator(jerk_psd=self.intent.kalman_jerk_psd)
+            KalmanEstimator(
+                jerk_psd=self.intent.kalman_jerk_psd,
+                position_std_m=max(self.follower_position_std_m, 0.05),
+            )
             if self.intent.estimator == "kalman"
             else RawEstimator()
         )

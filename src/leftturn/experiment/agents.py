@@ -21,6 +21,7 @@ from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
+from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.perception import perceive_lead
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
@@ -52,6 +53,7 @@ class BaseAVAgent:
     vid: str
     controller: AVController
     gps: Gps
+    localiser: Localiser
     front: FrontCamera
     dt_s: float
     decision_times_s: list[float] = field(default_factory=list)
@@ -59,7 +61,7 @@ class BaseAVAgent:
     def act(self, t_s, states, nearby) -> float | None:
         own = states[self.vid]
         obs = AVObservation(
-            ego=self.gps.measure(t_s, own),
+            ego=self.localiser.update(self.gps.measure(t_s, own)),
             front=self.front.measure(t_s, own, nearby),
             dt_s=self.dt_s,
         )
@@ -76,6 +78,7 @@ class SituationAwareAgent:
     vid: str
     controller: SituationAwareCAV
     gps: Gps
+    localiser: Localiser
     rear: RearCamera
     front: FrontCamera
     rsu: RoadsideUnit
@@ -89,7 +92,7 @@ class SituationAwareAgent:
         others = {**nearby, **states}
         dist = float(np.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1]))
         obs = CAVObservation(
-            ego=self.gps.measure(t_s, own),
+            ego=self.localiser.update(self.gps.measure(t_s, own)),
             rear=self.rear.measure(t_s, own, others),
             front=self.front.measure(t_s, own, nearby),
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
@@ -183,6 +186,7 @@ def make_agents(
                 spec.base_av, junction, spec.vehicle, spec.conflict.buffers_m(spec.vehicle.width_m)
             ),
             gps=Gps(spec.sensors, rnd.sensors),
+            localiser=Localiser(spec.sensors.gps_std_m, spec.sensors.speed_std_mps),
             front=FrontCamera(spec.sensors, junction, rnd.sensors),
             dt_s=dt,
         )
@@ -192,6 +196,7 @@ def make_agents(
             vid=LEADER_ID,
             controller=SituationAwareCAV.from_scenario(spec, junction),
             gps=Gps(sens, rnd.sensors),
+            localiser=Localiser(sens.gps_std_m, sens.speed_std_mps),
             rear=RearCamera(sens, junction, rnd.sensors),
             front=FrontCamera(sens, junction, rnd.sensors),
             rsu=RoadsideUnit(spec.v2i, junction),

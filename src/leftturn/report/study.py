@@ -131,7 +131,7 @@ def fig7(rows: list[Row], path: Path) -> Path:
     plt = _plt()
     brake = [r for r in rows if r.metric == "follower abrupt braking"]
     vols = sorted({r.volume for r in brake})
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, ax = plt.subplots(figsize=(6.5, 4.4))
     width = 0.27
     for k, (label, versus) in enumerate((("vs base #1", "base1"), ("vs base #2", "base2"))):
         vals = [
@@ -157,7 +157,7 @@ def fig7(rows: list[Row], path: Path) -> Path:
     ax.set_ylabel("abrupt braking reduction (%)")
     ax.axhline(0, color="black", lw=0.8)
     ax.set_title("Fig. 7: follower abrupt braking, situation-aware CAV vs base AVs")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
