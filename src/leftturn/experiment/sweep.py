@@ -18,6 +18,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.errors import InputError
@@ -75,18 +76,12 @@ def run_task(task: Task) -> EpisodeRecord:
             error = f"SAFETY FAILURE: {s.get('collision_detail')}"
         elif not s["completed"]:
             error = "time limit reached before both vehicles reached their target roads"
-        traj = res.trajectories.assign(role=res.trajectories["vid"])
-        return EpisodeRecord(
-            task.key,
-            task.strategy,
-            task.follower,
-            task.volume_vphpl,
-            task.seed,
-            task.scenario_json,
+        return _record(
+            task,
             status,
             error,
             s,
-            frame_to_parquet(traj),
+            frame_to_parquet(res.trajectories),
             frame_to_parquet(res.intent) if not res.intent.empty else None,
         )
     except Exception as err:  # isolation: one broken episode must not stop the sweep
@@ -188,8 +183,14 @@ def _isolated(task: Task, runner: Runner) -> EpisodeRecord:
             return _crashed(task)
 
 
-def error_record(task: Task, message: str) -> EpisodeRecord:
-    """The record of an episode that did not run to its end."""
+def _record(
+    task: Task,
+    status: str,
+    error: str | None,
+    summary: dict[str, Any] | None = None,
+    trajectories: bytes | None = None,
+    intent: bytes | None = None,
+) -> EpisodeRecord:
     return EpisodeRecord(
         task.key,
         task.strategy,
@@ -197,10 +198,17 @@ def error_record(task: Task, message: str) -> EpisodeRecord:
         task.volume_vphpl,
         task.seed,
         task.scenario_json,
-        "error",
-        message,
-        None,
+        status,
+        error,
+        summary,
+        trajectories,
+        intent,
     )
+
+
+def error_record(task: Task, message: str) -> EpisodeRecord:
+    """The record of an episode that did not run to its end."""
+    return _record(task, "error", message)
 
 
 def _crashed(task: Task) -> EpisodeRecord:

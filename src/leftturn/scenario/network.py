@@ -108,29 +108,21 @@ def connections(spec: ScenarioSpec) -> list[Connection]:
     serves all three movements.
     """
     n = spec.network
+    # (approach, through, left, right, its lanes, lanes of the road a left turn enters)
+    approaches = (
+        ("W2C", "C2E", "C2N", "C2S", n.major_lanes, n.minor_lanes),
+        ("E2C", "C2W", "C2S", "C2N", n.major_lanes, n.minor_lanes),
+        ("N2C", "C2S", "C2E", "C2W", n.minor_lanes, n.major_lanes),
+        ("S2C", "C2N", "C2W", "C2E", n.minor_lanes, n.major_lanes),
+    )
     out: list[tuple[str, str, int, int]] = []
-    for src, through, left, right in (
-        ("W2C", "C2E", "C2N", "C2S"),
-        ("E2C", "C2W", "C2S", "C2N"),
-    ):
-        inner = n.major_lanes - 1
-        for lane in range(n.major_lanes):
+    for src, through, left, right, lanes, left_lanes in approaches:
+        for lane in range(lanes):
             if lane == 0:
                 out.append((src, right, lane, 0))
             out.append((src, through, lane, lane))
-            if lane == inner:
-                out.append((src, left, lane, n.minor_lanes - 1))
-    for src, through, left, right in (
-        ("N2C", "C2S", "C2E", "C2W"),
-        ("S2C", "C2N", "C2W", "C2E"),
-    ):
-        inner = n.minor_lanes - 1
-        for lane in range(n.minor_lanes):
-            if lane == 0:
-                out.append((src, right, lane, 0))
-            out.append((src, through, lane, lane))
-            if lane == inner:
-                out.append((src, left, lane, n.major_lanes - 1))
+            if lane == lanes - 1:
+                out.append((src, left, lane, left_lanes - 1))
     return [Connection(f, t, fl, tl, i) for i, (f, t, fl, tl) in enumerate(out)]
 
 
