@@ -97,3 +97,38 @@ def test_run_json() -> None:
     ):
         assert key in s
     assert s["volume_vphpl"] == 800 and s["seed"] == 3
+
+
+@pytest.mark.sumo
+def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> None:
+    """The paper's parabola misjudges the network's path: seed 4 at 600 veh/h/lane collides
+    (see docs/interpretation.md). The run must say so and exit non-zero; a sweep records
+    it as failed."""
+    spec = tmp_path / "parabola.toml"
+    spec.write_text('[conflict]\npath_model = "parabola"\n')
+    proc = run(
+        "run",
+        "--spec",
+        str(spec),
+        "--strategy",
+        "situation-aware",
+        "--volume",
+        "600",
+        "--seed",
+        "4",
+    )
+    assert proc.returncode == 1
+    assert "SAFETY FAILURE" in proc.stderr and "leader" in proc.stderr
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        'volumes_vphpl = [600.0]\nseeds = [4]\nstrategies = ["situation-aware"]\n'
+        '[scenario.conflict]\npath_model = "parabola"\n'
+    )
+    db = tmp_path / "r.sqlite"
+    proc = run("sweep", str(sweep), "--db", str(db), "--workers", "1")
+    assert proc.returncode == 0 and "1 failed" in proc.stdout
+    from leftturn.store.sqlite import ResultsStore
+
+    with ResultsStore(db, create=False) as store:
+        row = store.episodes().iloc[0]
+    assert row["status"] == "failed" and "SAFETY FAILURE" in row["error"]
