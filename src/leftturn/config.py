@@ -395,6 +395,13 @@ STRATEGY_NAMES = ("sumo", "base1", "base2", "situation-aware")
 FOLLOWER_NAMES = ("aggressive", "normal", "sumo")
 
 
+def unknown_name(field: str, value: str, allowed: tuple[str, ...]) -> str | None:
+    """The one-line complaint about a name that is not among ``allowed`` (None if it is)."""
+    if value in allowed:
+        return None
+    return f"{field}: unknown {value!r}; allowed: {', '.join(allowed)}"
+
+
 class SweepSpec(_Spec):
     """Volumes x seeds x strategies x follower types over one scenario; the paper's study
     by default. One seed gives every strategy the same opposing traffic (paired)."""
@@ -412,8 +419,8 @@ class SweepSpec(_Spec):
             if not values:
                 raise ValueError(f"{field} must name at least one")
             for v in values:
-                if v not in allowed:
-                    raise ValueError(f"{field}: unknown {v!r}; allowed: {', '.join(allowed)}")
+                if (msg := unknown_name(field, v, allowed)) is not None:
+                    raise ValueError(msg)
         if not self.seeds or min(self.seeds) < 0 or max(self.seeds) > 2**31 - 1:
             raise ValueError("seeds must be at least one integer in 0..2147483647")
         if not self.volumes_vphpl:

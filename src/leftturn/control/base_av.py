@@ -55,6 +55,9 @@ class StopLineRule:
     forced_commits: int = 0
     _last_gap_s: float = field(default=math.inf, init=False)
 
+    def summary(self) -> dict[str, Any]:
+        return {"entry_gap_s": self.entry_gap_s, "forced_commits": self.forced_commits}
+
     def gap_s(self, front: FrontReading) -> float:
         return time_to_conflict_s(front, self.junction, *self.buffers_m)
 
@@ -134,10 +137,7 @@ class BaseAV1:
         return self.rule.speed(obs, approach)
 
     def summary(self) -> dict[str, Any]:
-        return {
-            "entry_gap_s": self.rule.entry_gap_s,
-            "forced_commits": self.rule.forced_commits,
-        }
+        return self.rule.summary()
 
 
 @dataclass
@@ -185,10 +185,7 @@ class BaseAV2:
         return self.rule.speed(obs, approach)
 
     def summary(self) -> dict[str, Any]:
-        out = {
-            "entry_gap_s": self.rule.entry_gap_s,
-            "forced_commits": self.rule.forced_commits,
-        }
+        out = self.rule.summary()
         if self.plan is not None:
             out.update(
                 plan_success=self.plan.success,

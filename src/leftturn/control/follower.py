@@ -56,10 +56,6 @@ class AggressiveDriver:
     state: str = field(default="cruise", init=False)
     """``cruise``, ``hard`` (the late hard braking) or ``matched`` (braking as needed)."""
 
-    @property
-    def braking(self) -> bool:
-        return self.state != "cruise"
-
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
         v = obs.speed_mps

@@ -109,6 +109,9 @@ class SituationAwareCAV:
     solve_times_s: list[float] = field(default_factory=list, init=False)
     _last_plan_s: float = field(default=-math.inf, init=False)
     _pull_s: float | None = field(default=None, init=False)
+    _offset_cache: dict[ProfileResult, dict[int, Interval]] = field(
+        default_factory=dict, init=False
+    )
     _planned_class: bool | None = field(default=None, init=False)
 
     @classmethod
@@ -174,7 +177,18 @@ class SituationAwareCAV:
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
-        """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short)."""
+        """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short).
+
+        They depend on the outflow alone, and plans share a few cached outflows, so the
+        root finding runs once per outflow, not several times every step.
+        """
+        if lead_m == 0.0:
+            cached = self._offset_cache.get(outflow)
+            if cached is None:
+                cached = self._offset_cache[outflow] = occupation_offsets(
+                    outflow.position, self.junction, *self._buffers
+                )
+            return cached
         return occupation_offsets(
             lambda t: outflow.position(t) - lead_m, self.junction, *self._buffers
         )
@@ -239,20 +253,18 @@ class SituationAwareCAV:
             return self._limit(v, cruise, dt)
         occ = self._v2i_occupations(obs.v2i)
         cls = self.recogniser.aggressive
+        good = self._plan_still_good(occ)
         replan = (
-            self.plan is None
-            or not self._plan_still_good(occ)
-            or cls != self._planned_class
-            or t - self._last_plan_s >= self.spec.replan_s
+            not good or cls != self._planned_class or t - self._last_plan_s >= self.spec.replan_s
         )
         if replan and d > self.spec.stop_margin_m + 1.0:
             t_solve = time.perf_counter()
             fresh = self._make_plan(t, v, d, occ)
             self.solve_times_s.append(time.perf_counter() - t_solve)
-            if fresh is not None or not self._plan_still_good(occ):
-                self.plan = fresh
+            if fresh is not None:
+                self.plan, good = fresh, True  # _make_plan returns only gaps
             self._last_plan_s, self._planned_class = t, cls
-        if self.plan is not None and not self._plan_still_good(occ):
+        if not good:
             self.plan = None
         if self.plan is not None and self._within_check(v, d):
             cam = self._camera_occupations(obs.front)

@@ -13,7 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from leftturn.config import FOLLOWER_NAMES, STRATEGY_NAMES, ScenarioSpec
+from leftturn.config import FOLLOWER_NAMES, STRATEGY_NAMES, ScenarioSpec, unknown_name
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
@@ -158,8 +158,8 @@ class FollowerAgent:
 
 
 def check_choice(field_name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise InputError(f"{field_name}: unknown {value!r}; allowed: {', '.join(allowed)}")
+    if (msg := unknown_name(field_name, value, allowed)) is not None:
+        raise InputError(msg)
 
 
 def check_names(strategy: str, follower: str) -> None:

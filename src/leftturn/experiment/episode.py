@@ -20,7 +20,7 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.metrics.safety import entry_gap_s
 from leftturn.metrics.ssm import ssm_pair
-from leftturn.scenario.build import ScenarioFiles, build_scenario
+from leftturn.scenario.build import build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.network import (
@@ -172,7 +172,7 @@ def run_episode(
             nearby_range_m=max(spec.simulation.record_range_m, 300.0),
             extra_args=extra,
         ) as sim:
-            result = _loop(spec, sim, agents, files, junction)
+            result = _loop(spec, sim, agents, junction)
         ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
         opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
         result.summary.update(
@@ -200,7 +200,6 @@ def _loop(
     spec: ScenarioSpec,
     sim: SumoBackend,
     agents: dict[str, Agent],
-    files: ScenarioFiles,
     junction: JunctionMap,
 ) -> EpisodeResult:
     rec = _Recorder()
@@ -208,7 +207,6 @@ def _loop(
     t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
     targets = {LEADER_ID: LEADER_TARGET_EDGE, FOLLOWER_ID: FOLLOWER_TARGET_EDGE}
     reached: set[str] = set()
-    seen: set[str] = set()
     collisions: list[Collision] = []
     completed = False
     while True:
@@ -217,7 +215,6 @@ def _loop(
         for vid in sim.departed():
             if vid in targets:
                 sim.track(vid)
-                seen.add(vid)
                 # Neither studied vehicle may change lanes (interpretation.md).
                 sim.forbid_lane_changes(vid)
                 if vid in agents:

@@ -78,10 +78,6 @@ class ApproachPlan:
         """Time of crossing the stop line (absolute, s)."""
         return self.deceleration_point_s + self.inflow.duration_s
 
-    @property
-    def peak_speed_mps(self) -> float:
-        return max(self.v0_mps, self.cruise_mps)
-
     def speed(self, t_s: float) -> float:
         t = t_s - self.t0_s
         if t <= self.change_s:
@@ -114,10 +110,6 @@ class ApproachPlan:
         if t <= 0.0:
             return x
         return x + self.outflow.position(t)
-
-    def position_after_stop_line(self, t_after_s: float) -> float:
-        """Distance past the stop line ``t_after_s`` after crossing it, m."""
-        return self.outflow.position(t_after_s)
 
 
 def plan_approach(

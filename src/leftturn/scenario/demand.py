@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from leftturn.config import ScenarioSpec
 from leftturn.scenario.network import (
@@ -80,17 +79,6 @@ def opposing_stream(spec: ScenarioSpec, rng: np.random.Generator) -> list[Opposi
             vehicles.append(OpposingVehicle(vid, float(t), lane, float(f)))
     vehicles.sort(key=lambda v: (v.depart_s, v.lane))
     return vehicles
-
-
-def stream_frame(vehicles: list[OpposingVehicle]) -> pd.DataFrame:
-    return pd.DataFrame(
-        {
-            "vid": [v.vid for v in vehicles],
-            "depart_s": [v.depart_s for v in vehicles],
-            "lane": [v.lane for v in vehicles],
-            "speed_factor": [v.speed_factor for v in vehicles],
-        }
-    )
 
 
 def leader_depart_s(spec: ScenarioSpec) -> float:

@@ -205,11 +205,10 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
         if distance_to_polyline(through, point_at(turn, s)) > w + 0.3:
             clear = float(s)
             break
-    lane_len = net.getLane(approach).getLength()
-    start = lane_len - spec.network.approach_length_m
     cx, cy = net.getNode(JUNCTION).getCoord()
     junction = JunctionMap(
-        stop_line_route_m=lane_len - start,
+        # The corridor starts approach_length_m before the stop line (scenario.build).
+        stop_line_route_m=spec.network.approach_length_m,
         center_xy=(float(cx), float(cy)),
         turn_path=tuple((float(x), float(y)) for x, y in turn),
         turn_length_m=sum(net.getLane(v).getLength() for v in leader_via),

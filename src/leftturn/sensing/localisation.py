@@ -8,7 +8,6 @@ odometry), so the position is predicted from the speed and only nudged towards e
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 from leftturn.sensing.sensors import EgoReading
@@ -41,7 +40,3 @@ class Localiser:
         self._x += k * (z - self._x)
         self._p *= 1.0 - k
         return replace(reading, route_pos_m=self._x)
-
-    @property
-    def std_m(self) -> float:
-        return math.sqrt(self._p)

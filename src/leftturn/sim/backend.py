@@ -25,7 +25,6 @@ BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
 # checks, and right of way inside the junction disregarded. What the vehicle does is then
 # exactly what its controller commanded.
 SPEED_MODE_UNCHECKED = 32
-SPEED_MODE_DEFAULT = 31
 LANE_CHANGE_MODE_NONE = 0
 
 
