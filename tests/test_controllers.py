@@ -6,8 +6,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from leftturn.config import BaseAVSpec, VehicleSpec
-from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2, time_to_conflict_s
+from leftturn.config import BaseAVSpec, ScenarioSpec, VehicleSpec
+from leftturn.control.base_av import (
+    AVObservation,
+    BaseAV1,
+    BaseAV2,
+    stop_line_rule,
+    time_to_conflict_s,
+)
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading
 
 pytestmark = pytest.mark.sumo  # the map comes from a real network
@@ -35,7 +41,7 @@ detections = st.lists(
 )
 def test_av_command_within_limits(junction, pos, v, dets, steps, kind) -> None:
     veh = VehicleSpec()
-    ctrl = kind(BaseAVSpec(), junction, veh, (2.7, 1.5))
+    ctrl = kind(BaseAVSpec(), junction, veh, stop_line_rule(ScenarioSpec(), junction))
     for k in range(steps):
         ego = EgoReading(k * DT, pos, 0.0, 0.0, v, 0.0)
         cmd = ctrl.act(AVObservation(ego, FrontReading(k * DT, tuple(dets)), DT))

@@ -121,6 +121,35 @@ class SimulationSpec(_Spec):
 class MetricsSpec(_Spec):
     abrupt_decel_mps2: float = Field(3.0, gt=0.0, le=12.0)
     """Deceleration at or above which the follower is braking abruptly (about 0.3 g)."""
+    forced_yield_decel_mps2: float = Field(2.0, gt=0.0, le=12.0)
+    """An opposing vehicle braking at least this hard near a conflict area the leader
+    occupies (or is about to) was forced to give way."""
+    forced_yield_horizon_s: float = Field(3.0, ge=0.0, le=30.0)
+    """"About to": the leader enters the area within this time after the braking."""
+    forced_yield_range_m: float = Field(60.0, gt=0.0, le=500.0)
+    """Braking counts on the last this-many metres before the conflict area."""
+
+
+class SafetySpec(_Spec):
+    """The safety envelope every controlled left turn keeps (base AVs and the CAV alike).
+
+    A vehicle enters the conflict areas only if, by its own prediction and with its own
+    uncertainty, every opposing vehicle stays ``pet_margin_s`` away in post-encroachment
+    time. The predicted occupations widen with sensor noise and with the time the
+    prediction spans (so with the age and delay of the data).
+    """
+
+    pet_margin_s: float = Field(1.0, ge=0.0, le=10.0)
+    """Post-encroachment time kept on each side of every conflict-area occupation, s."""
+    noise_sigmas: float = Field(3.0, ge=0.0, le=10.0)
+    """How many standard deviations of the sensors' error the windows are widened by."""
+    opposing_speed_change_mps2: float = Field(0.3, ge=0.0, le=5.0)
+    """Speed drift allowed for an opposing driver over the prediction horizon (constant
+    speed is assumed; this widens the windows by 1/2 a t^2 of position)."""
+    strict_opposing: bool = False
+    """Strict mode: opposing SUMO drivers do not yield to a vehicle already inside the
+    junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision that
+    SUMO's junction collision check detects, instead of a forced yield."""
 
 
 class SensorSpec(_Spec):
@@ -222,8 +251,6 @@ class CAVSpec(_Spec):
     peak_margin_mps: float = Field(2.24, ge=0.0, le=10.0)
     """The cruise speed may exceed the limit by this much (5 mph), only to catch a gap."""
     min_cruise_mps: float = Field(3.0, gt=0.0, le=20.0)
-    time_margin_s: float = Field(0.5, ge=0.0, le=5.0)
-    """Spare time on each side of every conflict-area occupation."""
     stop_margin_m: float = Field(0.3, ge=0.0, le=5.0)
     check_decel_mps2: float = Field(3.0, gt=0.0, le=10.0)
     """The camera check runs from where a stop at this deceleration is still possible."""
@@ -300,6 +327,7 @@ class ScenarioSpec(_Spec):
     vehicle: VehicleSpec = VehicleSpec()
     simulation: SimulationSpec = SimulationSpec()
     metrics: MetricsSpec = MetricsSpec()
+    safety: SafetySpec = SafetySpec()
     sensors: SensorSpec = SensorSpec()
     aggressive: AggressiveDriverSpec = AggressiveDriverSpec()
     normal: NormalDriverSpec = NormalDriverSpec()
@@ -389,6 +417,35 @@ def _toml_scalar(value: Any) -> str:
     if isinstance(value, int | float):
         return repr(value)
     return json.dumps(str(value))
+
+
+NOISE_PRESETS: dict[str, dict[str, dict[str, float]]] = {
+    # The paper's perfect sensors and channel.
+    "perfect": {},
+    # Moderate noise and an imperfect link (docs/interpretation.md): GPS 0.5 m (a good
+    # GNSS fix with correction), wheel speed 0.2 m/s, cameras 0.5-1.0 m and 0.5 m/s,
+    # V2I 0.3 s late and 20% of messages lost.
+    "realistic": {
+        "sensors": {
+            "gps_std_m": 0.5,
+            "speed_std_mps": 0.2,
+            "rear_camera_std_m": 0.5,
+            "front_camera_distance_std_m": 1.0,
+            "front_camera_speed_std_mps": 0.5,
+        },
+        "v2i": {"delay_s": 0.3, "loss": 0.2},
+    },
+}
+
+
+def with_noise(spec: ScenarioSpec, preset: str) -> ScenarioSpec:
+    """A copy of ``spec`` with the sensor and V2I noise of a named preset."""
+    if preset not in NOISE_PRESETS:
+        raise InputError(f"noise: unknown {preset!r}; allowed: {', '.join(NOISE_PRESETS)}")
+    data = spec.model_dump()
+    for section, values in NOISE_PRESETS[preset].items():
+        data[section].update(values)
+    return validate_scenario(data, source=f"noise preset {preset!r}")
 
 
 STRATEGY_NAMES = ("sumo", "base1", "base2", "situation-aware")

@@ -13,8 +13,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from leftturn.config import BaseAVSpec, VehicleSpec
+from leftturn.config import BaseAVSpec, SafetySpec, ScenarioSpec, VehicleSpec
 from leftturn.planning.conflicts import first_occupation_s
+from leftturn.planning.gaps import (
+    EXACT,
+    Uncertainty,
+    is_gap,
+    kinematic_offsets,
+    predicted_occupations,
+)
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading
@@ -50,16 +57,56 @@ class StopLineRule:
     emergency_decel_mps2: float
     buffers_m: tuple[float, float]
     """(before, after) a crossing point that a conflict area spans, m."""
+    safety: SafetySpec = SafetySpec()
+    camera_uncertainty: Uncertainty = EXACT
+    """How far its front camera's constant-speed prediction may be off."""
+    own_position_std_m: float = 0.0
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
+    envelope_vetoes: int = 0
+    """Steps at which the 5 s rule said go and the safety envelope said wait."""
     _last_gap_s: float = field(default=math.inf, init=False)
 
     def summary(self) -> dict[str, Any]:
-        return {"entry_gap_s": self.entry_gap_s, "forced_commits": self.forced_commits}
+        return {
+            "entry_gap_s": self.entry_gap_s,
+            "forced_commits": self.forced_commits,
+            "envelope_vetoes": self.envelope_vetoes,
+        }
 
     def gap_s(self, front: FrontReading) -> float:
         return time_to_conflict_s(front, self.junction, *self.buffers_m)
+
+    def within_envelope(self, front: FrontReading, to_line_s: float, v_line_mps: float) -> bool:
+        """Would a turn that crosses the stop line ``to_line_s`` from now at ``v_line_mps``
+        keep every opposing vehicle the camera sees ``pet_margin_s`` away, with the camera's
+        and its own uncertainty?"""
+        own_err = self.safety.noise_sigmas * self.own_position_std_m
+        b_in, b_out = self.buffers_m
+        offsets = kinematic_offsets(
+            self.junction,
+            v_line_mps,
+            self.spec.turn_accel_mps2,
+            min(self.junction.turn_speed_mps, self.junction.minor_speed_mps),
+            b_in + own_err,
+            b_out + own_err,
+        )
+        occ = predicted_occupations(
+            ((x.lane, x.to_stop_line_m, x.speed_mps) for x in front.detections),
+            front.t_s,
+            self.junction,
+            b_in,
+            b_out,
+            uncertainty=self.camera_uncertainty,
+        )
+        return is_gap(occ, offsets, front.t_s + to_line_s, self.safety.pet_margin_s)
+
+    def line_speed_mps(self, d_m: float, v_mps: float, v_turn_mps: float) -> float:
+        """Its speed at the stop line if it goes (the go profile of :meth:`speed`)."""
+        if v_mps >= v_turn_mps:
+            return v_turn_mps
+        return min(v_turn_mps, math.sqrt(v_mps * v_mps + 2.0 * self.spec.turn_accel_mps2 * d_m))
 
     def time_to_stop_line_s(self, d_m: float, v_mps: float, v_turn_mps: float) -> float:
         """When it will be at the stop line if it goes: speeding up to, or braking towards,
@@ -90,7 +137,11 @@ class StopLineRule:
         v_turn = min(j.turn_speed_mps, j.minor_speed_mps)
         gap = self.gap_s(obs.front)
         self._last_gap_s = gap
-        go = gap - self.time_to_stop_line_s(d, v, v_turn) >= s.accepted_gap_s
+        to_line = self.time_to_stop_line_s(d, v, v_turn)
+        go = gap - to_line >= s.accepted_gap_s
+        if go and not self.within_envelope(obs.front, to_line, self.line_speed_mps(d, v, v_turn)):
+            go = False
+            self.envelope_vetoes += 1
         v_line = v_turn if go else 0.0
         room = max(d - s.stop_margin_m, 0.0)
         if go and room <= 0.0:
@@ -115,6 +166,28 @@ class StopLineRule:
         return max(cmd, v - self.emergency_decel_mps2 * dt, 0.0)
 
 
+def stop_line_rule(
+    spec: ScenarioSpec, junction: JunctionMap, own_position_std_m: float = 0.0
+) -> StopLineRule:
+    """The stop-line rule as a scenario configures it: the paper's 5 s camera gap inside
+    the safety envelope, widened by the front camera's noise and its own position error."""
+    sens, safety = spec.sensors, spec.safety
+    return StopLineRule(
+        spec.base_av,
+        junction,
+        spec.vehicle.emergency_decel_mps2,
+        spec.conflict.buffers_m(spec.vehicle.width_m),
+        safety=safety,
+        camera_uncertainty=Uncertainty(
+            position_std_m=sens.front_camera_distance_std_m,
+            speed_std_mps=sens.front_camera_speed_std_mps,
+            sigmas=safety.noise_sigmas,
+            drift_mps2=safety.opposing_speed_change_mps2,
+        ),
+        own_position_std_m=own_position_std_m,
+    )
+
+
 @dataclass
 class BaseAV1:
     """Base AV #1: up to the speed limit at a comfortable acceleration, no optimisation."""
@@ -122,13 +195,7 @@ class BaseAV1:
     spec: BaseAVSpec
     junction: JunctionMap
     vehicle: VehicleSpec
-    buffers_m: tuple[float, float]
-    rule: StopLineRule = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.rule = StopLineRule(
-            self.spec, self.junction, self.vehicle.emergency_decel_mps2, self.buffers_m
-        )
+    rule: StopLineRule
 
     def act(self, obs: AVObservation) -> float:
         v = obs.ego.speed_mps
@@ -147,15 +214,9 @@ class BaseAV2:
     spec: BaseAVSpec
     junction: JunctionMap
     vehicle: VehicleSpec
-    buffers_m: tuple[float, float]
-    rule: StopLineRule = field(init=False)
+    rule: StopLineRule
     plan: TravelTimeResult | None = field(default=None, init=False)
     _v_in_reached: bool = field(default=False, init=False)
-
-    def __post_init__(self) -> None:
-        self.rule = StopLineRule(
-            self.spec, self.junction, self.vehicle.emergency_decel_mps2, self.buffers_m
-        )
 
     def problem(self, route_pos_m: float) -> TravelTimeProblem:
         s, j = self.spec, self.junction

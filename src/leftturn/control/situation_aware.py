@@ -27,6 +27,7 @@ from leftturn.config import (
     CAVSpec,
     ConflictSpec,
     IntentSpec,
+    SafetySpec,
     ScenarioSpec,
     V2ISpec,
     VehicleSpec,
@@ -41,7 +42,9 @@ from leftturn.planning.approach import (
     reachable_plans,
 )
 from leftturn.planning.gaps import (
+    EXACT,
     Interval,
+    Uncertainty,
     earliest_gap_s,
     is_gap,
     occupation_offsets,
@@ -96,6 +99,13 @@ class SituationAwareCAV:
     """Top speed assumed for an opposing vehicle nobody has seen yet."""
     follower_position_std_m: float = 0.05
     """Error of eq. (1)'s follower position (GPS and rear camera together), m."""
+    safety: SafetySpec = SafetySpec()
+    rsu_uncertainty: Uncertainty = EXACT
+    """How far the roadside unit's constant-speed prediction may be off."""
+    camera_uncertainty: Uncertainty = EXACT
+    """The same for its own front camera's detections."""
+    own_position_std_m: float = 0.0
+    """Error of its own position estimate (after the localiser), m."""
     recogniser: Recogniser = field(init=False)
     plan: ApproachPlan | None = field(default=None, init=False)
     mode: str = field(default="approach", init=False)
@@ -115,8 +125,11 @@ class SituationAwareCAV:
     _planned_class: bool | None = field(default=None, init=False)
 
     @classmethod
-    def from_scenario(cls, spec: ScenarioSpec, junction: JunctionMap) -> SituationAwareCAV:
+    def from_scenario(
+        cls, spec: ScenarioSpec, junction: JunctionMap, own_position_std_m: float = 0.0
+    ) -> SituationAwareCAV:
         """The CAV as a scenario configures it."""
+        safety, sens = spec.safety, spec.sensors
         return cls(
             spec=spec.cav,
             junction=junction,
@@ -129,6 +142,15 @@ class SituationAwareCAV:
             follower_position_std_m=math.hypot(
                 spec.sensors.gps_std_m, spec.sensors.rear_camera_std_m
             ),
+            safety=safety,
+            rsu_uncertainty=Uncertainty(drift_mps2=safety.opposing_speed_change_mps2),
+            camera_uncertainty=Uncertainty(
+                position_std_m=sens.front_camera_distance_std_m,
+                speed_std_mps=sens.front_camera_speed_std_mps,
+                sigmas=safety.noise_sigmas,
+                drift_mps2=safety.opposing_speed_change_mps2,
+            ),
+            own_position_std_m=own_position_std_m,
         )
 
     def __post_init__(self) -> None:
@@ -146,6 +168,13 @@ class SituationAwareCAV:
             self._bounds, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
         )
         self._buffers = self.conflict.buffers_m(self.vehicle.width_m)
+        # Its own occupations widen by its own position error: it may be further on, or
+        # further back, than it believes.
+        own_err = self.safety.noise_sigmas * self.own_position_std_m
+        self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
+        self._margin = self.safety.pet_margin_s
+        self._rsu_plan_uncertainty = replace(self.rsu_uncertainty, drift_mps2=0.0)
+        self._camera_plan_uncertainty = replace(self.camera_uncertainty, drift_mps2=0.0)
 
     # -- A: intent ------------------------------------------------------------------------
     def _update_intent(self, obs: CAVObservation) -> None:
@@ -156,7 +185,12 @@ class SituationAwareCAV:
             self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
 
     # -- B: prediction --------------------------------------------------------------------
-    def _v2i_occupations(self, msg: V2IMessage) -> dict[int, list[Interval]]:
+    def _v2i_occupations(
+        self, msg: V2IMessage, commit: bool = False
+    ) -> dict[int, list[Interval]]:
+        """Predicted occupations from the roadside unit's report. ``commit``: for the
+        decision to enter, with the drivers' possible speed changes over the horizon too
+        (a plan made far ahead is re-checked all the way, so it need not carry them)."""
         return predicted_occupations(
             ((r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles),
             msg.sent_s,
@@ -164,9 +198,12 @@ class SituationAwareCAV:
             *self._buffers,
             coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
             max_speed_mps=self.opposing_max_speed_mps,
+            uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
         )
 
-    def _camera_occupations(self, front: FrontReading) -> dict[int, list[Interval]]:
+    def _camera_occupations(
+        self, front: FrontReading, commit: bool = False
+    ) -> dict[int, list[Interval]]:
         # The camera confirms what it sees; what lies beyond its range is the roadside
         # unit's to report.
         return predicted_occupations(
@@ -174,6 +211,7 @@ class SituationAwareCAV:
             front.t_s,
             self.junction,
             *self._buffers,
+            uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
@@ -186,11 +224,11 @@ class SituationAwareCAV:
             cached = self._offset_cache.get(outflow)
             if cached is None:
                 cached = self._offset_cache[outflow] = occupation_offsets(
-                    outflow.position, self.junction, *self._buffers
+                    outflow.position, self.junction, *self._own_buffers
                 )
             return cached
         return occupation_offsets(
-            lambda t: outflow.position(t) - lead_m, self.junction, *self._buffers
+            lambda t: outflow.position(t) - lead_m, self.junction, *self._own_buffers
         )
 
     # -- C + D: the plan ------------------------------------------------------------------
@@ -205,7 +243,7 @@ class SituationAwareCAV:
         if not plans:
             return None
         offsets = self._offsets(plans[0].outflow)
-        margin = self.spec.time_margin_s
+        margin = self._margin
         target = earliest_gap_s(occ, offsets, plans[0].arrival_s, plans[-1].arrival_s, margin)
         if target is None:
             return None
@@ -231,7 +269,7 @@ class SituationAwareCAV:
     def _plan_still_good(self, occ) -> bool:
         p = self.plan
         return p is not None and is_gap(
-            occ, self._offsets(p.outflow), p.arrival_s, self.spec.time_margin_s
+            occ, self._offsets(p.outflow), p.arrival_s, self._margin
         )
 
     # -- the step -------------------------------------------------------------------------
@@ -269,7 +307,7 @@ class SituationAwareCAV:
         if self.plan is not None and self._within_check(v, d):
             cam = self._camera_occupations(obs.front)
             if not is_gap(
-                cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self.spec.time_margin_s
+                cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self._margin
             ):
                 self.plan = None
                 self.camera_aborts += 1
@@ -292,8 +330,9 @@ class SituationAwareCAV:
             return False
         arrival = t + d / max(cmd, 1e-3)
         offsets = self._offsets(self.plan.outflow)
-        margin = self.spec.time_margin_s
-        cam = self._camera_occupations(obs.front)
+        margin = self._margin
+        occ = self._v2i_occupations(obs.v2i, commit=True) if obs.v2i is not None else occ
+        cam = self._camera_occupations(obs.front, commit=True)
         return is_gap(occ, offsets, arrival, margin) and is_gap(cam, offsets, arrival, margin)
 
     def _within_check(self, v: float, d: float) -> bool:
@@ -307,8 +346,10 @@ class SituationAwareCAV:
             pull = outflow_for(round(v, 6), self._bounds)
             if pull.success:
                 offsets = self._offsets(pull, lead_m=d)
-                cam = self._camera_occupations(obs.front)
-                margin = self.spec.time_margin_s
+                if obs.v2i is not None:
+                    occ = self._v2i_occupations(obs.v2i, commit=True)
+                cam = self._camera_occupations(obs.front, commit=True)
+                margin = self._margin
                 if is_gap(occ, offsets, t, margin) and is_gap(cam, offsets, t, margin):
                     self.mode = "pulling"
                     self.outflow = pull

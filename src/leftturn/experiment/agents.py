@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from leftturn.config import FOLLOWER_NAMES, STRATEGY_NAMES, ScenarioSpec, unknown_name
-from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2
+from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2, stop_line_rule
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.errors import InputError
@@ -57,15 +57,17 @@ class BaseAVAgent:
     front: FrontCamera
     dt_s: float
     decision_times_s: list[float] = field(default_factory=list)
+    _last_cmd: float | None = field(default=None, init=False)
 
     def act(self, t_s, states, nearby) -> float | None:
         own = states[self.vid]
         obs = AVObservation(
-            ego=self.localiser.update(self.gps.measure(t_s, own)),
+            ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
             front=self.front.measure(t_s, own, nearby),
             dt_s=self.dt_s,
         )
-        return _timed(self.controller.act, obs, self.decision_times_s)
+        self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
+        return self._last_cmd
 
     def summary(self, prefix: str) -> dict[str, Any]:
         return _prefixed(prefix, self.controller.summary(), self.decision_times_s)
@@ -86,19 +88,21 @@ class SituationAwareAgent:
     center_xy: tuple[float, float]
     dt_s: float
     decision_times_s: list[float] = field(default_factory=list)
+    _last_cmd: float | None = field(default=None, init=False)
 
     def act(self, t_s, states, nearby) -> float | None:
         own = states[self.vid]
         others = {**nearby, **states}
         dist = float(np.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1]))
         obs = CAVObservation(
-            ego=self.localiser.update(self.gps.measure(t_s, own)),
+            ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
             rear=self.rear.measure(t_s, own, others),
             front=self.front.measure(t_s, own, nearby),
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
             dt_s=self.dt_s,
         )
-        return _timed(self.controller.act, obs, self.decision_times_s)
+        self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
+        return self._last_cmd
 
     def summary(self, prefix: str) -> dict[str, Any]:
         out = _prefixed(prefix, self.controller.summary(), self.decision_times_s)
@@ -178,25 +182,27 @@ def make_agents(
     check_names(strategy, follower)
     dt = spec.simulation.step_length_s
     agents: dict[str, Agent] = {}
+    sens = spec.sensors
+    localiser = Localiser(sens.gps_std_m, sens.speed_std_mps)
+    own_std = localiser.steady_position_std_m(dt)
     if strategy in ("base1", "base2"):
         cls = BaseAV1 if strategy == "base1" else BaseAV2
         agents[LEADER_ID] = BaseAVAgent(
             vid=LEADER_ID,
             controller=cls(
-                spec.base_av, junction, spec.vehicle, spec.conflict.buffers_m(spec.vehicle.width_m)
+                spec.base_av, junction, spec.vehicle, stop_line_rule(spec, junction, own_std)
             ),
             gps=Gps(spec.sensors, rnd.sensors),
-            localiser=Localiser(spec.sensors.gps_std_m, spec.sensors.speed_std_mps),
+            localiser=localiser,
             front=FrontCamera(spec.sensors, junction, rnd.sensors),
             dt_s=dt,
         )
     if strategy == "situation-aware":
-        sens = spec.sensors
         agents[LEADER_ID] = SituationAwareAgent(
             vid=LEADER_ID,
-            controller=SituationAwareCAV.from_scenario(spec, junction),
+            controller=SituationAwareCAV.from_scenario(spec, junction, own_std),
             gps=Gps(sens, rnd.sensors),
-            localiser=Localiser(sens.gps_std_m, sens.speed_std_mps),
+            localiser=localiser,
             rear=RearCamera(sens, junction, rnd.sensors),
             front=FrontCamera(sens, junction, rnd.sensors),
             rsu=RoadsideUnit(spec.v2i, junction),

@@ -18,7 +18,7 @@ from leftturn.errors import InputError
 from leftturn.experiment.agents import Agent, check_names, make_agents
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
-from leftturn.metrics.safety import entry_gap_s
+from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
 from leftturn.scenario.build import build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
@@ -143,6 +143,12 @@ def run_episode(
     try:
         files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
         junction = read_junction_map(files.network.net, spec)
+        # Safety is measured on the network's own geometry, whatever the controllers think.
+        truth = (
+            junction
+            if spec.conflict.path_model == "network"
+            else read_junction_map(files.network.net, spec, path_model="network")
+        )
         agents = make_agents(spec, strategy, follower, rnd, junction)
         ssm_file = work / "ssm.xml"
         extra = [
@@ -172,7 +178,7 @@ def run_episode(
             nearby_range_m=max(spec.simulation.record_range_m, 300.0),
             extra_args=extra,
         ) as sim:
-            result = _loop(spec, sim, agents, junction)
+            result = _loop(spec, sim, agents, truth)
         ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
         opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
         result.summary.update(
@@ -200,7 +206,7 @@ def _loop(
     spec: ScenarioSpec,
     sim: SumoBackend,
     agents: dict[str, Agent],
-    junction: JunctionMap,
+    truth: JunctionMap,
 ) -> EpisodeResult:
     rec = _Recorder()
     dt = spec.simulation.step_length_s
@@ -242,7 +248,7 @@ def _loop(
         if t >= t_end - 1e-9:
             break
     traj, opp = rec.frames()
-    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, junction)
+    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, truth)
     intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
     lead_agent = agents.get(LEADER_ID)
     if lead_agent is not None and hasattr(lead_agent, "intent_history"):
@@ -260,12 +266,13 @@ def _summarise(
     t_stop: float,
     dt: float,
     agents: dict[str, Agent],
-    junction: JunctionMap,
+    truth: JunctionMap,
 ) -> dict[str, Any]:
     lead = traj[traj["vid"] == LEADER_ID]
     fol = traj[traj["vid"] == FOLLOWER_ID]
     thr = spec.metrics.abrupt_decel_mps2
     fol_acc = fol["accel_mps2"].to_numpy()
+    areas = safety.area_occupations(lead, opp, truth)
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
         "leader_travel_time_s": m.travel_time_s(lead, LEADER_TARGET_EDGE),
@@ -276,7 +283,18 @@ def _summarise(
         "follower_waiting_time_s": m.waiting_time_s(fol["speed_mps"].to_numpy(), dt),
         "leader_stops": m.stops(lead["speed_mps"].to_numpy()),
         "follower_stops": m.stops(fol["speed_mps"].to_numpy()),
-        "leader_entry_gap_true_s": entry_gap_s(lead, opp, junction, *conflict_buffers_m(spec)),
+        "leader_entry_gap_true_s": safety.entry_gap_s(
+            lead, opp, truth, *conflict_buffers_m(spec)
+        ),
+        "leader_min_pet_s": safety.min_pet_s(areas),
+        "opposing_forced_yields": safety.forced_yields(
+            areas,
+            opp,
+            truth,
+            spec.metrics.forced_yield_decel_mps2,
+            spec.metrics.forced_yield_horizon_s,
+            spec.metrics.forced_yield_range_m,
+        ),
         "collisions": len(collisions),
         "controlled_collisions": sum(
             1 for c in collisions if c.collider in agents or c.victim in agents

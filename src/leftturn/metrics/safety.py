@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 from leftturn.planning.conflicts import first_occupation_s
@@ -38,3 +40,146 @@ def entry_gap_s(
         if where is not None:
             approaches.append((where[0], where[1], float(speed)))
     return first_occupation_s(approaches, junction, buffer_in_m, buffer_out_m)
+
+
+def _occupations(
+    t_s: np.ndarray, s_m: np.ndarray, lo_m: float, hi_m: float
+) -> list[tuple[float, float]]:
+    """Time intervals in which a front position ``s_m(t)`` lies in ``[lo_m, hi_m]``, s.
+
+    Boundary crossings are interpolated linearly between steps, so the result does not
+    snap to the step grid. An interval still open at the last sample ends there.
+    """
+    inside = (s_m >= lo_m) & (s_m <= hi_m)
+    if not inside.any():
+        return []
+    step = np.diff(inside.astype(np.int8))
+    starts = list(np.flatnonzero(step == 1) + 1)  # first sample inside
+    ends = list(np.flatnonzero(step == -1) + 1)  # first sample outside again
+    if inside[0]:
+        starts.insert(0, 0)
+    if inside[-1]:
+        ends.append(len(s_m))
+
+    def cross(i: int, bound: float) -> float:
+        # Between samples i-1 and i, where s passes ``bound``.
+        s0, s1 = s_m[i - 1], s_m[i]
+        f = 0.0 if s1 == s0 else float(np.clip((bound - s0) / (s1 - s0), 0.0, 1.0))
+        return float(t_s[i - 1] + f * (t_s[i] - t_s[i - 1]))
+
+    out: list[tuple[float, float]] = []
+    for a, b in zip(starts, ends, strict=True):
+        start = float(t_s[a]) if a == 0 else cross(a, lo_m if s_m[a - 1] < lo_m else hi_m)
+        end = float(t_s[-1]) if b >= len(s_m) else cross(b, hi_m if s_m[b] > hi_m else lo_m)
+        out.append((start, end))
+    return out
+
+
+@dataclass(frozen=True)
+class AreaOccupation:
+    """Who occupied one conflict area when, from the recorded truth."""
+
+    opposing_lane: int
+    leader: list[tuple[float, float]]
+    opposing: dict[str, list[tuple[float, float]]]
+
+
+def opposing_paths(opposing: pd.DataFrame, junction: JunctionMap) -> pd.DataFrame:
+    """The recorded opposing rows on their through path, with ``path_lane`` and ``s_m``
+    (the front's distance past the opposing stop line, negative before it)."""
+    if opposing.empty:
+        return opposing.assign(path_lane=[], s_m=[])
+    lanes, s = [], []
+    for edge, lane, pos in opposing[["edge", "lane", "lane_pos_m"]].itertuples(index=False):
+        where = junction.opposing_to_stop_line(edge, int(lane), float(pos))
+        lanes.append(-1 if where is None else where[0])
+        s.append(math.nan if where is None else -where[1])
+    out = opposing.assign(path_lane=lanes, s_m=s)
+    return out[out["path_lane"] >= 0]
+
+
+def area_occupations(
+    leader: pd.DataFrame, opposing: pd.DataFrame, junction: JunctionMap
+) -> list[AreaOccupation]:
+    """Occupation of each conflict area by the leader and by each opposing vehicle.
+
+    The area is where the two vehicles' bodies can overlap: ``half_extent_m`` either side
+    of the crossing point along each path. A vehicle occupies it from when its front
+    enters until its rear leaves (its front ``half_extent_m + length`` past the point).
+    """
+    length = junction.vehicle_length_m
+    s_lead = leader["route_pos_m"].to_numpy() - junction.stop_line_route_m
+    t_lead = leader["time_s"].to_numpy()
+    paths = opposing_paths(opposing, junction)
+    out = []
+    for c in junction.conflicts:
+        h = c.half_extent_m
+        lead = _occupations(t_lead, s_lead, c.leader_s_m - h, c.leader_s_m + h + length)
+        opp: dict[str, list[tuple[float, float]]] = {}
+        on_lane = paths[paths["path_lane"] == c.opposing_lane]
+        for vid, rows in on_lane.groupby("vid", sort=True):
+            occ = _occupations(
+                rows["time_s"].to_numpy(),
+                rows["s_m"].to_numpy(),
+                c.opposing_s_m - h,
+                c.opposing_s_m + h + length,
+            )
+            if occ:
+                opp[str(vid)] = occ
+        out.append(AreaOccupation(c.opposing_lane, lead, opp))
+    return out
+
+
+def min_pet_s(areas: list[AreaOccupation]) -> float:
+    """Smallest post-encroachment time between the leader and any opposing vehicle over
+    the conflict areas it crossed, s: the time from one leaving an area to the other
+    entering it (0 when both were in it at once). NaN if the leader crossed none."""
+    best = math.inf
+    crossed = False
+    for area in areas:
+        for a0, a1 in area.leader:
+            crossed = True
+            for occ in area.opposing.values():
+                for b0, b1 in occ:
+                    best = min(best, max(0.0, b0 - a1, a0 - b1))
+    if not crossed:
+        return math.nan
+    return best if math.isfinite(best) else math.nan
+
+
+def forced_yields(
+    areas: list[AreaOccupation],
+    opposing: pd.DataFrame,
+    junction: JunctionMap,
+    decel_mps2: float,
+    horizon_s: float,
+    range_m: float,
+) -> int:
+    """Opposing vehicles that braked at ``decel_mps2`` or harder on their approach to a
+    conflict area (within ``range_m`` before it) while the leader occupied it or was to
+    enter it within ``horizon_s``: priority traffic forced to give way."""
+    paths = opposing_paths(opposing, junction)
+    if paths.empty:
+        return 0
+    forced: set[str] = set()
+    by_lane = {c.opposing_lane: c for c in junction.conflicts}
+    for area in areas:
+        if not area.leader:
+            continue
+        c = by_lane[area.opposing_lane]
+        entry = c.opposing_s_m - c.half_extent_m
+        on_lane = paths[paths["path_lane"] == area.opposing_lane]
+        for vid, rows in on_lane.groupby("vid", sort=True):
+            t = rows["time_s"].to_numpy()
+            v = rows["speed_mps"].to_numpy()
+            s = rows["s_m"].to_numpy()
+            if len(t) < 2:
+                continue
+            acc = np.diff(v) / np.maximum(np.diff(t), 1e-9)
+            t1, s1 = t[1:], s[1:]
+            hard = (acc <= -decel_mps2) & (s1 < entry) & (s1 >= entry - range_m)
+            for tk in t1[hard]:
+                if any(a0 - horizon_s <= tk <= a1 for a0, a1 in area.leader):
+                    forced.add(str(vid))
+                    break
+    return len(forced)

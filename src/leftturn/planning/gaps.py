@@ -20,6 +20,35 @@ from leftturn.scenario.geometry import JunctionMap
 
 
 @dataclass(frozen=True, slots=True)
+class Uncertainty:
+    """How far a constant-speed prediction of an opposing vehicle may be off.
+
+    The position error at ``horizon_s`` after the observation is the observation's own
+    error (``position_std_m``) plus the speed error carried over the horizon
+    (``speed_std_mps``), both Gaussian and independent, taken ``sigmas`` times; a driver
+    may also change speed by up to ``drift_mps2`` (1/2 a t^2). All zero: the exact
+    constant-speed prediction.
+    """
+
+    position_std_m: float = 0.0
+    speed_std_mps: float = 0.0
+    sigmas: float = 0.0
+    drift_mps2: float = 0.0
+
+    def position_error_m(self, horizon_s: float) -> float:
+        h = max(horizon_s, 0.0)
+        noise = math.hypot(self.position_std_m, h * self.speed_std_mps)
+        return self.sigmas * noise + 0.5 * self.drift_mps2 * h * h
+
+    def widen_s(self, horizon_s: float, speed_mps: float) -> float:
+        """Time by which an occupation predicted ``horizon_s`` ahead is widened, s."""
+        return self.position_error_m(horizon_s) / max(speed_mps, 0.1)
+
+
+EXACT = Uncertainty()
+
+
+@dataclass(frozen=True, slots=True)
 class Interval:
     start_s: float
     end_s: float
@@ -36,13 +65,15 @@ def predicted_occupations(
     buffer_out_m: float,
     coverage_m: float | None = None,
     max_speed_mps: float | None = None,
+    uncertainty: Uncertainty = EXACT,
 ) -> dict[int, list[Interval]]:
     """Absolute occupation intervals of each opposing lane's conflict area.
 
     ``vehicles`` are (lane, distance of the front to the opposing stop line, speed) seen at
     ``t_ref_s``. With ``coverage_m`` and ``max_speed_mps`` an unseen vehicle just beyond
     the coverage is assumed at the top speed: the area is occupied from then on, so no gap
-    is promised beyond what the observer can see.
+    is promised beyond what the observer can see. Each interval is widened on both sides
+    by ``uncertainty`` over the time from the observation to that side.
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
@@ -54,7 +85,12 @@ def predicted_occupations(
         if leave <= 0.0:
             continue  # already past the area
         enter = max((to_crossing - buffer_in_m) / v, 0.0)
-        out[lane].append(Interval(t_ref_s + enter, t_ref_s + leave))
+        out[lane].append(
+            Interval(
+                t_ref_s + enter - uncertainty.widen_s(enter, v),
+                t_ref_s + leave + uncertainty.widen_s(leave, v),
+            )
+        )
     if coverage_m is not None and max_speed_mps is not None:
         for lane, s_o in crossing.items():
             t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
@@ -136,3 +172,38 @@ def is_gap(
         not (iv.start_s <= arrival_s < iv.end_s)
         for iv in forbidden_arrivals(occupations, offsets, margin_s)
     )
+
+
+def time_to_travel_s(distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float) -> float:
+    """Time to cover ``distance_m`` from ``v0_mps``, speeding up at ``accel_mps2`` to
+    ``v_top_mps`` and holding it (or holding ``v0_mps`` if already faster), s."""
+    if distance_m <= 0.0:
+        return 0.0
+    if v0_mps >= v_top_mps or accel_mps2 <= 0.0:
+        return distance_m / max(v0_mps, 1e-3)
+    d_acc = (v_top_mps**2 - v0_mps**2) / (2.0 * accel_mps2)
+    if distance_m <= d_acc:
+        return (-v0_mps + math.sqrt(v0_mps * v0_mps + 2.0 * accel_mps2 * distance_m)) / accel_mps2
+    return (v_top_mps - v0_mps) / accel_mps2 + (distance_m - d_acc) / v_top_mps
+
+
+def kinematic_offsets(
+    junction: JunctionMap,
+    v_line_mps: float,
+    accel_mps2: float,
+    v_top_mps: float,
+    buffer_in_m: float,
+    buffer_out_m: float,
+) -> dict[int, Interval]:
+    """Like :func:`occupation_offsets`, for a vehicle that crosses its stop line at
+    ``v_line_mps`` and then speeds up at ``accel_mps2`` to ``v_top_mps`` (closed form)."""
+    length = junction.vehicle_length_m
+    return {
+        c.opposing_lane: Interval(
+            time_to_travel_s(c.leader_s_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
+            time_to_travel_s(
+                c.leader_s_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
+            ),
+        )
+        for c in junction.conflicts
+    }

@@ -99,6 +99,9 @@ def write_routes(
     """Write the route file: vehicle types, routes, and every vehicle sorted by departure."""
     v = spec.vehicle
     inner = spec.network.major_lanes - 1
+    # Strict mode: priority drivers do not give way to a vehicle already in the junction,
+    # so a turn that cuts in front of them ends in a collision SUMO detects.
+    strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""
     common = (
         f'length="{v.length_m}" width="{v.width_m}" minGap="{v.min_gap_m}" '
         f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
@@ -111,7 +114,7 @@ def write_routes(
         f'    <vType id="follower" vClass="passenger" color="255,60,60" speedFactor="1" {common}/>',
         # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
         f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
-        'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"/>',
+        f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"{strict}/>',
         f'    <route id="leader_route" edges="{APPROACH_EDGE} {LEADER_TARGET_EDGE}"/>',
         f'    <route id="follower_route" edges="{APPROACH_EDGE} {FOLLOWER_TARGET_EDGE}"/>',
         f'    <route id="opposing_route" edges="{OPPOSING_EDGE} {OPPOSING_EXIT_EDGE}"/>',

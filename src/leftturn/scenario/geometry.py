@@ -7,6 +7,7 @@ lane, and how far along the path the leader is clear of the follower's through p
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -32,6 +33,11 @@ def polyline_length(p: Polyline) -> float:
 
 def _segment_intersections(a: Polyline, b: Polyline) -> list[tuple[float, float]]:
     """Arc positions (along a, along b) of every crossing of two polylines, m."""
+    return [(sa, sb) for sa, sb, _ in _crossings(a, b)]
+
+
+def _crossings(a: Polyline, b: Polyline) -> list[tuple[float, float, float]]:
+    """(along a, along b, |sin| of the crossing angle) of every crossing of two polylines."""
     out = []
     sa = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(a, axis=0), axis=1))))
     sb = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(b, axis=0), axis=1))))
@@ -46,8 +52,23 @@ def _segment_intersections(a: Polyline, b: Polyline) -> list[tuple[float, float]
             t = (qp[0] * s[1] - qp[1] * s[0]) / denom
             u = (qp[0] * r[1] - qp[1] * r[0]) / denom
             if 0.0 <= t <= 1.0 and 0.0 <= u <= 1.0:
-                out.append((sa[i] + t * (sa[i + 1] - sa[i]), sb[j] + u * (sb[j + 1] - sb[j])))
+                sin = abs(denom) / (np.linalg.norm(r) * np.linalg.norm(s))
+                out.append(
+                    (
+                        sa[i] + t * (sa[i + 1] - sa[i]),
+                        sb[j] + u * (sb[j + 1] - sb[j]),
+                        float(sin),
+                    )
+                )
     return out
+
+
+def area_half_extent_m(width_m: float, sin_angle: float) -> float:
+    """Half the length, along either path, of the area where two vehicle-wide strips that
+    cross at this angle overlap, m (``width_m / 2`` at a right angle, longer when skewed)."""
+    sin = min(max(sin_angle, 0.05), 1.0)
+    cos = math.sqrt(max(0.0, 1.0 - sin * sin))
+    return 0.5 * width_m / sin + 0.5 * width_m * cos / sin
 
 
 def point_at(p: Polyline, s_m: float) -> np.ndarray:
@@ -82,6 +103,9 @@ class ConflictPoint:
     """Distance along the leader's path from its stop line to the crossing."""
     opposing_s_m: float
     """Distance along the opposing path from the opposing stop line to the crossing."""
+    half_extent_m: float = 0.9
+    """Half the conflict area's length along either path: where a leader-wide strip and an
+    opposing-vehicle-wide strip overlap at the crossing angle (the truth metrics' area)."""
 
 
 @dataclass(frozen=True)
@@ -171,7 +195,11 @@ def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
     return np.array(pts)
 
 
-def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
+def read_junction_map(
+    net_path: Path, spec: ScenarioSpec, path_model: str | None = None
+) -> JunctionMap:
+    """The junction map of a built network. ``path_model`` overrides the spec's
+    ``conflict.path_model`` (the truth metrics always read the network's own path)."""
     net = sumolib.net.readNet(str(net_path), withInternal=True)
     inner = spec.network.major_lanes - 1
     approach = f"{APPROACH_EDGE}_{inner}"
@@ -184,17 +212,21 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
     for lane in range(spec.network.major_lanes):
         via = _via_chain(net, f"{OPPOSING_EDGE}_{lane}", OPPOSING_EXIT_EDGE)
         opposing_via.append((lane, via[0]))
-        hits = _segment_intersections(turn, _shape(net, via))
+        hits = _crossings(turn, _shape(net, via))
         if not hits:
             raise ValueError(f"left-turn path does not cross opposing lane {lane}")
-        s_l, s_o = hits[0]
-        conflicts.append((s_l, lane, s_o))
+        s_l, s_o, sin = hits[0]
+        conflicts.append((s_l, lane, s_o, sin))
     conflicts.sort()
     points = tuple(
         ConflictPoint(
-            opposing_lane=lane, order=k + 1, leader_s_m=float(s_l), opposing_s_m=float(s_o)
+            opposing_lane=lane,
+            order=k + 1,
+            leader_s_m=float(s_l),
+            opposing_s_m=float(s_o),
+            half_extent_m=area_half_extent_m(spec.vehicle.width_m, sin),
         )
-        for k, (s_l, lane, s_o) in enumerate(conflicts)
+        for k, (s_l, lane, s_o, sin) in enumerate(conflicts)
     )
     # Clear of the through path once the leader's body (half its width, plus half the
     # follower's, plus 0.3 m) is beside it, not on it.
@@ -226,7 +258,7 @@ def read_junction_map(net_path: Path, spec: ScenarioSpec) -> JunctionMap:
         vehicle_length_m=spec.vehicle.length_m,
         vehicle_width_m=w,
     )
-    if spec.conflict.path_model == "parabola":
+    if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, spec.network.lane_width_m)
     return junction
 
