@@ -143,7 +143,7 @@ class SafetySpec(_Spec):
     """Post-encroachment time kept on each side of every conflict-area occupation, s."""
     noise_sigmas: float = Field(3.0, ge=0.0, le=10.0)
     """How many standard deviations of the sensors' error the windows are widened by."""
-    opposing_speed_change_mps2: float = Field(0.3, ge=0.0, le=5.0)
+    opposing_speed_change_mps2: float = Field(0.0, ge=0.0, le=5.0)
     """Speed drift allowed for an opposing driver over the prediction horizon (constant
     speed is assumed; this widens the windows by 1/2 a t^2 of position)."""
     strict_opposing: bool = False

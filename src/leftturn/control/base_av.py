@@ -125,10 +125,7 @@ class StopLineRule:
         ego, dt = obs.ego, obs.dt_s
         v = ego.speed_mps
         d = j.stop_line_route_m - ego.route_pos_m
-        if self.committed or d <= 0.0:
-            if not self.committed:
-                self.committed = True
-                self.entry_gap_s = self._last_gap_s
+        if self.committed:
             on_turn = ego.route_pos_m < j.stop_line_route_m + j.turn_length_m
             target = min(j.turn_speed_mps, j.minor_speed_mps) if on_turn else j.minor_speed_mps
             if v < target:
@@ -137,14 +134,19 @@ class StopLineRule:
         v_turn = min(j.turn_speed_mps, j.minor_speed_mps)
         gap = self.gap_s(obs.front)
         self._last_gap_s = gap
-        to_line = self.time_to_stop_line_s(d, v, v_turn)
+        d_go = max(d, 0.0)
+        to_line = self.time_to_stop_line_s(d_go, v, v_turn)
         go = gap - to_line >= s.accepted_gap_s
-        if go and not self.within_envelope(obs.front, to_line, self.line_speed_mps(d, v, v_turn)):
+        if go and not self.within_envelope(
+            obs.front, to_line, self.line_speed_mps(d_go, v, v_turn)
+        ):
             go = False
             self.envelope_vetoes += 1
         v_line = v_turn if go else 0.0
-        room = max(d - s.stop_margin_m, 0.0)
-        if go and room <= 0.0:
+        # It stops short of the line by its margin plus its own position error: a turn
+        # starts when it decides to go, never because its estimate crept over the line.
+        room = max(d - s.stop_margin_m - self.safety.noise_sigmas * self.own_position_std_m, 0.0)
+        if go and (room <= 0.0 or d <= 0.0):
             # Pulling away from the stop line: the decision is taken, it will not stop again.
             self.committed = True
             self.entry_gap_s = gap

@@ -115,6 +115,9 @@ class SituationAwareCAV:
     posterior_at_entry: float | None = field(default=None, init=False)
     plans_made: int = field(default=0, init=False)
     camera_aborts: int = field(default=0, init=False)
+    held_in_junction: int = field(default=0, init=False)
+    """Times it crossed the stop line without a confirmed gap and held short of the
+    first conflict area instead."""
     hurried: bool = field(default=False, init=False)
     solve_times_s: list[float] = field(default_factory=list, init=False)
     _last_plan_s: float = field(default=-math.inf, init=False)
@@ -173,6 +176,9 @@ class SituationAwareCAV:
         own_err = self.safety.noise_sigmas * self.own_position_std_m
         self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
         self._margin = self.safety.pet_margin_s
+        first = min(self.junction.conflicts, key=lambda c: c.leader_s_m)
+        # Past the stop line unconfirmed, it stops this far on: short of the first area.
+        self._hold_m = max(first.leader_s_m - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
         self._rsu_plan_uncertainty = replace(self.rsu_uncertainty, drift_mps2=0.0)
         self._camera_plan_uncertainty = replace(self.camera_uncertainty, drift_mps2=0.0)
 
@@ -278,8 +284,12 @@ class SituationAwareCAV:
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
         self._update_intent(obs)
-        if self.mode != "turn" and d <= 0.0:
+        if self.mode != "turn" and d <= 0.0 and (self.plan is not None or self.mode == "pulling"):
             self._enter(t, v)
+        elif self.mode not in ("turn", "held") and d <= 0.0 and v > 0.5:
+            # Over the line without a confirmed gap: hold before the first conflict area.
+            self.mode = "held"
+            self.held_in_junction += 1
         if self.mode == "turn":
             return self._limit(v, self._turn_speed(t + dt), dt)
         if self.mode == "pulling" and self.outflow is not None:
@@ -289,7 +299,10 @@ class SituationAwareCAV:
             # Not yet in radio range: get going, within the limit.
             cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)
             return self._limit(v, cruise, dt)
-        occ = self._v2i_occupations(obs.v2i)
+        # Where it can still stop, a plan must hold with the full envelope: that is where
+        # the decision to enter is taken.
+        commit = self._within_check(v, d)
+        occ = self._v2i_occupations(obs.v2i, commit=commit)
         cls = self.recogniser.aggressive
         good = self._plan_still_good(occ)
         replan = (
@@ -304,8 +317,8 @@ class SituationAwareCAV:
             self._last_plan_s, self._planned_class = t, cls
         if not good:
             self.plan = None
-        if self.plan is not None and self._within_check(v, d):
-            cam = self._camera_occupations(obs.front)
+        if self.plan is not None and commit:
+            cam = self._camera_occupations(obs.front, commit=True)
             if not is_gap(
                 cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self._margin
             ):
@@ -340,8 +353,11 @@ class SituationAwareCAV:
 
     def _stop_line(self, obs: CAVObservation, occ, t: float, v: float, d: float, dt: float):
         """No gap it can reach: be at the stop line, go the first moment one opens."""
-        self.mode = "stopline"
+        if self.mode != "held":
+            self.mode = "stopline"
         room = d - self.spec.stop_margin_m
+        if self.mode == "held":
+            room = d + self._hold_m
         if room <= 0.5 and v <= 0.5:
             pull = outflow_for(round(v, 6), self._bounds)
             if pull.success:
@@ -390,6 +406,7 @@ class SituationAwareCAV:
             "intent_latched": self.recogniser.latched,
             "plans": self.plans_made,
             "camera_aborts": self.camera_aborts,
+            "held_in_junction": self.held_in_junction,
             "hurried": self.hurried,
             "plan_solve_median_s": float(np.median(self.solve_times_s))
             if self.solve_times_s
