@@ -101,11 +101,16 @@ def test_run_json() -> None:
 
 @pytest.mark.sumo
 def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> None:
-    """The paper's parabola misjudges the network's path: seed 4 at 600 veh/h/lane collides
-    (see docs/interpretation.md). The run must say so and exit non-zero; a sweep records
-    it as failed."""
+    """With the safety envelope taken away (no PET margin, no conflict-area buffers) and the
+    paper's parabola misjudging the network's path, strict opposing drivers run into the
+    CAV (seed 4 at 600 veh/h/lane; 5 of seeds 1-8 collide). The run must say so and exit
+    non-zero; a sweep records it as failed."""
+    unsafe = (
+        '[conflict]\npath_model = "parabola"\nsigma_m = 0.0\nt_m = 0.0\n'
+        "[safety]\npet_margin_s = 0.0\nstrict_opposing = true\n"
+    )
     spec = tmp_path / "parabola.toml"
-    spec.write_text('[conflict]\npath_model = "parabola"\n')
+    spec.write_text(unsafe)
     proc = run(
         "run",
         "--spec",
@@ -122,7 +127,9 @@ def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> Non
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(
         'volumes_vphpl = [600.0]\nseeds = [4]\nstrategies = ["situation-aware"]\n'
-        '[scenario.conflict]\npath_model = "parabola"\n'
+        + unsafe.replace("[conflict]", "[scenario.conflict]").replace(
+            "[safety]", "[scenario.safety]"
+        )
     )
     db = tmp_path / "r.sqlite"
     proc = run("sweep", str(sweep), "--db", str(db), "--workers", "1")

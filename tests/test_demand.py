@@ -44,7 +44,7 @@ def test_headways_are_random_not_even(spec) -> None:
 def test_sumo_runs_the_asked_volume_per_lane(volume: float, tmp_path: Path) -> None:
     spec = validate_scenario(
         {
-            "demand": {"opposing_volume_vphpl": volume, "duration_s": 4300.0},
+            "demand": {"opposing_volume_vphpl": volume, "duration_s": 4400.0},
             "simulation": {"time_limit_s": 4300.0},
         }
     )

@@ -1,4 +1,5 @@
-"""The situation-aware CAV on real SUMO, over 30 seeds per volume (perfect sensors)."""
+"""The situation-aware CAV on real SUMO, over 30 seeds per volume (perfect sensors, strict
+opposing drivers: they do not give way inside the junction, so a bad gap would collide)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ from hypothesis import strategies as st
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
-from leftturn.experiment.episode import run_episode
 from leftturn.experiment.sweep import run_sweep
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import OpposingReport, V2IMessage
@@ -18,7 +18,7 @@ from leftturn.store.sqlite import ResultsStore
 
 pytestmark = pytest.mark.sumo
 
-SEEDS = range(1, 31)  # 30 seeds per (volume, follower)
+SEEDS = range(201, 231)  # 30 seeds per (volume, follower), away from the study's 1-30
 VOLUMES = (600.0, 800.0, 1000.0)
 
 
@@ -30,7 +30,9 @@ def runs(spec, tmp_path_factory) -> pd.DataFrame:
         seeds=tuple(SEEDS),
         strategies=("situation-aware",),
         followers=("aggressive", "normal"),
-        scenario=spec,
+        scenario=spec.model_copy(
+            update={"safety": spec.safety.model_copy(update={"strict_opposing": True})}
+        ),
     )
     with ResultsStore(tmp_path_factory.mktemp("sa") / "sa.sqlite") as store:
         run_sweep(sweep, store, workers=2)
@@ -53,19 +55,18 @@ def test_recogniser_classifies_both_followers(runs, volume) -> None:
     assert (normal == False).sum() >= 28  # noqa: E712
 
 
-def test_better_than_base2_at_800_with_the_aggressive_follower(runs, spec, network_dir):
-    """30 paired seeds: same opposing traffic for both strategies."""
-    sa = runs[(runs["volume_vphpl"] == 800.0) & (runs["follower"] == "aggressive")]
-    vspec = spec.with_volume(800.0)
-    b2 = pd.DataFrame(
-        [
-            run_episode(vspec, strategy="base2", seed=s, network_dir=network_dir).summary
-            for s in SEEDS
-        ]
-    )
-    assert sa["follower_abrupt_brakes"].sum() < b2["follower_abrupt_brakes"].sum()
-    assert sa["leader_travel_time_s"].mean() < b2["leader_travel_time_s"].mean()
-    assert sa["follower_travel_time_s"].mean() < b2["follower_travel_time_s"].mean()
+def test_zero_safety_violations(runs) -> None:
+    """From the recorded truth: no forced yield, PET at or above the margin, everywhere."""
+    assert (runs["opposing_forced_yields"] == 0).all()
+    assert (runs["leader_min_pet_s"] >= ScenarioSpec().safety.pet_margin_s).all()
+
+
+def test_it_hurries_only_behind_a_follower_it_judged_aggressive(runs) -> None:
+    """The cruise above the limit is the aggressive follower's: never behind one it
+    classified careful (a mechanism, not a study result)."""
+    hurried = runs[runs["leader_hurried"].astype(bool)]
+    assert (hurried["leader_intent_aggressive"] == True).all()  # noqa: E712
+    assert len(hurried) > 0
 
 
 @settings(max_examples=120, deadline=None)

@@ -25,10 +25,12 @@ SpecOpt = Annotated[
 ]
 
 
-def _spec(path: Path | None, volume: float | None):
-    from leftturn.config import load_scenario
+def _spec(path: Path | None, volume: float | None, noise: str | None = None):
+    from leftturn.config import load_scenario, with_noise
 
     spec = load_scenario(path)
+    if noise is not None:
+        spec = with_noise(spec, noise)
     if volume is not None:
         spec = spec.with_volume(volume)
     return spec
@@ -72,11 +74,23 @@ def run(
     out: Annotated[Path | None, typer.Option(help="Write trajectories and SUMO outputs.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary.")] = False,
     traci: Annotated[bool, typer.Option("--traci", help="Use TraCI instead of libsumo.")] = False,
+    noise: Annotated[
+        str | None,
+        typer.Option(help="Sensor and V2I noise preset: perfect or realistic (over the spec's)."),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Strict mode: opposing drivers do not give way."),
+    ] = False,
 ) -> None:
     """Run one seeded episode."""
     from leftturn.experiment.episode import run_episode
 
-    resolved = _spec(spec, volume)
+    resolved = _spec(spec, volume, noise)
+    if strict:
+        resolved = resolved.model_copy(
+            update={"safety": resolved.safety.model_copy(update={"strict_opposing": True})}
+        )
     result = run_episode(
         resolved,
         strategy=strategy,
@@ -104,9 +118,9 @@ def run(
             "reached their target roads",
             err=True,
         )
-    if s["controlled_collisions"]:
+    if not s["safety_ok"]:
         typer.secho(
-            f"SAFETY FAILURE: a controlled vehicle collided ({s.get('collision_detail')})",
+            f"SAFETY FAILURE: {s['safety_violation']}",
             fg="red",
             err=True,
             bold=True,

@@ -60,7 +60,7 @@ class DemandSpec(_Spec):
     entry_speed_mps: float = Field(0.0, ge=0.0, le=40.0)
     """Speed of the leader and the follower at the corridor start: the paper's travel time
     runs "from the start point of the corridor from which the vehicle starts to move"."""
-    duration_s: float = Field(600.0, gt=0.0, le=36000.0)
+    duration_s: float = Field(1200.0, gt=0.0, le=36000.0)
     """How long opposing vehicles keep being generated, from time 0."""
 
     @model_validator(mode="after")
@@ -112,7 +112,7 @@ class VehicleSpec(_Spec):
 
 class SimulationSpec(_Spec):
     step_length_s: float = Field(0.1, gt=0.0, le=1.0)
-    time_limit_s: float = Field(300.0, gt=10.0, le=36000.0)
+    time_limit_s: float = Field(900.0, gt=10.0, le=36000.0)
     """Episode ends this long after the leader's departure if not completed before."""
     record_range_m: float = Field(200.0, ge=0.0, le=2000.0)
     """Opposing vehicles within this distance of the intersection are recorded."""
@@ -339,6 +339,12 @@ class ScenarioSpec(_Spec):
 
     @model_validator(mode="after")
     def _entry_within_limit(self) -> ScenarioSpec:
+        end_s = self.demand.warmup_s + self.simulation.time_limit_s
+        if self.demand.duration_s < end_s:
+            raise ValueError(
+                "demand.duration_s must cover demand.warmup_s + simulation.time_limit_s "
+                f"(got {self.demand.duration_s} < {end_s}): the opposing stream would stop"
+            )
         if self.demand.entry_speed_mps > self.network.major_speed_mps:
             raise ValueError(
                 "demand.entry_speed_mps must not exceed network.major_speed_mps "

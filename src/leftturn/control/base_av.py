@@ -169,11 +169,19 @@ class StopLineRule:
 
 
 def stop_line_rule(
-    spec: ScenarioSpec, junction: JunctionMap, own_position_std_m: float = 0.0
+    spec: ScenarioSpec,
+    junction: JunctionMap,
+    own_position_std_m: float = 0.0,
+    camera_std: tuple[float, float] | None = None,
 ) -> StopLineRule:
     """The stop-line rule as a scenario configures it: the paper's 5 s camera gap inside
-    the safety envelope, widened by the front camera's noise and its own position error."""
-    sens, safety = spec.sensors, spec.safety
+    the safety envelope, widened by the front camera's error (``camera_std``: distance
+    and speed after its tracker; the raw sensor spec if None) and its own position error."""
+    safety = spec.safety
+    cam_pos, cam_speed = camera_std or (
+        spec.sensors.front_camera_distance_std_m,
+        spec.sensors.front_camera_speed_std_mps,
+    )
     return StopLineRule(
         spec.base_av,
         junction,
@@ -181,8 +189,8 @@ def stop_line_rule(
         spec.conflict.buffers_m(spec.vehicle.width_m),
         safety=safety,
         camera_uncertainty=Uncertainty(
-            position_std_m=sens.front_camera_distance_std_m,
-            speed_std_mps=sens.front_camera_speed_std_mps,
+            position_std_m=cam_pos,
+            speed_std_mps=cam_speed,
             sigmas=safety.noise_sigmas,
             drift_mps2=safety.opposing_speed_change_mps2,
         ),

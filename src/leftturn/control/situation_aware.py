@@ -129,10 +129,19 @@ class SituationAwareCAV:
 
     @classmethod
     def from_scenario(
-        cls, spec: ScenarioSpec, junction: JunctionMap, own_position_std_m: float = 0.0
+        cls,
+        spec: ScenarioSpec,
+        junction: JunctionMap,
+        own_position_std_m: float = 0.0,
+        camera_std: tuple[float, float] | None = None,
     ) -> SituationAwareCAV:
-        """The CAV as a scenario configures it."""
+        """The CAV as a scenario configures it. ``camera_std``: the front camera's distance
+        and speed error after its tracker (the raw sensor spec if None)."""
         safety, sens = spec.safety, spec.sensors
+        cam_pos, cam_speed = camera_std or (
+            sens.front_camera_distance_std_m,
+            sens.front_camera_speed_std_mps,
+        )
         return cls(
             spec=spec.cav,
             junction=junction,
@@ -148,8 +157,8 @@ class SituationAwareCAV:
             safety=safety,
             rsu_uncertainty=Uncertainty(drift_mps2=safety.opposing_speed_change_mps2),
             camera_uncertainty=Uncertainty(
-                position_std_m=sens.front_camera_distance_std_m,
-                speed_std_mps=sens.front_camera_speed_std_mps,
+                position_std_m=cam_pos,
+                speed_std_mps=cam_speed,
                 sigmas=safety.noise_sigmas,
                 drift_mps2=safety.opposing_speed_change_mps2,
             ),
@@ -179,8 +188,18 @@ class SituationAwareCAV:
         first = min(self.junction.conflicts, key=lambda c: c.leader_s_m)
         # Past the stop line unconfirmed, it stops this far on: short of the first area.
         self._hold_m = max(first.leader_s_m - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
-        self._rsu_plan_uncertainty = replace(self.rsu_uncertainty, drift_mps2=0.0)
+        # A plan must survive the camera's confirmation later, so it keeps the camera's
+        # error as slack even on the roadside unit's exact report.
         self._camera_plan_uncertainty = replace(self.camera_uncertainty, drift_mps2=0.0)
+        self._rsu_plan_uncertainty = replace(
+            self._camera_plan_uncertainty,
+            position_std_m=max(
+                self.rsu_uncertainty.position_std_m, self.camera_uncertainty.position_std_m
+            ),
+            speed_std_mps=max(
+                self.rsu_uncertainty.speed_std_mps, self.camera_uncertainty.speed_std_mps
+            ),
+        )
 
     # -- A: intent ------------------------------------------------------------------------
     def _update_intent(self, obs: CAVObservation) -> None:
@@ -191,9 +210,7 @@ class SituationAwareCAV:
             self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
 
     # -- B: prediction --------------------------------------------------------------------
-    def _v2i_occupations(
-        self, msg: V2IMessage, commit: bool = False
-    ) -> dict[int, list[Interval]]:
+    def _v2i_occupations(self, msg: V2IMessage, commit: bool = False) -> dict[int, list[Interval]]:
         """Predicted occupations from the roadside unit's report. ``commit``: for the
         decision to enter, with the drivers' possible speed changes over the horizon too
         (a plan made far ahead is re-checked all the way, so it need not carry them)."""
@@ -274,9 +291,7 @@ class SituationAwareCAV:
 
     def _plan_still_good(self, occ) -> bool:
         p = self.plan
-        return p is not None and is_gap(
-            occ, self._offsets(p.outflow), p.arrival_s, self._margin
-        )
+        return p is not None and is_gap(occ, self._offsets(p.outflow), p.arrival_s, self._margin)
 
     # -- the step -------------------------------------------------------------------------
     def act(self, obs: CAVObservation) -> float:
@@ -319,9 +334,7 @@ class SituationAwareCAV:
             self.plan = None
         if self.plan is not None and commit:
             cam = self._camera_occupations(obs.front, commit=True)
-            if not is_gap(
-                cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self._margin
-            ):
+            if not is_gap(cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self._margin):
                 self.plan = None
                 self.camera_aborts += 1
         if self.plan is not None:

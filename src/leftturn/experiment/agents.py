@@ -24,6 +24,7 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.perception import perceive_lead
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
+from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
 from leftturn.sim.backend import VehicleState
 
@@ -55,6 +56,7 @@ class BaseAVAgent:
     gps: Gps
     localiser: Localiser
     front: FrontCamera
+    tracker: DetectionTracker
     dt_s: float
     decision_times_s: list[float] = field(default_factory=list)
     _last_cmd: float | None = field(default=None, init=False)
@@ -63,7 +65,7 @@ class BaseAVAgent:
         own = states[self.vid]
         obs = AVObservation(
             ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
-            front=self.front.measure(t_s, own, nearby),
+            front=self.tracker.update(self.front.measure(t_s, own, nearby)),
             dt_s=self.dt_s,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
@@ -83,6 +85,7 @@ class SituationAwareAgent:
     localiser: Localiser
     rear: RearCamera
     front: FrontCamera
+    tracker: DetectionTracker
     rsu: RoadsideUnit
     radio: V2IReceiver
     center_xy: tuple[float, float]
@@ -97,7 +100,7 @@ class SituationAwareAgent:
         obs = CAVObservation(
             ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
             rear=self.rear.measure(t_s, own, others),
-            front=self.front.measure(t_s, own, nearby),
+            front=self.tracker.update(self.front.measure(t_s, own, nearby)),
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
             dt_s=self.dt_s,
         )
@@ -185,26 +188,33 @@ def make_agents(
     sens = spec.sensors
     localiser = Localiser(sens.gps_std_m, sens.speed_std_mps)
     own_std = localiser.steady_position_std_m(dt)
+    tracker = DetectionTracker(sens.front_camera_distance_std_m, sens.front_camera_speed_std_mps)
+    cam_std = tracker.steady_std(dt)
     if strategy in ("base1", "base2"):
         cls = BaseAV1 if strategy == "base1" else BaseAV2
         agents[LEADER_ID] = BaseAVAgent(
             vid=LEADER_ID,
             controller=cls(
-                spec.base_av, junction, spec.vehicle, stop_line_rule(spec, junction, own_std)
+                spec.base_av,
+                junction,
+                spec.vehicle,
+                stop_line_rule(spec, junction, own_std, cam_std),
             ),
             gps=Gps(spec.sensors, rnd.sensors),
             localiser=localiser,
             front=FrontCamera(spec.sensors, junction, rnd.sensors),
+            tracker=tracker,
             dt_s=dt,
         )
     if strategy == "situation-aware":
         agents[LEADER_ID] = SituationAwareAgent(
             vid=LEADER_ID,
-            controller=SituationAwareCAV.from_scenario(spec, junction, own_std),
+            controller=SituationAwareCAV.from_scenario(spec, junction, own_std, cam_std),
             gps=Gps(sens, rnd.sensors),
             localiser=localiser,
             rear=RearCamera(sens, junction, rnd.sensors),
             front=FrontCamera(sens, junction, rnd.sensors),
+            tracker=tracker,
             rsu=RoadsideUnit(spec.v2i, junction),
             radio=V2IReceiver(spec.v2i, rnd.v2i),
             center_xy=junction.center_xy,

@@ -283,9 +283,7 @@ def _summarise(
         "follower_waiting_time_s": m.waiting_time_s(fol["speed_mps"].to_numpy(), dt),
         "leader_stops": m.stops(lead["speed_mps"].to_numpy()),
         "follower_stops": m.stops(fol["speed_mps"].to_numpy()),
-        "leader_entry_gap_true_s": safety.entry_gap_s(
-            lead, opp, truth, *conflict_buffers_m(spec)
-        ),
+        "leader_entry_gap_true_s": safety.entry_gap_s(lead, opp, truth, *conflict_buffers_m(spec)),
         "leader_min_pet_s": safety.min_pet_s(areas),
         "opposing_forced_yields": safety.forced_yields(
             areas,
@@ -308,6 +306,9 @@ def _summarise(
     if collisions:
         first = collisions[0]
         summary["collision_detail"] = f"{first.collider} hit {first.victim} on {first.lane}"
+    broken = safety.violations(summary, spec.safety.pet_margin_s, LEADER_ID in agents)
+    summary["safety_ok"] = not broken
+    summary["safety_violation"] = "; ".join(broken) or None
     return summary
 
 

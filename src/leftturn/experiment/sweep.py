@@ -69,11 +69,11 @@ def run_task(task: Task) -> EpisodeRecord:
             network_dir=net_dir,
         )
         s = res.summary
-        safe = s["controlled_collisions"] == 0
+        safe = s["safety_ok"]
         status = "ok" if safe and s["completed"] else "failed"
         error = None
         if not safe:
-            error = f"SAFETY FAILURE: {s.get('collision_detail')}"
+            error = f"SAFETY FAILURE: {s['safety_violation']}"
         elif not s["completed"]:
             error = "time limit reached before both vehicles reached their target roads"
         return _record(

@@ -183,3 +183,22 @@ def forced_yields(
                     forced.add(str(vid))
                     break
     return len(forced)
+
+
+def violations(summary: dict, pet_margin_s: float, leader_controlled: bool) -> list[str]:
+    """What broke the safety invariant in one episode, from its truth metrics (empty: none).
+
+    A collision of any vehicle we control fails the run; so, when our controller drives
+    the leader, does an opposing vehicle forced to brake or a post-encroachment time
+    below the margin."""
+    out = []
+    if summary.get("controlled_collisions", 0):
+        out.append(f"a controlled vehicle collided ({summary.get('collision_detail')})")
+    if leader_controlled:
+        yields = summary.get("opposing_forced_yields", 0)
+        if yields:
+            out.append(f"{yields} opposing vehicle(s) forced to brake for the leader")
+        pet = summary.get("leader_min_pet_s", math.nan)
+        if pet is not None and not math.isnan(pet) and pet < pet_margin_s - 1e-9:
+            out.append(f"post-encroachment time {pet:.2f} s below the {pet_margin_s:g} s margin")
+    return out

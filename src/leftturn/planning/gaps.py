@@ -174,7 +174,9 @@ def is_gap(
     )
 
 
-def time_to_travel_s(distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float) -> float:
+def time_to_travel_s(
+    distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float
+) -> float:
     """Time to cover ``distance_m`` from ``v0_mps``, speeding up at ``accel_mps2`` to
     ``v_top_mps`` and holding it (or holding ``v0_mps`` if already faster), s."""
     if distance_m <= 0.0:

@@ -258,6 +258,40 @@ def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path) -> Path:
     return path
 
 
+def safety_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Per strategy and volume, from the recorded truth: collisions of controlled vehicles,
+    opposing vehicles forced to brake, the leader's post-encroachment time (PET) with the
+    opposing stream, and its smallest TTC with an opposing vehicle."""
+    ran = episodes[episodes["status"] != "error"]
+    if ran.empty:
+        return pd.DataFrame()
+    cols = {
+        "controlled_collisions": "sum",
+        "opposing_forced_yields": "sum",
+        "leader_min_pet_s": ["min", lambda x: x.quantile(0.05), "median"],
+        "leader_min_ttc_opposing_s": ["min", "median"],
+    }
+    have = {k: v for k, v in cols.items() if k in ran.columns}
+    g = ran.groupby(["strategy", "follower", "volume_vphpl"])
+    out = g.agg(have)
+    out.columns = [
+        {
+            ("controlled_collisions", "sum"): "collisions",
+            ("opposing_forced_yields", "sum"): "forced yields",
+            ("leader_min_pet_s", "min"): "PET min s",
+            ("leader_min_pet_s", "<lambda_0>"): "PET p5 s",
+            ("leader_min_pet_s", "median"): "PET median s",
+            ("leader_min_ttc_opposing_s", "min"): "TTC opp. min s",
+            ("leader_min_ttc_opposing_s", "median"): "TTC opp. median s",
+        }.get(c, " ".join(c))
+        for c in out.columns
+    ]
+    out.insert(0, "episodes", g.size())
+    if "safety_ok" in ran.columns:
+        out["unsafe episodes"] = g["safety_ok"].apply(lambda x: int((x == False).sum()))  # noqa: E712
+    return out.round(2)
+
+
 def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
     """Write ``index.html`` and its PNG figures into ``out``; return the page's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -320,7 +354,7 @@ def _html(episodes: pd.DataFrame, rows: list[Row], figs: list[tuple[str, Path]])
         f"<p style='color:#b00'><b>{len(failed)} episodes did not finish cleanly</b> "
         "(status failed or error); they are listed in the database.</p>"
         if len(failed)
-        else "<p>Every episode finished without a collision.</p>"
+        else "<p>Every episode finished and kept the safety envelope.</p>"
     )
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>leftturn: the study</title>
@@ -332,6 +366,12 @@ vertical-align:top}}th{{background:#eee}}</style></head><body>
 opposing traffic, for every strategy), with 95% percentile-bootstrap intervals over seeds.
 Paper: Khan &amp; Chowdhury (2020), IEEE version.</p>
 {fail_txt}
+<h2>Safety (recorded truth)</h2>
+<p>Every controlled turn keeps the safety envelope: no collision, no opposing vehicle forced
+to brake (at 2 m/s<sup>2</sup> or more near a conflict area the leader occupies or is about
+to), post-encroachment time at or above the margin. The travel-time rows below are with the
+envelope in force.</p>
+{safety_table(episodes).to_html()}
 <h2>Headline figures</h2>
 <table><tr><th>metric</th><th>veh/h/lane</th><th>vs</th><th>paper</th><th>ours</th>
 <th>95% CI</th><th>seeds</th><th>why they differ</th></tr>{table}</table>

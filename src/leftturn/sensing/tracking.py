@@ -1,0 +1,105 @@
+"""Tracking the front camera's opposing detections: noise filtered before it is used.
+
+Each frame's detections are noisy independently, so the speed of a car read off one frame
+is off by the camera's full speed error, and an arrival time predicted from it by that
+error times the horizon. A constant-speed Kalman filter per opposing vehicle, fed every
+frame, brings both errors down; the controllers widen their predictions by the filter's
+settled error, not the raw one. With a perfect camera the detections pass unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from leftturn.sensing.sensors import Detection, FrontReading
+
+
+@dataclass
+class _Track:
+    lane: int
+    x: np.ndarray
+    """[distance to the opposing stop line, m; speed, m/s]"""
+    p: np.ndarray
+    t_s: float
+
+
+@dataclass
+class DetectionTracker:
+    """Constant-speed tracks of opposing vehicles from the front camera.
+
+    Parameters
+    ----------
+    position_std_m, speed_std_mps
+        The camera's error per detection (distance along the lane, speed).
+    accel_std_mps2
+        How much an opposing driver's speed may wander between frames (process noise).
+    gate_m
+        A detection further than this from every track's prediction starts a new track.
+    """
+
+    position_std_m: float
+    speed_std_mps: float
+    accel_std_mps2: float = 0.5
+    gate_m: float = 6.0
+    _tracks: list[_Track] = field(default_factory=list, init=False)
+
+    @property
+    def exact(self) -> bool:
+        return self.position_std_m == 0.0 and self.speed_std_mps == 0.0
+
+    def _r(self) -> np.ndarray:
+        return np.diag([max(self.position_std_m, 1e-3) ** 2, max(self.speed_std_mps, 1e-3) ** 2])
+
+    def _predict(self, tr: _Track, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        dt = t_s - tr.t_s
+        f = np.array([[1.0, -dt], [0.0, 1.0]])  # the distance to the line shrinks at v
+        q = self.accel_std_mps2**2 * np.array(
+            [[dt**4 / 4.0, -(dt**3) / 2.0], [-(dt**3) / 2.0, dt**2]]
+        )
+        return f @ tr.x, f @ tr.p @ f.T + q
+
+    def steady_std(self, dt_s: float) -> tuple[float, float]:
+        """(distance, speed) error of a settled track, m and m/s."""
+        if self.exact:
+            return 0.0, 0.0
+        tr = _Track(0, np.zeros(2), self._r(), 0.0)
+        r = self._r()
+        for k in range(1, 1000):
+            _, p = self._predict(tr, k * dt_s)
+            gain = p @ np.linalg.inv(p + r)
+            tr = _Track(0, np.zeros(2), (np.eye(2) - gain) @ p, k * dt_s)
+        return math.sqrt(tr.p[0, 0]), math.sqrt(tr.p[1, 1])
+
+    def update(self, reading: FrontReading) -> FrontReading:
+        """Fuse one frame; return the tracked detections (the frame itself if exact)."""
+        if self.exact:
+            return reading
+        t, r = reading.t_s, self._r()
+        predicted = [(tr, *self._predict(tr, t)) for tr in self._tracks]
+        free = list(range(len(predicted)))
+        kept: list[_Track] = []
+        out: list[Detection] = []
+        for det in sorted(reading.detections, key=lambda d: (d.lane, d.to_stop_line_m)):
+            z = np.array([det.to_stop_line_m, det.speed_mps])
+            best, best_err = None, self.gate_m
+            for i in free:
+                tr, x, _ = predicted[i]
+                err = abs(x[0] - z[0])
+                if tr.lane == det.lane and err < best_err:
+                    best, best_err = i, err
+            if best is None:
+                x, p = z, r
+            else:
+                free.remove(best)
+                _, x, p = predicted[best]
+                gain = p @ np.linalg.inv(p + r)
+                x = x + gain @ (z - x)
+                p = (np.eye(2) - gain) @ p
+            kept.append(_Track(det.lane, x, p, t))
+            out.append(replace(det, to_stop_line_m=float(x[0]), speed_mps=max(0.0, float(x[1]))))
+        # A car the camera no longer sees has left its view: its track ends.
+        self._tracks = kept
+        return FrontReading(t, tuple(out))
