@@ -78,18 +78,21 @@ def run(
         str | None,
         typer.Option(help="Sensor and V2I noise preset: perfect or realistic (over the spec's)."),
     ] = None,
-    strict: Annotated[
+    courteous: Annotated[
         bool,
-        typer.Option("--strict", help="Strict mode: opposing drivers do not give way."),
+        typer.Option(
+            "--courteous",
+            help="Opposing drivers give way to a vehicle in the junction (not strict mode).",
+        ),
     ] = False,
 ) -> None:
     """Run one seeded episode."""
     from leftturn.experiment.episode import run_episode
 
     resolved = _spec(spec, volume, noise)
-    if strict:
+    if courteous:
         resolved = resolved.model_copy(
-            update={"safety": resolved.safety.model_copy(update={"strict_opposing": True})}
+            update={"safety": resolved.safety.model_copy(update={"strict_opposing": False})}
         )
     result = run_episode(
         resolved,

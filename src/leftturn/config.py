@@ -146,10 +146,11 @@ class SafetySpec(_Spec):
     opposing_speed_change_mps2: float = Field(0.0, ge=0.0, le=5.0)
     """Speed drift allowed for an opposing driver over the prediction horizon (constant
     speed is assumed; this widens the windows by 1/2 a t^2 of position)."""
-    strict_opposing: bool = False
-    """Strict mode: opposing SUMO drivers do not yield to a vehicle already inside the
-    junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision that
-    SUMO's junction collision check detects, instead of a forced yield."""
+    strict_opposing: bool = True
+    """Strict mode (the default): opposing SUMO drivers do not yield to a vehicle already
+    inside the junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision
+    that SUMO's junction collision check detects instead of being rescued by them. False:
+    courteous opposing drivers, who brake for it (counted as forced yields)."""
 
 
 class SensorSpec(_Spec):
