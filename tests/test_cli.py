@@ -101,24 +101,20 @@ def test_run_json() -> None:
 
 @pytest.mark.sumo
 def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> None:
-    """With the safety envelope taken away (no PET margin, no conflict-area buffers) and the
-    paper's parabola misjudging the network's path, strict opposing drivers run into the
-    CAV (seed 4 at 600 veh/h/lane; 5 of seeds 1-8 collide). The run must say so and exit
-    non-zero; a sweep records it as failed."""
-    unsafe = (
-        '[conflict]\npath_model = "parabola"\nsigma_m = 0.0\nt_m = 0.0\n'
-        "[safety]\npet_margin_s = 0.0\nstrict_opposing = true\n"
-    )
-    spec = tmp_path / "parabola.toml"
-    spec.write_text(unsafe)
+    """A blind AV (its front camera sees 0.5 m) turns into strict opposing traffic: the
+    truth metrics catch it (collision or PET below the margin; seeds 1-4 at 1000 veh/h/lane
+    all fail). The run must say so and exit non-zero; a sweep records it as failed."""
+    blind = "[sensors]\nfront_camera_range_m = 0.5\n"
+    spec = tmp_path / "blind.toml"
+    spec.write_text(blind)
     proc = run(
         "run",
         "--spec",
         str(spec),
         "--strategy",
-        "situation-aware",
+        "base1",
         "--volume",
-        "600",
+        "1000",
         "--seed",
         "4",
     )
@@ -126,10 +122,8 @@ def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> Non
     assert "SAFETY FAILURE" in proc.stderr and "leader" in proc.stderr
     sweep = tmp_path / "sweep.toml"
     sweep.write_text(
-        'volumes_vphpl = [600.0]\nseeds = [4]\nstrategies = ["situation-aware"]\n'
-        + unsafe.replace("[conflict]", "[scenario.conflict]").replace(
-            "[safety]", "[scenario.safety]"
-        )
+        'volumes_vphpl = [1000.0]\nseeds = [4]\nstrategies = ["base1"]\n'
+        + blind.replace("[sensors]", "[scenario.sensors]")
     )
     db = tmp_path / "r.sqlite"
     proc = run("sweep", str(sweep), "--db", str(db), "--workers", "1")

@@ -23,6 +23,29 @@ def test_abrupt_braking_counts_contiguous_intervals() -> None:
     assert abrupt_braking_events(np.array([-6.0]), 3.0) == 1
 
 
+def test_abrupt_braking_is_a_sudden_reduction_of_speed() -> None:
+    """Hand-made follower traces at 0.1 s steps: a one-step blip and a hard stop from a
+    creep are not events; a real hard brake from speed is one, however long it lasts."""
+    dt = 0.1
+    # 12 m/s, then 8 steps at -5 m/s^2 (0.8 s, from 12 m/s): one event.
+    acc = np.r_[np.zeros(10), -5.0 * np.ones(8), np.zeros(10)]
+    v = np.maximum(0.0, 12.0 + np.cumsum(acc) * dt)
+    assert abrupt_braking_events(acc, 3.0, v, dt, 0.3, 3.0) == 1
+    # The same as a one-step blip (0.1 s < 0.3 s): none.
+    blip = np.r_[np.zeros(10), -7.5, np.zeros(10)]
+    vb = 12.0 + np.cumsum(blip) * dt
+    assert abrupt_braking_events(blip, 3.0, vb, dt, 0.3, 3.0) == 0
+    assert abrupt_braking_events(blip, 3.0) == 1  # the old count
+    # A 0.5 s brake from a creep at 1.5 m/s: none (starts below 3 m/s).
+    creep = np.r_[np.zeros(5), -3.0 * np.ones(5), np.zeros(5)]
+    vc = np.maximum(0.0, 1.5 + np.cumsum(creep) * dt)
+    assert abrupt_braking_events(creep, 3.0, vc, dt, 0.3, 3.0) == 0
+    # Two separate real brakes: two events; exactly 0.3 s counts.
+    two = np.r_[np.zeros(3), -4.0 * np.ones(3), np.zeros(3), -4.0 * np.ones(4), 0.0]
+    v2 = 10.0 + np.cumsum(two) * dt
+    assert abrupt_braking_events(two, 3.0, v2, dt, 0.3, 3.0) == 2
+
+
 def test_hardest_decel() -> None:
     assert hardest_decel_mps2(np.array([1.0, -2.5, -0.5])) == 2.5
     assert hardest_decel_mps2(np.array([1.0, 2.0])) == 0.0

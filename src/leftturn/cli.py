@@ -135,9 +135,15 @@ def run(
 def reproduce(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
     workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
+    seeds: Annotated[
+        int, typer.Option(help="Seeds per cell, 1..N (the paper's 30 by default).")
+    ] = 30,
 ) -> None:
     """The paper's whole study: the default sweep into OUT/results.sqlite, then the report."""
     from leftturn.config import SweepSpec
+
+    if not 1 <= seeds <= 100_000:
+        raise InputError(f"--seeds: must be in 1..100000 (got {seeds})")
     from leftturn.experiment.sweep import describe
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore
@@ -145,7 +151,9 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     db = out / "results.sqlite"
     with ResultsStore(db) as store:
-        rep = _sweep_with_progress(SweepSpec(), store, workers, None)
+        rep = _sweep_with_progress(
+            SweepSpec(seeds=tuple(range(1, seeds + 1))), store, workers, None
+        )
         episodes = store.episodes()
         traj = store.trajectories()
     typer.echo(describe(rep))

@@ -121,6 +121,11 @@ class SimulationSpec(_Spec):
 class MetricsSpec(_Spec):
     abrupt_decel_mps2: float = Field(3.0, gt=0.0, le=12.0)
     """Deceleration at or above which the follower is braking abruptly (about 0.3 g)."""
+    abrupt_min_duration_s: float = Field(0.3, ge=0.0, le=10.0)
+    """A braking run counts as an event only if it lasts this long (a sudden reduction of
+    speed, not a one-step blip)."""
+    abrupt_min_speed_mps: float = Field(3.0, ge=0.0, le=40.0)
+    """... and only if it starts at this speed or more (not creeping in a queue)."""
     forced_yield_decel_mps2: float = Field(2.0, gt=0.0, le=12.0)
     """An opposing vehicle braking at least this hard near a conflict area the leader
     occupies (or is about to) was forced to give way."""
@@ -217,6 +222,12 @@ class BaseAVSpec(_Spec):
     a_in_min_mps2: float = Field(0.5, gt=0.0, le=6.0)
     a_in_max_mps2: float = Field(1.5, gt=0.0, le=6.0)
     t_max_s: float = Field(60.0, gt=0.0, le=600.0)
+    base1_decision: Literal["stop", "rolling"] = "stop"
+    """Base #1 "does not perform any optimization": it drives to the stop line, stops and
+    looks (``stop``). ``rolling``: it may accept a gap while still rolling (the old rule)."""
+    base2_decision: Literal["d_stop", "rolling"] = "d_stop"
+    """Base #2 decides at d_stop (eq. 18) whether to pass without stopping or to stop
+    (Fig. 5, profiles a and b). ``rolling``: at every step, like the old rule."""
 
     @model_validator(mode="after")
     def _bounds(self) -> BaseAVSpec:
@@ -261,10 +272,11 @@ class CAVSpec(_Spec):
     inflow_jerk_slope_min_mps4: float = Field(0.1, gt=0.0, le=5.0)
     inflow_jerk_slope_max_mps4: float = Field(0.8, gt=0.0, le=5.0)
     inflow_max_duration_s: float = Field(60.0, gt=0.0, le=600.0)
-    aggressive_inflow_max_duration_s: float = Field(7.0, gt=0.0, le=600.0)
-    """T_min-inflow,max "can vary based on the traffic conditions": behind an aggressive
-    follower the CAV keeps its speed longer and slows more briskly (still within every
-    jerk bound), so the follower is not caught behind a crawling CAV."""
+    aggressive_inflow_max_duration_s: float = Field(60.0, gt=0.0, le=600.0)
+    """T_min-inflow,max behind an aggressive follower: the paper's 60 s (Sec. V-C) by
+    default. The brisk variant (7 s: the CAV keeps its speed longer and slows more briskly,
+    within every jerk bound; ``studies/variant-brisk-inflow.toml``) is the earlier reading of
+    "can vary based on the traffic conditions"."""
     plan_beyond_coverage: bool = True
     """Plan on the gaps the roadside unit reports even where a car not yet seen could
     still arrive; re-planning and the camera check cover it."""

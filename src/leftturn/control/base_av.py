@@ -61,12 +61,18 @@ class StopLineRule:
     camera_uncertainty: Uncertainty = EXACT
     """How far its front camera's constant-speed prediction may be off."""
     own_position_std_m: float = 0.0
+    decision: str = "rolling"
+    """When it decides to turn: ``rolling`` (at every step of the approach), ``d_stop``
+    (once, on reaching d_stop: pass without stopping or stop, Fig. 5 a/b) or ``stop``
+    (only once stopped at the stop line)."""
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
     envelope_vetoes: int = 0
     """Steps at which the 5 s rule said go and the safety envelope said wait."""
     _last_gap_s: float = field(default=math.inf, init=False)
+    _passing: bool | None = field(default=None, init=False)
+    """The d_stop decision: None before d_stop, True to pass, False to stop."""
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -119,6 +125,15 @@ class StopLineRule:
             return (-v_mps + math.sqrt(v_mps * v_mps + 2.0 * a * d_m)) / a
         return (v_turn_mps - v_mps) / a + (d_m - d_acc) / v_turn_mps
 
+    def _turning(self, route_pos_m: float, v: float, dt: float) -> float:
+        """Committed: up to the turning speed on the turn, the minor road's after it."""
+        s, j = self.spec, self.junction
+        on_turn = route_pos_m < j.stop_line_route_m + j.turn_length_m
+        target = min(j.turn_speed_mps, j.minor_speed_mps) if on_turn else j.minor_speed_mps
+        if v < target:
+            return min(target, v + s.turn_accel_mps2 * dt)
+        return max(target, v - s.decel_mps2 * dt)
+
     def speed(self, obs: AVObservation, approach_speed_mps: float) -> float:
         """Speed command given the approach policy's wish for this step."""
         s, j = self.spec, self.junction
@@ -126,11 +141,7 @@ class StopLineRule:
         v = ego.speed_mps
         d = j.stop_line_route_m - ego.route_pos_m
         if self.committed:
-            on_turn = ego.route_pos_m < j.stop_line_route_m + j.turn_length_m
-            target = min(j.turn_speed_mps, j.minor_speed_mps) if on_turn else j.minor_speed_mps
-            if v < target:
-                return min(target, v + s.turn_accel_mps2 * dt)
-            return max(target, v - s.decel_mps2 * dt)
+            return self._turning(ego.route_pos_m, v, dt)
         v_turn = min(j.turn_speed_mps, j.minor_speed_mps)
         gap = self.gap_s(obs.front)
         self._last_gap_s = gap
@@ -142,15 +153,29 @@ class StopLineRule:
         ):
             go = False
             self.envelope_vetoes += 1
-        v_line = v_turn if go else 0.0
         # It stops short of the line by its margin plus its own position error: a turn
         # starts when it decides to go, never because its estimate crept over the line.
         room = max(d - s.stop_margin_m - self.safety.noise_sigmas * self.own_position_std_m, 0.0)
+        stopped_at_line = v <= 0.1 and room <= 0.5
+        if self.decision == "stop":
+            go = go and stopped_at_line
+        elif self.decision == "d_stop" and not stopped_at_line:
+            if self._passing is None:
+                if d > stopping_distance_m(j.major_speed_mps, s.reaction_time_s, s.decel_mps2):
+                    go = False  # not there yet: nothing is decided
+                else:
+                    self._passing = go
+            # Passing stays passing only while the gap and the envelope hold; a stop, once
+            # chosen, is carried out (the envelope always wins over the plan).
+            if self._passing is False or not go:
+                self._passing = False
+                go = False
+        v_line = v_turn if go else 0.0
         if go and (room <= 0.0 or d <= 0.0):
             # Pulling away from the stop line: the decision is taken, it will not stop again.
             self.committed = True
             self.entry_gap_s = gap
-            return min(v_turn, v + s.turn_accel_mps2 * dt)
+            return self._turning(ego.route_pos_m, v, dt)
         allowed = math.sqrt(v_line**2 + 2.0 * s.decel_mps2 * room)
         if go:
             # Pulling away into the turn is not the approach policy's business.
@@ -173,6 +198,7 @@ def stop_line_rule(
     junction: JunctionMap,
     own_position_std_m: float = 0.0,
     camera_std: tuple[float, float] | None = None,
+    decision: str = "rolling",
 ) -> StopLineRule:
     """The stop-line rule as a scenario configures it: the paper's 5 s camera gap inside
     the safety envelope, widened by the front camera's error (``camera_std``: distance
@@ -195,6 +221,7 @@ def stop_line_rule(
             drift_mps2=safety.opposing_speed_change_mps2,
         ),
         own_position_std_m=own_position_std_m,
+        decision=decision,
     )
 
 

@@ -13,6 +13,9 @@ import numpy as np
 from leftturn.config import AggressiveDriverSpec, NormalDriverSpec
 from leftturn.sensing.perception import LeadPerception
 
+MIN_SPACE_M = 0.5
+"""Smallest space a driver reckons with when working out how hard to brake, m."""
+
 
 @dataclass(frozen=True, slots=True)
 class DriverObservation:
@@ -29,9 +32,9 @@ def required_decel_mps2(v_mps: float, lead: LeadPerception, standstill_gap_m: fl
     Two readings, the larger wins: matching the leader's speed within the gap left, and,
     when the leader brakes, stopping behind the point where the leader itself will stop.
     """
-    space = lead.gap_m - standstill_gap_m
-    if space <= 0.0:
-        return float("inf") if v_mps > lead.speed_mps + 1e-9 or v_mps > 0.0 else 0.0
+    # At (or inside) the standstill gap the space left is taken as a small one, not zero:
+    # the answer stays finite (a driver there stops gently, it does not slam the brake).
+    space = max(lead.gap_m - standstill_gap_m, MIN_SPACE_M)
     dv = v_mps - lead.speed_mps
     need = dv * dv / (2.0 * space) if dv > 0.0 else 0.0
     if lead.accel_mps2 < -0.1:
@@ -53,6 +56,7 @@ class AggressiveDriver:
     damping_per_s: float = 1.0
     creep_speed_mps: float = 4.0
     release_decel_mps2: float = 0.5
+    cruise_damping_per_s: float = 0.3
     state: str = field(default="cruise", init=False)
     """``cruise``, ``hard`` (the late hard braking) or ``matched`` (braking as needed)."""
 
@@ -85,9 +89,17 @@ class AggressiveDriver:
         damping = self.damping_per_s * float(
             np.clip((2.0 * self.creep_speed_mps - v) / self.creep_speed_mps, 0.0, 1.0)
         )
+        # A little relative-speed damping at any speed keeps the gap law from overshooting
+        # into a hard brake while it merely follows; it is still late to brake for a
+        # leader that slows down (the trigger above).
+        damping = max(damping, self.cruise_damping_per_s)
         follow = self.gap_gain_per_s2 * (lead.gap_m - s.standstill_gap_m - v * s.headway_s)
         follow += damping * (lead.speed_mps - v)
-        return float(np.clip(min(free, follow), -s.hard_decel_mps2, s.accel_mps2))
+        acc = min(free, follow)
+        if v < self.creep_speed_mps:
+            # Creeping up in a queue it brakes as the closing-in needs, smoothly to a stop.
+            acc = min(acc, -need)
+        return float(np.clip(acc, -s.hard_decel_mps2, s.accel_mps2))
 
 
 @dataclass

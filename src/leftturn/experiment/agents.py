@@ -198,7 +198,15 @@ def make_agents(
                 spec.base_av,
                 junction,
                 spec.vehicle,
-                stop_line_rule(spec, junction, own_std, cam_std),
+                stop_line_rule(
+                    spec,
+                    junction,
+                    own_std,
+                    cam_std,
+                    spec.base_av.base1_decision
+                    if strategy == "base1"
+                    else spec.base_av.base2_decision,
+                ),
             ),
             gps=Gps(spec.sensors, rnd.sensors),
             localiser=localiser,

@@ -272,12 +272,22 @@ def _summarise(
     fol = traj[traj["vid"] == FOLLOWER_ID]
     thr = spec.metrics.abrupt_decel_mps2
     fol_acc = fol["accel_mps2"].to_numpy()
+    brakes = m.abrupt_braking_events(
+        fol_acc,
+        thr,
+        fol["speed_mps"].to_numpy(),
+        dt,
+        spec.metrics.abrupt_min_duration_s,
+        spec.metrics.abrupt_min_speed_mps,
+    )
     areas = safety.area_occupations(lead, opp, truth)
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
         "leader_travel_time_s": m.travel_time_s(lead, LEADER_TARGET_EDGE),
         "follower_travel_time_s": m.travel_time_s(fol, FOLLOWER_TARGET_EDGE),
-        "follower_abrupt_brakes": m.abrupt_braking_events(fol_acc, thr),
+        "follower_abrupt_brakes": brakes,
+        "follower_any_abrupt_brake": int(brakes > 0),
+        "follower_abrupt_runs_any": m.abrupt_braking_events(fol_acc, thr),
         "follower_max_decel_mps2": m.hardest_decel_mps2(fol_acc),
         "leader_waiting_time_s": m.waiting_time_s(lead["speed_mps"].to_numpy(), dt),
         "follower_waiting_time_s": m.waiting_time_s(fol["speed_mps"].to_numpy(), dt),

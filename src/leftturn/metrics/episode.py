@@ -27,13 +27,37 @@ def travel_time_s(traj: pd.DataFrame, target_edge: str) -> float:
     return t_enter - t0
 
 
-def abrupt_braking_events(accel_mps2: np.ndarray, threshold_mps2: float) -> int:
-    """Number of contiguous intervals in which deceleration >= ``threshold_mps2``."""
+def abrupt_braking_events(
+    accel_mps2: np.ndarray,
+    threshold_mps2: float,
+    speed_mps: np.ndarray | None = None,
+    step_s: float = 0.1,
+    min_duration_s: float = 0.0,
+    min_speed_mps: float = 0.0,
+) -> int:
+    """Number of "sudden reductions of speed" (the paper's words): maximal runs of
+    deceleration >= ``threshold_mps2`` that last at least ``min_duration_s`` and start at a
+    speed of at least ``min_speed_mps`` (the speed just before the run).
+
+    With the defaults every run counts, however short or slow (the old definition).
+    """
     hard = np.asarray(accel_mps2) <= -threshold_mps2
     if hard.size == 0:
         return 0
-    starts = hard & ~np.concatenate(([False], hard[:-1]))
-    return int(starts.sum())
+    starts = np.flatnonzero(hard & ~np.concatenate(([False], hard[:-1])))
+    ends = np.flatnonzero(hard & ~np.concatenate((hard[1:], [False])))
+    v = None if speed_mps is None else np.asarray(speed_mps)
+    count = 0
+    for a, b in zip(starts, ends, strict=True):
+        if (b - a + 1) * step_s < min_duration_s - 1e-9:
+            continue
+        if v is not None and min_speed_mps > 0.0:
+            # The speed it was braking from: the sample before the run began.
+            v0 = v[a - 1] if a > 0 else v[a] - float(np.asarray(accel_mps2)[a]) * step_s
+            if v0 < min_speed_mps:
+                continue
+        count += 1
+    return count
 
 
 def hardest_decel_mps2(accel_mps2: np.ndarray) -> float:

@@ -58,6 +58,39 @@ class Row:
     ci: tuple[float, float]
     n: int
     why: str
+    column: str = ""
+    """The export column the row is about."""
+    test: str = ""
+    p_value: float = math.nan
+    seeds_for_5pts: float = math.nan
+    """Seeds the interval would need for +-5 points (its half-width shrinks as 1/sqrt(n))."""
+
+
+def paired_test(metric: str, x: np.ndarray, y: np.ndarray, any_x=None, any_y=None):
+    """(name, two-sided p) of the paired test for one headline row: Wilcoxon signed-rank
+    for travel times, the exact McNemar test (a binomial test on the discordant seeds) for
+    "any abrupt brake" when braking is the metric."""
+    from scipy import stats
+
+    if any_x is not None and any_y is not None:
+        b = int(np.sum((any_x > 0) & (any_y == 0)))
+        c = int(np.sum((any_x == 0) & (any_y > 0)))
+        if b + c == 0:
+            return "exact McNemar (any abrupt brake)", 1.0
+        return "exact McNemar (any abrupt brake)", float(
+            stats.binomtest(min(b, c), b + c, 0.5).pvalue
+        )
+    d = x - y
+    if np.allclose(d, 0.0):
+        return "Wilcoxon signed-rank", 1.0
+    return "Wilcoxon signed-rank", float(stats.wilcoxon(x, y).pvalue)
+
+
+def seeds_for_half_width(n: int, ci: tuple[float, float], half_width: float = 5.0) -> float:
+    lo, hi = ci
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        return math.nan
+    return float(math.ceil(n * ((hi - lo) / 2.0 / half_width) ** 2))
 
 
 _WHY = {
@@ -107,15 +140,55 @@ def headline_rows(episodes: pd.DataFrame) -> list[Row]:
             for base in bases:
                 b = at[at["strategy"] == base].set_index("seed")[col]
                 seeds = sa.index.intersection(b.index)
+                x, y = sa.loc[seeds].to_numpy(float), b.loc[seeds].to_numpy(float)
+                keep = np.isfinite(x) & np.isfinite(y)  # a timed-out run has no travel time
+                seeds, x, y = seeds[keep], x[keep], y[keep]
                 if len(seeds) == 0:
                     continue
-                x, y = sa.loc[seeds].to_numpy(float), b.loc[seeds].to_numpy(float)
                 ours = reduction_pct(x, y)
                 ci = bootstrap_ci(x, y)
                 paper = PAPER[name].get(float(volume), math.nan)
                 why = _direction(ours, paper, ci) + " " + _WHY[name]
-                rows.append(Row(name, float(volume), base, paper, ours, ci, len(seeds), why))
+                if col == "follower_abrupt_brakes":
+                    test, p = paired_test(name, x, y, x, y)
+                else:
+                    test, p = paired_test(name, x, y)
+                rows.append(
+                    Row(
+                        name,
+                        float(volume),
+                        base,
+                        paper,
+                        ours,
+                        ci,
+                        len(seeds),
+                        why,
+                        column=col,
+                        test=test,
+                        p_value=p,
+                        seeds_for_5pts=seeds_for_half_width(len(seeds), ci),
+                    )
+                )
     return rows
+
+
+def headline_frame(rows: list[Row]) -> pd.DataFrame:
+    """The headline table as data (what ``headline.csv`` holds)."""
+    return pd.DataFrame(
+        {
+            "metric": [r.column for r in rows],
+            "volume_vphpl": [r.volume for r in rows],
+            "baseline": [r.versus for r in rows],
+            "paper_pct": [r.paper_pct for r in rows],
+            "ours_pct": [r.ours_pct for r in rows],
+            "ci_low_pct": [r.ci[0] for r in rows],
+            "ci_high_pct": [r.ci[1] for r in rows],
+            "p_value": [r.p_value for r in rows],
+            "seeds": [r.n for r in rows],
+            "test": [r.test for r in rows],
+            "seeds_for_pm5_pts": [r.seeds_for_5pts for r in rows],
+        }
+    )
 
 
 def _plt():
@@ -318,6 +391,7 @@ def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
         ),
         ("Fig. 9", fig9(episodes, traj, out / "fig9_follower_progression.png")),
     ]
+    headline_frame(rows).to_csv(out / "headline.csv", index=False)
     page = out / "index.html"
     page.write_text(_html(episodes, rows, figs))
     return page
@@ -330,7 +404,9 @@ def _html(episodes: pd.DataFrame, rows: list[Row], figs: list[tuple[str, Path]])
     table = "".join(
         f"<tr><td>{e(r.metric)}</td><td>{r.volume:g}</td><td>{e(r.versus)}</td>"
         f"<td>{r.paper_pct:.0f}%</td><td><b>{r.ours_pct:.1f}%</b></td>"
-        f"<td>[{r.ci[0]:.1f}, {r.ci[1]:.1f}]</td><td>{r.n}</td><td>{e(r.why)}</td></tr>"
+        f"<td>[{r.ci[0]:.1f}, {r.ci[1]:.1f}]</td><td>{r.p_value:.3g}<br><small>"
+        f"{e(r.test)}</small></td><td>{r.n}</td><td>{r.seeds_for_5pts:.0f}</td>"
+        f"<td>{e(r.why)}</td></tr>"
         for r in rows
     )
     means = (
@@ -374,7 +450,8 @@ envelope in force.</p>
 {safety_table(episodes).to_html()}
 <h2>Headline figures</h2>
 <table><tr><th>metric</th><th>veh/h/lane</th><th>vs</th><th>paper</th><th>ours</th>
-<th>95% CI</th><th>seeds</th><th>why they differ</th></tr>{table}</table>
+<th>95% CI</th><th>paired p</th><th>seeds</th><th>seeds for &plusmn;5 pts</th>
+<th>why they differ</th></tr>{table}</table>
 {imgs}
 <h2>Means per cell</h2>{means.to_html()}
 <h2>Episodes per cell</h2>{counts.to_frame("episodes").to_html()}
