@@ -41,12 +41,45 @@ def follow_a_stopping_leader(driver, headway_s: float, leader_decel: float = 1.5
     return max(decels), min_gap, vf
 
 
-def test_aggressive_brakes_hard_behind_a_stopping_leader() -> None:
+def test_aggressive_follows_a_gently_stopping_leader_without_a_blip() -> None:
+    """Behind a leader braking at 1.5 m/s^2 to a stop it keeps up without a hard brake and
+    without the old one-step -7.5 m/s^2 blip at its standstill gap."""
     hardest, min_gap, v_end = follow_a_stopping_leader(
         AggressiveDriver(AggressiveDriverSpec()), 1.0
     )
-    assert hardest >= 3.0
+    assert hardest < 3.0
     assert min_gap > 0.0 and v_end == pytest.approx(0.0, abs=1e-6)
+
+
+def close_on_a_crawling_leader(driver, gap_m: float = 70.0, leader_mps: float = 1.0):
+    """The follower at the limit, ``gap_m`` behind a leader crawling towards its stop line."""
+    xl, xf, vf = gap_m + LENGTH, 0.0, 13.4
+    acc, speed, min_gap = [], [], np.inf
+    for _ in range(int(60 / DT)):
+        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=leader_mps, accel_mps2=0.0)
+        a = driver.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
+        v_new = next_speed(vf, a, DT)
+        acc.append((v_new - vf) / DT)
+        speed.append(v_new)
+        vf = v_new
+        xf += vf * DT
+        xl += leader_mps * DT
+        min_gap = min(min_gap, xl - LENGTH - xf)
+    return np.array(acc), np.array(speed), min_gap
+
+
+def test_aggressive_brakes_hard_once_when_it_closes_on_a_crawling_leader() -> None:
+    """The paper's encounter: "hard brake only when it is very close to the leading CAV".
+    One sudden reduction of speed (>= 3 m/s^2 for >= 0.3 s from >= 3 m/s), no contact;
+    the careful driver, from the same 70 m, brakes gently."""
+    from leftturn.metrics.episode import abrupt_braking_events
+
+    acc, speed, min_gap = close_on_a_crawling_leader(AggressiveDriver(AggressiveDriverSpec()))
+    assert -acc.min() >= 3.0 and min_gap > 0.0
+    assert abrupt_braking_events(acc, 3.0, speed, DT, 0.3, 3.0) == 1
+    acc, speed, min_gap = close_on_a_crawling_leader(NormalDriver(NormalDriverSpec()))
+    assert -acc.min() < 3.0 and min_gap > 0.0
+    assert abrupt_braking_events(acc, 3.0, speed, DT, 0.3, 3.0) == 0
 
 
 def test_normal_stays_under_abrupt_behind_a_stopping_leader() -> None:

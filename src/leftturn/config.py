@@ -327,6 +327,9 @@ class IntentSpec(_Spec):
     prior: float = Field(0.5, gt=0.0, lt=1.0)
     latch_s: float = Field(0.5, ge=0.0, le=10.0)
     """A certainty held this long settles the class."""
+    min_speed_mps: float = Field(3.0, ge=0.0, le=20.0)
+    """Evidence counts only while the follower moves at least this fast: launching from a
+    queue, with the headway of a standing queue, every driver would read aggressive."""
     estimator: Literal["kalman", "raw"] = "kalman"
     kalman_jerk_psd: float = Field(4.0, gt=0.0, le=1000.0)
 

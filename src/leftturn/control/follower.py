@@ -90,13 +90,14 @@ class AggressiveDriver:
             np.clip((2.0 * self.creep_speed_mps - v) / self.creep_speed_mps, 0.0, 1.0)
         )
         # A little relative-speed damping at any speed keeps the gap law from overshooting
-        # into a hard brake while it merely follows; it is still late to brake for a
-        # leader that slows down (the trigger above).
-        damping = max(damping, self.cruise_damping_per_s)
+        # into a hard brake while it merely follows a moving leader that holds its speed;
+        # for a leader that slows down or stands it is still late to brake (the trigger above).
+        if lead.accel_mps2 > -0.1 and lead.speed_mps >= self.creep_speed_mps:
+            damping = max(damping, self.cruise_damping_per_s)
         follow = self.gap_gain_per_s2 * (lead.gap_m - s.standstill_gap_m - v * s.headway_s)
         follow += damping * (lead.speed_mps - v)
         acc = min(free, follow)
-        if v < self.creep_speed_mps:
+        if v < self.creep_speed_mps and need > 0.0:
             # Creeping up in a queue it brakes as the closing-in needs, smoothly to a stop.
             acc = min(acc, -need)
         return float(np.clip(acc, -s.hard_decel_mps2, s.accel_mps2))

@@ -206,7 +206,8 @@ class SituationAwareCAV:
         if obs.rear is None:
             return
         est = self._estimator.update(obs.ego.t_s, obs.ego.route_pos_m, obs.rear.relative_position_m)
-        if est.accel_mps2 is not None or est.headway_s is not None:
+        moving = est.speed_mps is not None and est.speed_mps >= self.intent.min_speed_mps
+        if moving and (est.accel_mps2 is not None or est.headway_s is not None):
             self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
 
     # -- B: prediction --------------------------------------------------------------------
