@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: install test reproduce lint bench clean
+.PHONY: install test test-slow reproduce lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,8 +15,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
+# The default suite (a few minutes on 2 cores); the many-seed statistical checks are
+# marked slow and run by `make test-slow` (CI runs both).
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -m "not slow"
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow
 
 reproduce: $(STAMP)
 	$(VENV)/bin/leftturn reproduce --out $(OUT)

@@ -39,6 +39,7 @@ def runs(spec, tmp_path_factory) -> pd.DataFrame:
         return store.episodes()
 
 
+@pytest.mark.slow
 def test_zero_collisions_and_completion(runs) -> None:
     assert len(runs) == 3 * 2 * 30
     assert (runs["collisions"] == 0).all()
@@ -46,6 +47,7 @@ def test_zero_collisions_and_completion(runs) -> None:
     assert (runs["status"] == "ok").all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("volume", VOLUMES)
 def test_recogniser_classifies_both_followers(runs, volume) -> None:
     at = runs[runs["volume_vphpl"] == volume]
@@ -55,12 +57,14 @@ def test_recogniser_classifies_both_followers(runs, volume) -> None:
     assert (normal == False).sum() >= 28  # noqa: E712
 
 
+@pytest.mark.slow
 def test_zero_safety_violations(runs) -> None:
     """From the recorded truth: no forced yield, PET at or above the margin, everywhere."""
     assert (runs["opposing_forced_yields"] == 0).all()
     assert (runs["leader_min_pet_s"] >= ScenarioSpec().safety.pet_margin_s).all()
 
 
+@pytest.mark.slow
 def test_it_hurries_only_behind_a_follower_it_judged_aggressive(runs) -> None:
     """The cruise above the limit is the aggressive follower's: never behind one it
     classified careful (a mechanism, not a study result)."""
@@ -105,6 +109,7 @@ def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
         v = cmd
 
 
+@pytest.mark.slow
 def test_noisy_sensors_and_a_lossy_delayed_channel(tmp_path) -> None:
     """10 seeds at 800 veh/h/lane, 0.5 m GPS and rear-camera noise, 1 m / 0.3 m/s front
     camera noise, 0.2 s V2I delay and 10% loss: still safe, and the aggressive follower
