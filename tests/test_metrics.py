@@ -9,6 +9,7 @@ import pytest
 from leftturn.metrics.episode import (
     abrupt_braking_events,
     hardest_decel_mps2,
+    leader_phases_s,
     stops,
     travel_time_s,
     waiting_time_s,
@@ -71,3 +72,17 @@ def test_travel_time_interpolates_the_crossing() -> None:
     # Seen 0.5 m into B at 10.2 s at 10 m/s: it entered at 10.15 s.
     assert travel_time_s(traj, "B") == pytest.approx(0.15)
     assert np.isnan(travel_time_s(traj, "C"))
+
+
+def test_leader_phases_add_up_to_the_travel_time() -> None:
+    """A hand-made leader: 10 m/s to 10 m before a stop line at 100 m, stands 5 s there,
+    then 2 m/s over the line and on. Phases: 9 s, 5 + 5 s, 6 m / 2 = 3 s, the rest."""
+    t = np.round(np.arange(0.0, 30.0, 0.1), 6)
+    pos = np.where(t <= 9.0, 10.0 * t, 90.0)
+    pos = np.where(t > 14.0, 90.0 + 2.0 * (t - 14.0), pos)
+    traj = pd.DataFrame({"time_s": t, "route_pos_m": pos})
+    phases = leader_phases_s(traj, 100.0, 6.0, 25.0)
+    assert phases["approach"] == pytest.approx(9.0)
+    assert phases["stopline"] == pytest.approx(5.0 + 5.0)
+    assert phases["clear_lane"] == pytest.approx(3.0)
+    assert sum(phases.values()) == pytest.approx(25.0)

@@ -313,6 +313,13 @@ def _summarise(
     }
     for vid, agent in agents.items():
         summary.update(agent.summary(prefix="leader" if vid == LEADER_ID else "follower"))
+    phases = m.leader_phases_s(
+        lead,
+        truth.stop_line_route_m,
+        truth.clear_s_m + truth.vehicle_length_m,
+        summary["leader_travel_time_s"],
+    )
+    summary.update({f"leader_{k}_s": v for k, v in phases.items()})
     if collisions:
         first = collisions[0]
         summary["collision_detail"] = f"{first.collider} hit {first.victim} on {first.lane}"

@@ -78,3 +78,44 @@ def stops(speed_mps: np.ndarray, threshold_mps: float = 0.1) -> int:
 def waiting_time_s(speed_mps: np.ndarray, step_s: float, threshold_mps: float = 0.1) -> float:
     """Time spent below ``threshold_mps``, s (SUMO's own definition of waiting)."""
     return float((np.asarray(speed_mps) < threshold_mps).sum() * step_s)
+
+
+def first_time_at_s(traj: pd.DataFrame, position_m: float) -> float:
+    """When the front first reaches ``position_m`` along its route, interpolated, s
+    (NaN if it never does)."""
+    pos = traj["route_pos_m"].to_numpy()
+    t = traj["time_s"].to_numpy()
+    idx = np.flatnonzero(pos >= position_m)
+    if idx.size == 0:
+        return float("nan")
+    i = int(idx[0])
+    if i == 0 or pos[i] == pos[i - 1]:
+        return float(t[i])
+    f = (position_m - pos[i - 1]) / (pos[i] - pos[i - 1])
+    return float(t[i - 1] + f * (t[i] - t[i - 1]))
+
+
+def leader_phases_s(
+    traj: pd.DataFrame,
+    stop_line_m: float,
+    lane_clear_m: float,
+    travel_time_s: float,
+    near_m: float = 10.0,
+) -> dict[str, float]:
+    """The leader's travel time taken apart, s: ``approach`` (corridor start to ``near_m``
+    before the stop line), ``stopline`` (from there over the stop line: slowing, waiting,
+    pulling away), ``clear_lane`` (stop line until its rear is off the follower's through
+    path, at ``lane_clear_m`` past the line) and ``crossing`` (from there to the start of
+    its target road). They add up to the travel time; NaN where it never got that far."""
+    if traj.empty:
+        return dict.fromkeys(("approach", "stopline", "clear_lane", "crossing"), float("nan"))
+    t0 = float(traj["time_s"].iloc[0])
+    t_near = first_time_at_s(traj, stop_line_m - near_m)
+    t_line = first_time_at_s(traj, stop_line_m)
+    t_clear = first_time_at_s(traj, stop_line_m + lane_clear_m)
+    return {
+        "approach": t_near - t0,
+        "stopline": t_line - t_near,
+        "clear_lane": t_clear - t_line,
+        "crossing": t0 + travel_time_s - t_clear,
+    }

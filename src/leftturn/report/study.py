@@ -112,6 +112,43 @@ _WHY = {
 }
 
 
+PHASES = ("approach", "stopline", "clear_lane", "crossing")
+PHASE_LABELS = {
+    "approach": "approach",
+    "stopline": "at the stop line",
+    "clear_lane": "clearing the shared lane",
+    "crossing": "the rest of the turn",
+}
+
+
+def phase_table(episodes: pd.DataFrame) -> pd.DataFrame:
+    """Mean leader phase times per strategy and volume (aggressive follower), s: where the
+    travel time goes (``metrics.episode.leader_phases_s``)."""
+    cols = [f"leader_{p}_s" for p in PHASES]
+    ran = episodes[(episodes["status"] != "error") & (episodes["follower"] == "aggressive")]
+    if ran.empty or not set(cols) <= set(ran.columns):
+        return pd.DataFrame()
+    out = ran.groupby(["strategy", "volume_vphpl"])[cols].mean()
+    out.columns = list(PHASES)
+    return out
+
+
+def measured_why(phases: pd.DataFrame, volume: float, base: str) -> str:
+    """Which phases the situation-aware leader's difference from ``base`` comes from, in
+    seconds, at one volume (measured, not prose)."""
+    try:
+        sa, b = phases.loc[(SA, volume)], phases.loc[(base, volume)]
+    except KeyError:
+        return ""
+    diff = b - sa  # positive: the CAV is quicker in that phase
+    parts = ", ".join(f"{PHASE_LABELS[p]} {diff[p]:+.1f} s" for p in PHASES if np.isfinite(diff[p]))
+    top = max(PHASES, key=lambda p: abs(diff[p]) if np.isfinite(diff[p]) else -1.0)
+    return (
+        f"Leader time saved against {base}, by phase (mean over seeds): {parts}; "
+        f"the largest part is {PHASE_LABELS[top]}."
+    )
+
+
 def _direction(ours: float, paper: float, ci: tuple[float, float]) -> str:
     if math.isnan(ours):
         return "No value: the base's mean is zero at this volume."
@@ -126,6 +163,7 @@ def headline_rows(episodes: pd.DataFrame) -> list[Row]:
     """Paired by seed: every (volume, seed) present for the situation-aware CAV and the
     base it is compared with."""
     rows = []
+    phases = phase_table(episodes)
     ok = episodes[episodes["status"] != "error"]
     metrics = {
         "follower abrupt braking": ("follower_abrupt_brakes", ("base1", "base2")),
@@ -148,7 +186,11 @@ def headline_rows(episodes: pd.DataFrame) -> list[Row]:
                 ours = reduction_pct(x, y)
                 ci = bootstrap_ci(x, y)
                 paper = PAPER[name].get(float(volume), math.nan)
-                why = _direction(ours, paper, ci) + " " + _WHY[name]
+                why = (
+                    _direction(ours, paper, ci)
+                    + " "
+                    + (measured_why(phases, float(volume), base) or _WHY[name])
+                )
                 if col == "follower_abrupt_brakes":
                     test, p = paired_test(name, x, y, x, y)
                 else:
@@ -365,6 +407,27 @@ def safety_table(episodes: pd.DataFrame) -> pd.DataFrame:
     return out.round(2)
 
 
+def fig_phases(phases: pd.DataFrame, path: Path) -> Path:
+    """Stacked bars: the leader's mean travel time by phase, per strategy and volume."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    labels = [f"{st}\n{v:g}" for st, v in phases.index]
+    bottom = np.zeros(len(phases))
+    colors = ("#9ecae1", "#fdae6b", "#d62728", "#bcbddc")
+    for p, c in zip(PHASES, colors, strict=True):
+        vals = phases[p].fillna(0.0).to_numpy()
+        ax.bar(np.arange(len(phases)), vals, bottom=bottom, color=c, label=PHASE_LABELS[p])
+        bottom += vals
+    ax.set_xticks(np.arange(len(phases)), labels, fontsize=7)
+    ax.set_ylabel("leader travel time (s)")
+    ax.set_title("Where the leader's travel time goes (aggressive follower)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
     """Write ``index.html`` and its PNG figures into ``out``; return the page's path."""
     out.mkdir(parents=True, exist_ok=True)
@@ -391,6 +454,9 @@ def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
         ),
         ("Fig. 9", fig9(episodes, traj, out / "fig9_follower_progression.png")),
     ]
+    phases = phase_table(episodes)
+    if not phases.empty:
+        figs.append(("Travel time by phase", fig_phases(phases, out / "phases.png")))
     headline_frame(rows).to_csv(out / "headline.csv", index=False)
     page = out / "index.html"
     page.write_text(_html(episodes, rows, figs))
@@ -448,6 +514,8 @@ to brake (at 2 m/s<sup>2</sup> or more near a conflict area the leader occupies 
 to), post-encroachment time at or above the margin. The travel-time rows below are with the
 envelope in force.</p>
 {safety_table(episodes).to_html()}
+<h2>Where the time goes (leader, mean s)</h2>
+{phase_table(episodes).round(2).to_html()}
 <h2>Headline figures</h2>
 <table><tr><th>metric</th><th>veh/h/lane</th><th>vs</th><th>paper</th><th>ours</th>
 <th>95% CI</th><th>paired p</th><th>seeds</th><th>seeds for &plusmn;5 pts</th>
