@@ -131,6 +131,9 @@ def run(
         raise typer.Exit(1)
 
 
+BRISK_VARIANT = "brisk inflow (T_max 7 s behind an aggressive follower)"
+
+
 @app.command("reproduce")
 def reproduce(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results"),
@@ -138,12 +141,19 @@ def reproduce(
     seeds: Annotated[
         int, typer.Option(help="Seeds per cell, 1..N (the paper's 30 by default).")
     ] = 30,
+    variant_seeds: Annotated[
+        int,
+        typer.Option(help="Seeds for the brisk-inflow variant (T_max 7 s); 0 skips it."),
+    ] = 30,
 ) -> None:
-    """The paper's whole study: the default sweep into OUT/results.sqlite, then the report."""
-    from leftturn.config import SweepSpec
+    """The paper's whole study: the default sweep into OUT/results.sqlite, the brisk-inflow
+    variant of the CAV into OUT/variant-brisk-inflow.sqlite, then the report."""
+    from leftturn.config import CAVSpec, ScenarioSpec, SweepSpec
 
     if not 1 <= seeds <= 100_000:
         raise InputError(f"--seeds: must be in 1..100000 (got {seeds})")
+    if not 0 <= variant_seeds <= 100_000:
+        raise InputError(f"--variant-seeds: must be in 0..100000 (got {variant_seeds})")
     from leftturn.experiment.sweep import describe
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore
@@ -157,7 +167,17 @@ def reproduce(
         episodes = store.episodes()
         traj = store.trajectories()
     typer.echo(describe(rep))
-    page = build_report(episodes, traj, out / "report")
+    variants = {}
+    if variant_seeds:
+        brisk = SweepSpec(
+            seeds=tuple(range(1, variant_seeds + 1)),
+            strategies=("situation-aware",),
+            scenario=ScenarioSpec(cav=CAVSpec(aggressive_inflow_max_duration_s=7.0)),
+        )
+        with ResultsStore(out / "variant-brisk-inflow.sqlite") as store:
+            typer.echo(describe(_sweep_with_progress(brisk, store, workers, None)))
+            variants[BRISK_VARIANT] = store.episodes()
+    page = build_report(episodes, traj, out / "report", variants)
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")
 

@@ -428,10 +428,25 @@ def fig_phases(phases: pd.DataFrame, path: Path) -> Path:
     return path
 
 
-def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
-    """Write ``index.html`` and its PNG figures into ``out``; return the page's path."""
+def variant_rows(episodes: pd.DataFrame, variant: pd.DataFrame) -> list[Row]:
+    """Headline rows for a variant of the situation-aware CAV: its episodes against the
+    main study's baselines, paired by seed (the seed fixes the opposing traffic)."""
+    bases = episodes[episodes["strategy"] != SA]
+    return headline_rows(pd.concat([bases, variant[variant["strategy"] == SA]]))
+
+
+def build_report(
+    episodes: pd.DataFrame,
+    traj: pd.DataFrame,
+    out: Path,
+    variants: dict[str, pd.DataFrame] | None = None,
+) -> Path:
+    """Write ``index.html``, its PNG figures and ``headline.csv`` into ``out``; return the
+    page's path. ``variants``: episodes of variants of the situation-aware CAV (by name),
+    whose headline rows are shown beside the default's."""
     out.mkdir(parents=True, exist_ok=True)
     rows = headline_rows(episodes)
+    extra = {name: variant_rows(episodes, v) for name, v in (variants or {}).items()}
     figs = [
         ("Fig. 7", fig7(rows, out / "fig7_abrupt_braking.png")),
         (
@@ -457,13 +472,38 @@ def build_report(episodes: pd.DataFrame, traj: pd.DataFrame, out: Path) -> Path:
     phases = phase_table(episodes)
     if not phases.empty:
         figs.append(("Travel time by phase", fig_phases(phases, out / "phases.png")))
-    headline_frame(rows).to_csv(out / "headline.csv", index=False)
+    frames = [headline_frame(rows).assign(variant="default")]
+    frames += [headline_frame(r).assign(variant=name) for name, r in extra.items()]
+    pd.concat(frames, ignore_index=True).to_csv(out / "headline.csv", index=False)
     page = out / "index.html"
-    page.write_text(_html(episodes, rows, figs))
+    page.write_text(_html(episodes, rows, figs, extra))
     return page
 
 
-def _html(episodes: pd.DataFrame, rows: list[Row], figs: list[tuple[str, Path]]) -> str:
+def _variant_html(extra: dict[str, list[Row]]) -> str:
+    e = html.escape
+    out = []
+    for name, rows in extra.items():
+        body = "".join(
+            f"<tr><td>{e(r.metric)}</td><td>{r.volume:g}</td><td>{e(r.versus)}</td>"
+            f"<td>{r.paper_pct:.0f}%</td><td><b>{r.ours_pct:.1f}%</b></td>"
+            f"<td>[{r.ci[0]:.1f}, {r.ci[1]:.1f}]</td><td>{r.p_value:.3g}</td><td>{r.n}</td></tr>"
+            for r in rows
+        )
+        out.append(
+            f"<h2>Variant: {e(name)}</h2><table><tr><th>metric</th><th>veh/h/lane</th>"
+            "<th>vs</th><th>paper</th><th>ours</th><th>95% CI</th><th>paired p</th>"
+            f"<th>seeds</th></tr>{body}</table>"
+        )
+    return "".join(out)
+
+
+def _html(
+    episodes: pd.DataFrame,
+    rows: list[Row],
+    figs: list[tuple[str, Path]],
+    extra: dict[str, list[Row]] | None = None,
+) -> str:
     e = html.escape
     counts = episodes.groupby(["strategy", "follower", "volume_vphpl"]).size()
     failed = episodes[episodes["status"] != "ok"]
@@ -520,6 +560,7 @@ envelope in force.</p>
 <table><tr><th>metric</th><th>veh/h/lane</th><th>vs</th><th>paper</th><th>ours</th>
 <th>95% CI</th><th>paired p</th><th>seeds</th><th>seeds for &plusmn;5 pts</th>
 <th>why they differ</th></tr>{table}</table>
+{_variant_html(extra or {})}
 {imgs}
 <h2>Means per cell</h2>{means.to_html()}
 <h2>Episodes per cell</h2>{counts.to_frame("episodes").to_html()}
