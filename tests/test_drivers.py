@@ -136,3 +136,34 @@ def test_driver_contract(v, gap, vl, al, aggressive) -> None:
     assert np.isfinite(a)
     assert lo - 1e-9 <= a <= hi + 1e-9
     assert next_speed(v, a, DT) >= 0.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    gap=st.floats(0.8, 3.0),
+    v_lead=st.floats(2.0, 5.0),
+    dv=st.floats(0.0, 1.0),
+    decel=st.floats(1.0, 2.5),
+    final_decel=st.floats(1.0, 4.0),
+)
+def test_aggressive_inside_its_standstill_gap_never_touches(
+    gap, v_lead, dv, decel, final_decel
+) -> None:
+    """Property: already inside its standstill gap, a little faster than a leader that
+    brakes to a stop (harder at the very end, as SUMO stops), it never touches it, and
+    brakes no harder than its emergency limit (the old law needed an infinite one)."""
+    drv = AggressiveDriver(AggressiveDriverSpec())
+    drv.state = "matched"
+    xl, vl, xf, vf = gap + LENGTH, v_lead, 0.0, v_lead + dv
+    min_gap = np.inf
+    for _ in range(int(20 / DT)):
+        al = -(final_decel if vl < 1.0 else decel) if vl > 0 else 0.0
+        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=vl, accel_mps2=al)
+        a = drv.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
+        assert a >= -AggressiveDriverSpec().emergency_decel_mps2 - 1e-9
+        vf = next_speed(vf, a, DT)
+        xf += vf * DT
+        vl = max(0.0, vl + al * DT)
+        xl += vl * DT
+        min_gap = min(min_gap, xl - LENGTH - xf)
+    assert min_gap > 0.0

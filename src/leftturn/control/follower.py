@@ -13,9 +13,6 @@ import numpy as np
 from leftturn.config import AggressiveDriverSpec, NormalDriverSpec
 from leftturn.sensing.perception import LeadPerception
 
-MIN_SPACE_M = 0.5
-"""Smallest space a driver reckons with when working out how hard to brake, m."""
-
 
 @dataclass(frozen=True, slots=True)
 class DriverObservation:
@@ -29,17 +26,22 @@ class DriverObservation:
 def required_decel_mps2(v_mps: float, lead: LeadPerception, standstill_gap_m: float) -> float:
     """Constant deceleration that stops the closing-in without contact, m/s^2 (>= 0).
 
-    Two readings, the larger wins: matching the leader's speed within the gap left, and,
-    when the leader brakes, stopping behind the point where the leader itself will stop.
+    The largest of three readings: matching the leader's speed within the gap left; when
+    the leader brakes, stopping behind the point where the leader itself will stop; and,
+    closing in on a braking leader, its deceleration plus the closing-in's.
     """
-    # At (or inside) the standstill gap the space left is taken as a small one, not zero:
-    # the answer stays finite (a driver there stops gently, it does not slam the brake).
-    space = max(lead.gap_m - standstill_gap_m, MIN_SPACE_M)
+    # Inside its standstill gap a driver aims to stop halfway to contact instead: the
+    # answer stays finite (no one-step slam at the standstill gap) and grows as the bumper
+    # gap closes, so it still never touches.
+    space = max(lead.gap_m - standstill_gap_m, 0.5 * max(lead.gap_m, 0.01))
     dv = v_mps - lead.speed_mps
     need = dv * dv / (2.0 * space) if dv > 0.0 else 0.0
     if lead.accel_mps2 < -0.1:
         lead_stop = lead.speed_mps**2 / (2.0 * -lead.accel_mps2)
         need = max(need, v_mps * v_mps / (2.0 * (space + lead_stop)))
+        if dv > 0.0 and lead.speed_mps > 0.0:
+            # Closing in on a braking leader: its deceleration plus the closing-in's.
+            need = max(need, -lead.accel_mps2 + dv * dv / (2.0 * space))
     return need
 
 
