@@ -145,3 +145,52 @@ def test_noisy_sensors_and_a_lossy_delayed_channel(tmp_path) -> None:
     assert (agg == True).sum() >= 9  # noqa: E712
     # Not asserted: with this noise the careful follower is misread as aggressive in
     # about half the seeds (9 of 20 at seeds 1-20); the recogniser's known weakness.
+
+
+def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
+    """A mechanism, not a result: one opposing car will occupy the first conflict area
+    soon; the CAV's plan arrives at the stop line at the first arrival time that keeps the
+    margin to it (no earlier gap among its reachable plans), and driving the plan step by
+    step crosses the line when the plan says (within one step)."""
+    from leftturn.planning.gaps import earliest_gap_s, is_gap
+
+    spec = ScenarioSpec()
+    cav = SituationAwareCAV.from_scenario(spec, junction)
+    c1 = junction.conflict(1)
+    t, pos, v, dt = 100.0, junction.stop_line_route_m - 120.0, 11.0, 0.1
+    opp_d, opp_v = 95.0, 12.0  # reaches its conflict area about 8 s from now
+
+    def obs_at(t: float, pos: float, v: float) -> CAVObservation:
+        d_opp = opp_d - opp_v * (t - 100.0)
+        rep = (OpposingReport(c1.opposing_lane, d_opp, opp_v),)
+        det = (Detection(c1.opposing_lane, abs(d_opp) + 10.0, d_opp, opp_v),)
+        return CAVObservation(
+            ego=EgoReading(t, pos, 0.0, 0.0, v, 0.0),
+            rear=None,
+            front=FrontReading(t, det if d_opp < 190.0 else ()),
+            v2i=V2IMessage(t, rep),
+            dt_s=dt,
+        )
+
+    cmd = cav.act(obs_at(t, pos, v))
+    plan = cav.plan
+    assert plan is not None
+    occ = cav._v2i_occupations(obs_at(t, pos, v).v2i)
+    offsets = cav._offsets(plan.outflow)
+    earliest = earliest_gap_s(occ, offsets, t, plan.arrival_s + 1.0, cav._margin)
+    assert earliest is not None and plan.arrival_s >= earliest - 0.1
+    assert plan.position(plan.arrival_s) == pytest.approx(0.0, abs=1e-6)
+    # Drive it: the crossing happens when the plan in force says, in a gap.
+    crossed, last = None, plan
+    for _ in range(600):
+        pos += cmd * dt
+        v, t = cmd, t + dt
+        if pos >= junction.stop_line_route_m:
+            crossed = t - (pos - junction.stop_line_route_m) / max(v, 1e-6)
+            break
+        cmd = cav.act(obs_at(t, pos, v))
+        last = cav.plan or last
+    assert crossed is not None
+    assert abs(crossed - last.arrival_s) <= dt + 1e-6
+    occ = cav._v2i_occupations(obs_at(t, pos, v).v2i)
+    assert is_gap(occ, cav._offsets(last.outflow), last.arrival_s, cav._margin)
