@@ -167,3 +167,28 @@ def test_aggressive_inside_its_standstill_gap_never_touches(
         xl += vl * DT
         min_gap = min(min_gap, xl - LENGTH - xf)
     assert min_gap > 0.0
+
+
+def test_aggressive_brakes_hard_once_behind_a_leader_that_keeps_slowing() -> None:
+    """Behind a CAV on a long, gentle inflow (13.4 to 1 m/s over 25 s, as the paper's
+    60 s T_max allows), the aggressive driver brakes hard at most once, not in a cycle of
+    hard brakes and naive closing-in; and it never touches."""
+    from leftturn.metrics.episode import abrupt_braking_events
+
+    drv = AggressiveDriver(AggressiveDriverSpec())
+    xl, vl, xf, vf = 60.0, 13.4, 0.0, 13.4
+    acc, speed, min_gap = [], [], np.inf
+    for k in range(int(40 / DT)):
+        al = -(13.4 - 1.0) / 25.0 if k * DT < 25.0 else 0.0
+        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=vl, accel_mps2=al)
+        a = drv.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
+        v_new = next_speed(vf, a, DT)
+        acc.append((v_new - vf) / DT)
+        speed.append(v_new)
+        vf = v_new
+        xf += vf * DT
+        vl = max(0.0, vl + al * DT)
+        xl += vl * DT
+        min_gap = min(min_gap, xl - LENGTH - xf)
+    assert abrupt_braking_events(np.array(acc), 3.0, np.array(speed), DT, 0.3, 3.0) <= 1
+    assert min_gap > 0.0

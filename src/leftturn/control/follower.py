@@ -61,6 +61,10 @@ class AggressiveDriver:
     cruise_damping_per_s: float = 0.3
     state: str = field(default="cruise", init=False)
     """``cruise``, ``hard`` (the late hard braking) or ``matched`` (braking as needed)."""
+    encounter: bool = field(default=False, init=False)
+    """It has braked hard behind this leader and not yet fallen back: from then on it
+    brakes as the closing-in needs (it brakes hard once per encounter, not over and over
+    behind a leader that keeps slowing)."""
 
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
@@ -71,8 +75,15 @@ class AggressiveDriver:
         lead = obs.lead
         if lead is None:
             self.state = "cruise"
+            self.encounter = False
             return free
         need = required_decel_mps2(v, lead, s.standstill_gap_m)
+        if (
+            self.encounter
+            and lead.speed_mps > v + 0.5
+            and (lead.gap_m > s.standstill_gap_m + v * s.headway_s)
+        ):
+            self.encounter = False  # the leader pulls away: the encounter is over
         if self.state == "hard" and v <= lead.speed_mps + 0.3:
             self.state = "matched"
         if self.state == "matched" and need < self.release_decel_mps2:
@@ -80,6 +91,7 @@ class AggressiveDriver:
         if self.state == "cruise" and need >= s.trigger_decel_mps2:
             self.state = "hard"
         if self.state == "hard":
+            self.encounter = True
             # The hard floor is for braking from speed; creeping up in a queue is gentle.
             floor = s.hard_decel_mps2 if v >= self.creep_speed_mps else 0.0
             return -min(s.emergency_decel_mps2, max(need, floor))
@@ -94,12 +106,12 @@ class AggressiveDriver:
         # A little relative-speed damping at any speed keeps the gap law from overshooting
         # into a hard brake while it merely follows a moving leader that holds its speed;
         # for a leader that slows down or stands it is still late to brake (the trigger above).
-        if lead.accel_mps2 > -0.1 and lead.speed_mps >= self.creep_speed_mps:
+        if self.encounter or (lead.accel_mps2 > -0.1 and lead.speed_mps >= self.creep_speed_mps):
             damping = max(damping, self.cruise_damping_per_s)
         follow = self.gap_gain_per_s2 * (lead.gap_m - s.standstill_gap_m - v * s.headway_s)
         follow += damping * (lead.speed_mps - v)
         acc = min(free, follow)
-        if v < self.creep_speed_mps and need > 0.0:
+        if (v < self.creep_speed_mps or self.encounter) and need > 0.0:
             # Creeping up in a queue it brakes as the closing-in needs, smoothly to a stop.
             acc = min(acc, -need)
         return float(np.clip(acc, -s.hard_decel_mps2, s.accel_mps2))
