@@ -18,6 +18,7 @@ from leftturn.planning.conflicts import first_occupation_s
 from leftturn.planning.gaps import (
     EXACT,
     Uncertainty,
+    camera_uncertainty,
     is_gap,
     kinematic_offsets,
     predicted_occupations,
@@ -203,23 +204,13 @@ def stop_line_rule(
     """The stop-line rule as a scenario configures it: the paper's 5 s camera gap inside
     the safety envelope, widened by the front camera's error (``camera_std``: distance
     and speed after its tracker; the raw sensor spec if None) and its own position error."""
-    safety = spec.safety
-    cam_pos, cam_speed = camera_std or (
-        spec.sensors.front_camera_distance_std_m,
-        spec.sensors.front_camera_speed_std_mps,
-    )
     return StopLineRule(
         spec.base_av,
         junction,
         spec.vehicle.emergency_decel_mps2,
         spec.conflict.buffers_m(spec.vehicle.width_m),
-        safety=safety,
-        camera_uncertainty=Uncertainty(
-            position_std_m=cam_pos,
-            speed_std_mps=cam_speed,
-            sigmas=safety.noise_sigmas,
-            drift_mps2=safety.opposing_speed_change_mps2,
-        ),
+        safety=spec.safety,
+        camera_uncertainty=camera_uncertainty(spec.safety, spec.sensors, camera_std),
         own_position_std_m=own_position_std_m,
         decision=decision,
     )

@@ -45,6 +45,7 @@ from leftturn.planning.gaps import (
     EXACT,
     Interval,
     Uncertainty,
+    camera_uncertainty,
     earliest_gap_s,
     is_gap,
     occupation_offsets,
@@ -137,11 +138,7 @@ class SituationAwareCAV:
     ) -> SituationAwareCAV:
         """The CAV as a scenario configures it. ``camera_std``: the front camera's distance
         and speed error after its tracker (the raw sensor spec if None)."""
-        safety, sens = spec.safety, spec.sensors
-        cam_pos, cam_speed = camera_std or (
-            sens.front_camera_distance_std_m,
-            sens.front_camera_speed_std_mps,
-        )
+        safety = spec.safety
         return cls(
             spec=spec.cav,
             junction=junction,
@@ -156,12 +153,7 @@ class SituationAwareCAV:
             ),
             safety=safety,
             rsu_uncertainty=Uncertainty(drift_mps2=safety.opposing_speed_change_mps2),
-            camera_uncertainty=Uncertainty(
-                position_std_m=cam_pos,
-                speed_std_mps=cam_speed,
-                sigmas=safety.noise_sigmas,
-                drift_mps2=safety.opposing_speed_change_mps2,
-            ),
+            camera_uncertainty=camera_uncertainty(safety, spec.sensors, camera_std),
             own_position_std_m=own_position_std_m,
         )
 

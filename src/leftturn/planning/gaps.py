@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 from scipy.optimize import brentq
 
+from leftturn.config import SafetySpec, SensorSpec
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -46,6 +47,24 @@ class Uncertainty:
 
 
 EXACT = Uncertainty()
+
+
+def camera_uncertainty(
+    safety: SafetySpec, sensors: SensorSpec, camera_std: tuple[float, float] | None = None
+) -> Uncertainty:
+    """How far a front-camera prediction may be off: ``camera_std`` (distance, speed error
+    after the tracker) or the raw sensor spec, times the envelope's sigmas, plus the
+    drivers' speed change."""
+    pos, speed = camera_std or (
+        sensors.front_camera_distance_std_m,
+        sensors.front_camera_speed_std_mps,
+    )
+    return Uncertainty(
+        position_std_m=pos,
+        speed_std_mps=speed,
+        sigmas=safety.noise_sigmas,
+        drift_mps2=safety.opposing_speed_change_mps2,
+    )
 
 
 @dataclass(frozen=True, slots=True)
