@@ -87,9 +87,13 @@ def test_paired_opposing_traffic_across_strategies(spec, network_dir) -> None:
     a = run_episode(spec, strategy="base1", seed=7, network_dir=network_dir).opposing
     b = run_episode(spec, strategy="base2", seed=7, network_dir=network_dir).opposing
 
+    # Over the time both episodes ran (each ends when its two vehicles are through).
+    t_end = min(a["time_s"].max(), b["time_s"].max())
+
     def far(o: pd.DataFrame) -> pd.DataFrame:
         # Far upstream, where no leader can influence them.
-        return o[(o["edge"] == "E2C") & (o["lane_pos_m"] < 250.0)].reset_index(drop=True)
+        keep = (o["edge"] == "E2C") & (o["lane_pos_m"] < 250.0) & (o["time_s"] <= t_end)
+        return o[keep].reset_index(drop=True)
 
     assert len(far(a)) > 1000
     pd.testing.assert_frame_equal(far(a), far(b))
