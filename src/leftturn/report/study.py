@@ -411,7 +411,7 @@ def fig_phases(phases: pd.DataFrame, path: Path) -> Path:
     """Stacked bars: the leader's mean travel time by phase, per strategy and volume."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
-    labels = [f"{st}\n{v:g}" for st, v in phases.index]
+    labels = [f"{'SA CAV' if st == SA else st}\n{v:g}" for st, v in phases.index]
     bottom = np.zeros(len(phases))
     colors = ("#9ecae1", "#fdae6b", "#d62728", "#bcbddc")
     for p, c in zip(PHASES, colors, strict=True):
