@@ -51,21 +51,29 @@ def test_aggressive_follows_a_gently_stopping_leader_without_a_blip() -> None:
     assert min_gap > 0.0 and v_end == pytest.approx(0.0, abs=1e-6)
 
 
-def close_on_a_crawling_leader(driver, gap_m: float = 70.0, leader_mps: float = 1.0):
-    """The follower at the limit, ``gap_m`` behind a leader crawling towards its stop line."""
-    xl, xf, vf = gap_m + LENGTH, 0.0, 13.4
+def drive_behind(driver, gap_m: float, leader_mps: float, leader_accel, duration_s: float):
+    """The follower at the limit, ``gap_m`` behind a leader at ``leader_mps`` whose
+    acceleration at time t is ``leader_accel(t)``: (follower accel, speed, smallest gap)."""
+    xl, vl, xf, vf = gap_m + LENGTH, leader_mps, 0.0, 13.4
     acc, speed, min_gap = [], [], np.inf
-    for _ in range(int(60 / DT)):
-        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=leader_mps, accel_mps2=0.0)
+    for k in range(int(duration_s / DT)):
+        al = leader_accel(k * DT) if vl > 0.0 else 0.0
+        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=vl, accel_mps2=al)
         a = driver.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
         v_new = next_speed(vf, a, DT)
         acc.append((v_new - vf) / DT)
         speed.append(v_new)
         vf = v_new
         xf += vf * DT
-        xl += leader_mps * DT
+        vl = max(0.0, vl + al * DT)
+        xl += vl * DT
         min_gap = min(min_gap, xl - LENGTH - xf)
     return np.array(acc), np.array(speed), min_gap
+
+
+def close_on_a_crawling_leader(driver, gap_m: float = 70.0, leader_mps: float = 1.0):
+    """The follower at the limit, ``gap_m`` behind a leader crawling towards its stop line."""
+    return drive_behind(driver, gap_m, leader_mps, lambda t: 0.0, 60.0)
 
 
 def test_aggressive_brakes_hard_once_when_it_closes_on_a_crawling_leader() -> None:
@@ -175,20 +183,12 @@ def test_aggressive_brakes_hard_once_behind_a_leader_that_keeps_slowing() -> Non
     hard brakes and naive closing-in; and it never touches."""
     from leftturn.metrics.episode import abrupt_braking_events
 
-    drv = AggressiveDriver(AggressiveDriverSpec())
-    xl, vl, xf, vf = 60.0, 13.4, 0.0, 13.4
-    acc, speed, min_gap = [], [], np.inf
-    for k in range(int(40 / DT)):
-        al = -(13.4 - 1.0) / 25.0 if k * DT < 25.0 else 0.0
-        lead = LeadPerception(gap_m=xl - LENGTH - xf, speed_mps=vl, accel_mps2=al)
-        a = drv.accel(DriverObservation(0.0, vf, 13.4, lead, DT))
-        v_new = next_speed(vf, a, DT)
-        acc.append((v_new - vf) / DT)
-        speed.append(v_new)
-        vf = v_new
-        xf += vf * DT
-        vl = max(0.0, vl + al * DT)
-        xl += vl * DT
-        min_gap = min(min_gap, xl - LENGTH - xf)
-    assert abrupt_braking_events(np.array(acc), 3.0, np.array(speed), DT, 0.3, 3.0) <= 1
+    acc, speed, min_gap = drive_behind(
+        AggressiveDriver(AggressiveDriverSpec()),
+        60.0 - LENGTH,
+        13.4,
+        lambda t: -(13.4 - 1.0) / 25.0 if t < 25.0 else 0.0,
+        40.0,
+    )
+    assert abrupt_braking_events(acc, 3.0, speed, DT, 0.3, 3.0) <= 1
     assert min_gap > 0.0

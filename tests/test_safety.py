@@ -80,7 +80,7 @@ def test_pet_known_answer_opposing_after() -> None:
     lead, opp = traces(leader_speed=5.0, opp_speed=10.0, opp_start_s=4.0)
     # Leader leaves area 1 when its front is 8 + H + L past its line: t = 13.8/5 = 2.76 s.
     # The opposing front enters it at 8 - H past its line: t = 4 + 0.7 = 4.7 s.
-    pet = safety.min_pet_s(safety.area_occupations(lead, opp, j))
+    pet = safety.min_pet_s(safety.area_occupations(lead, safety.opposing_paths(opp, j), j))
     assert pet == pytest.approx(4.7 - 2.76, abs=1e-6)
 
 
@@ -89,29 +89,33 @@ def test_pet_known_answer_opposing_before_and_overlap() -> None:
     # Opposing car leaves area 1 at (8 + H + L)/10 - 3 = -1.62 s; the leader enters it at
     # (8 - H)/5 = 1.4 s: PET 3.02 s.
     lead, opp = traces(leader_speed=5.0, opp_speed=10.0, opp_start_s=-3.0)
-    assert safety.min_pet_s(safety.area_occupations(lead, opp, j)) == pytest.approx(3.02)
+    assert safety.min_pet_s(
+        safety.area_occupations(lead, safety.opposing_paths(opp, j), j)
+    ) == pytest.approx(3.02)
     # Both in the area at once: PET 0.
     lead, opp = traces(leader_speed=5.0, opp_speed=10.0, opp_start_s=1.0)
-    assert safety.min_pet_s(safety.area_occupations(lead, opp, j)) == 0.0
+    assert safety.min_pet_s(safety.area_occupations(lead, safety.opposing_paths(opp, j), j)) == 0.0
 
 
 def test_forced_yield_counts_only_braking_for_the_leader() -> None:
     j = toy_junction()
     lead, opp = traces(leader_speed=5.0, opp_speed=10.0, opp_start_s=4.0)
-    areas = safety.area_occupations(lead, opp, j)
-    assert safety.forced_yields(areas, opp, j, 2.0, 3.0, 60.0) == 0
+    areas = safety.area_occupations(lead, safety.opposing_paths(opp, j), j)
+    assert safety.forced_yields(areas, safety.opposing_paths(opp, j), j, 2.0, 3.0, 60.0) == 0
     braking = opp.copy()
     # It brakes at 3 m/s^2 for 1 s from t = 1 s, 30 m before the area: a forced yield.
     mask = (braking["time_s"] > 1.0) & (braking["time_s"] <= 2.0)
     braking.loc[mask, "speed_mps"] = 10.0 - 3.0 * (braking.loc[mask, "time_s"] - 1.0)
     braking.loc[braking["time_s"] > 2.0, "speed_mps"] = 7.0
-    assert safety.forced_yields(areas, braking, j, 2.0, 3.0, 60.0) == 1
+    assert safety.forced_yields(areas, safety.opposing_paths(braking, j), j, 2.0, 3.0, 60.0) == 1
     # The same braking long before the leader comes is not the leader's doing.
-    assert safety.forced_yields(areas, braking, j, 2.0, 0.0, 60.0) == 1  # it occupies then
+    assert (
+        safety.forced_yields(areas, safety.opposing_paths(braking, j), j, 2.0, 0.0, 60.0) == 1
+    )  # it occupies then
     early = braking.assign(time_s=braking["time_s"] - 30.0)
     lead_late = lead.assign(time_s=lead["time_s"])
-    areas_late = safety.area_occupations(lead_late, early, j)
-    assert safety.forced_yields(areas_late, early, j, 2.0, 3.0, 60.0) == 0
+    areas_late = safety.area_occupations(lead_late, safety.opposing_paths(early, j), j)
+    assert safety.forced_yields(areas_late, safety.opposing_paths(early, j), j, 2.0, 3.0, 60.0) == 0
 
 
 def test_violations_name_what_broke() -> None:

@@ -82,6 +82,16 @@ class StopLineRule:
             "envelope_vetoes": self.envelope_vetoes,
         }
 
+    @property
+    def own_error_m(self) -> float:
+        """Its own position error, as the envelope reckons it (sigmas x settled error), m."""
+        return self.safety.noise_sigmas * self.own_position_std_m
+
+    @property
+    def turn_speed_mps(self) -> float:
+        """The speed it turns at: the turn lane's, capped by the minor road's."""
+        return min(self.junction.turn_speed_mps, self.junction.minor_speed_mps)
+
     def gap_s(self, front: FrontReading) -> float:
         return time_to_conflict_s(front, self.junction, *self.buffers_m)
 
@@ -89,13 +99,13 @@ class StopLineRule:
         """Would a turn that crosses the stop line ``to_line_s`` from now at ``v_line_mps``
         keep every opposing vehicle the camera sees ``pet_margin_s`` away, with the camera's
         and its own uncertainty?"""
-        own_err = self.safety.noise_sigmas * self.own_position_std_m
+        own_err = self.own_error_m
         b_in, b_out = self.buffers_m
         offsets = kinematic_offsets(
             self.junction,
             v_line_mps,
             self.spec.turn_accel_mps2,
-            min(self.junction.turn_speed_mps, self.junction.minor_speed_mps),
+            self.turn_speed_mps,
             b_in + own_err,
             b_out + own_err,
         )
@@ -130,7 +140,7 @@ class StopLineRule:
         """Committed: up to the turning speed on the turn, the minor road's after it."""
         s, j = self.spec, self.junction
         on_turn = route_pos_m < j.stop_line_route_m + j.turn_length_m
-        target = min(j.turn_speed_mps, j.minor_speed_mps) if on_turn else j.minor_speed_mps
+        target = self.turn_speed_mps if on_turn else j.minor_speed_mps
         if v < target:
             return min(target, v + s.turn_accel_mps2 * dt)
         return max(target, v - s.decel_mps2 * dt)
@@ -143,7 +153,7 @@ class StopLineRule:
         d = j.stop_line_route_m - ego.route_pos_m
         if self.committed:
             return self._turning(ego.route_pos_m, v, dt)
-        v_turn = min(j.turn_speed_mps, j.minor_speed_mps)
+        v_turn = self.turn_speed_mps
         gap = self.gap_s(obs.front)
         self._last_gap_s = gap
         d_go = max(d, 0.0)
@@ -156,7 +166,7 @@ class StopLineRule:
             self.envelope_vetoes += 1
         # It stops short of the line by its margin plus its own position error: a turn
         # starts when it decides to go, never because its estimate crept over the line.
-        room = max(d - s.stop_margin_m - self.safety.noise_sigmas * self.own_position_std_m, 0.0)
+        room = max(d - s.stop_margin_m - self.own_error_m, 0.0)
         stopped_at_line = v <= 0.1 and room <= 0.5
         if self.decision == "stop":
             go = go and stopped_at_line

@@ -280,7 +280,8 @@ def _summarise(
         spec.metrics.abrupt_min_duration_s,
         spec.metrics.abrupt_min_speed_mps,
     )
-    areas = safety.area_occupations(lead, opp, truth)
+    opp_paths = safety.opposing_paths(opp, truth)
+    areas = safety.area_occupations(lead, opp_paths, truth)
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
         "leader_travel_time_s": m.travel_time_s(lead, LEADER_TARGET_EDGE),
@@ -297,7 +298,7 @@ def _summarise(
         "leader_min_pet_s": safety.min_pet_s(areas),
         "opposing_forced_yields": safety.forced_yields(
             areas,
-            opp,
+            opp_paths,
             truth,
             spec.metrics.forced_yield_decel_mps2,
             spec.metrics.forced_yield_horizon_s,

@@ -99,9 +99,10 @@ def opposing_paths(opposing: pd.DataFrame, junction: JunctionMap) -> pd.DataFram
 
 
 def area_occupations(
-    leader: pd.DataFrame, opposing: pd.DataFrame, junction: JunctionMap
+    leader: pd.DataFrame, paths: pd.DataFrame, junction: JunctionMap
 ) -> list[AreaOccupation]:
-    """Occupation of each conflict area by the leader and by each opposing vehicle.
+    """Occupation of each conflict area by the leader and by each opposing vehicle
+    (``paths``: the recorded opposing rows as :func:`opposing_paths` gives them).
 
     The area is where the two vehicles' bodies can overlap: ``half_extent_m`` either side
     of the crossing point along each path. A vehicle occupies it from when its front
@@ -110,7 +111,6 @@ def area_occupations(
     length = junction.vehicle_length_m
     s_lead = leader["route_pos_m"].to_numpy() - junction.stop_line_route_m
     t_lead = leader["time_s"].to_numpy()
-    paths = opposing_paths(opposing, junction)
     out = []
     for c in junction.conflicts:
         h = c.half_extent_m
@@ -149,7 +149,7 @@ def min_pet_s(areas: list[AreaOccupation]) -> float:
 
 def forced_yields(
     areas: list[AreaOccupation],
-    opposing: pd.DataFrame,
+    paths: pd.DataFrame,
     junction: JunctionMap,
     decel_mps2: float,
     horizon_s: float,
@@ -157,8 +157,8 @@ def forced_yields(
 ) -> int:
     """Opposing vehicles that braked at ``decel_mps2`` or harder on their approach to a
     conflict area (within ``range_m`` before it) while the leader occupied it or was to
-    enter it within ``horizon_s``: priority traffic forced to give way."""
-    paths = opposing_paths(opposing, junction)
+    enter it within ``horizon_s``: priority traffic forced to give way. ``paths`` as
+    :func:`opposing_paths` gives them."""
     if paths.empty:
         return 0
     forced: set[str] = set()
