@@ -20,8 +20,9 @@ from leftturn.experiment.sweep import Task, error_record, run_sweep, run_task, t
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore
 
 LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
-# Fields that measure this machine, not the episode.
+# Fields that measure this machine or this run, not the episode.
 MACHINE = {
+    "sweep_id",
     "wall_time_s",
     "leader_decision_median_s",
     "leader_decision_p99_s",

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -20,6 +22,64 @@ app = typer.Typer(
 scenario_app = typer.Typer(no_args_is_help=True, help="Build and inspect scenarios.")
 app.add_typer(scenario_app, name="scenario")
 
+
+def _version(value: bool) -> None:
+    if value:
+        from leftturn.provenance import leftturn_version
+        from leftturn.sim.backend import sumo_version
+
+        typer.echo(f"leftturn {leftturn_version()}")
+        typer.echo(f"SUMO {sumo_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            callback=_version,
+            is_eager=True,
+            help="Print leftturn's and SUMO's versions.",
+        ),
+    ] = False,
+) -> None:
+    """Situation-aware left-turning CAV on SUMO: scenarios, episodes, studies."""
+
+
+def _out_dir(flag: str, path: Path) -> Path:
+    """An output folder: created if missing; refused if it is a file or cannot be made."""
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{flag} {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{flag} {path}: cannot create the folder ({err.strerror})") from None
+    if not os.access(path, os.W_OK):
+        raise InputError(f"{flag} {path}: folder is not writable")
+    return path
+
+
+def _notes(text: str) -> None:
+    typer.echo(f"note: {text}", err=True)
+
+
+def _fresh_db(path: Path, new_db: bool) -> None:
+    """--new-db: keep an existing database under a dated name and start a new one."""
+    if new_db:
+        from leftturn.store.sqlite import set_aside
+
+        kept = set_aside(path)
+        if kept is not None:
+            _notes(f"kept the old database as {kept}")
+
+
+NewDbOpt = typer.Option(
+    "--new-db",
+    help="Keep an existing database under a dated name and start a new one (for a file an "
+    "older leftturn wrote).",
+)
 SpecOpt = Annotated[
     Path | None, typer.Option("--spec", help="Scenario TOML (default: the paper's Table I).")
 ]
@@ -59,6 +119,7 @@ def scenario_build(
     from leftturn.scenario.build import build_scenario
 
     resolved = _spec(spec, volume)
+    _out_dir("--out", out)
     files = build_scenario(resolved, out, seed, EpisodeRandom.from_seed(seed).traffic)
     (out / "scenario.toml").write_text(scenario_to_toml(resolved))
     typer.echo(f"wrote {files.sumocfg} (open with: sumo-gui -c {files.sumocfg})")
@@ -90,6 +151,8 @@ def run(
     from leftturn.experiment.episode import run_episode
 
     resolved = _spec(spec, volume, noise)
+    if out is not None:
+        out = _out_dir("--out", out).resolve()
     if courteous:
         resolved = resolved.model_copy(
             update={"safety": resolved.safety.model_copy(update={"strict_opposing": False})}
@@ -122,12 +185,9 @@ def run(
             err=True,
         )
     if not s["safety_ok"]:
-        typer.secho(
-            f"SAFETY FAILURE: {s['safety_violation']}",
-            fg="red",
-            err=True,
-            bold=True,
-        )
+        from leftturn.experiment.sweep import episode_status
+
+        typer.secho(episode_status(s)[1] or "", fg="red", err=True, bold=True)
         raise typer.Exit(1)
 
 
@@ -145,6 +205,7 @@ def reproduce(
         int,
         typer.Option(help="Seeds for the brisk-inflow variant (T_max 7 s); 0 skips it."),
     ] = 30,
+    new_db: Annotated[bool, NewDbOpt] = False,
 ) -> None:
     """The paper's whole study: the default sweep into OUT/results.sqlite, the brisk-inflow
     variant of the CAV into OUT/variant-brisk-inflow.sqlite, then the report."""
@@ -158,14 +219,19 @@ def reproduce(
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore
 
-    out.mkdir(parents=True, exist_ok=True)
+    _out_dir("--out", out)
     db = out / "results.sqlite"
+    variant_db = out / "variant-brisk-inflow.sqlite"
+    _fresh_db(db, new_db)
+    _fresh_db(variant_db, new_db and variant_seeds > 0)
     with ResultsStore(db) as store:
         rep = _sweep_with_progress(
             SweepSpec(seeds=tuple(range(1, seeds + 1))), store, workers, None
         )
-        episodes = store.episodes()
-        traj = store.trajectories()
+        # This study's episodes only: the file may also hold other versions' or specs'.
+        mine = store.episodes()
+        mine = mine[mine["key"].isin(set(rep.keys))]
+        traj = store.trajectories(mine["key"])
     typer.echo(describe(rep))
     variants = {}
     if variant_seeds:
@@ -174,9 +240,12 @@ def reproduce(
             strategies=("situation-aware",),
             scenario=ScenarioSpec(cav=CAVSpec(aggressive_inflow_max_duration_s=7.0)),
         )
-        with ResultsStore(out / "variant-brisk-inflow.sqlite") as store:
-            typer.echo(describe(_sweep_with_progress(brisk, store, workers, None)))
-            variants[BRISK_VARIANT] = store.episodes()
+        with ResultsStore(variant_db) as store:
+            vrep = _sweep_with_progress(brisk, store, workers, None)
+            typer.echo(describe(vrep))
+            v = store.episodes()
+            variants[BRISK_VARIANT] = v[v["key"].isin(set(vrep.keys))]
+    episodes = mine
     page = build_report(episodes, traj, out / "report", variants)
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")
@@ -194,8 +263,10 @@ def sweep(
         int | None, typer.Option(help="Worker processes (default: all cores).")
     ] = None,
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
+    new_db: Annotated[bool, NewDbOpt] = False,
 ) -> None:
-    """Run volumes x seeds x strategies x followers into a results database (resumable)."""
+    """Run volumes x seeds x strategies x followers into a results database (resumable;
+    sweeps running at once on one database share its episodes)."""
     from leftturn.config import load_sweep, parse_list, parse_seeds
     from leftturn.experiment.sweep import describe
     from leftturn.store.sqlite import ResultsStore
@@ -210,7 +281,8 @@ def sweep(
     }
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
-    resolved = load_sweep(spec, overrides)
+    resolved = load_sweep(spec, overrides, notes=_notes)
+    _fresh_db(db, new_db)
     with ResultsStore(db) as store:
         report = _sweep_with_progress(resolved, store, workers, scheduler)
     typer.echo(describe(report))
@@ -253,39 +325,97 @@ def _number(flag: str, text: str) -> float:
         raise InputError(f"{flag}: {text!r} is not a number") from None
 
 
+StudyOpt = Annotated[
+    str | None,
+    typer.Option("--study", help="The study to use when the database holds several."),
+]
+
+
+def _one_study(episodes, db: Path, study: str | None):
+    """The episodes of one study (one scenario up to volume, one leftturn, one SUMO):
+    paired statistics over seeds must never pool different ones."""
+    from leftturn.report.study import studies
+
+    table = studies(episodes)
+    if study is not None:
+        if study not in set(table["study_id"]):
+            raise InputError(
+                f"--study: unknown {study!r}; the database holds {', '.join(table['study_id'])}"
+            )
+        return episodes[episodes["study_id"] == study]
+    if len(table) > 1:
+        listing = "; ".join(
+            f"{r.study_id} ({r.episodes} episodes, leftturn {r.leftturn_version}, "
+            f"SUMO {r.sumo_version}, volumes {r.volumes})"
+            for r in table.itertuples()
+        )
+        raise InputError(
+            f"--db {db}: holds {len(table)} studies that must not be pooled; pick one with "
+            f"--study: {listing}"
+        )
+    return episodes
+
+
 @app.command("export")
 def export(
     db: Annotated[Path, typer.Option(help="Results database.")],
     to: Annotated[Path, typer.Option(help="runs.parquet or runs.csv")],
 ) -> None:
-    """One row per episode, with the field names of `run --json`."""
+    """One row per episode, with the field names of `run --json` and each episode's
+    provenance (leftturn_version, sumo_version, scenario_hash, sweep_id, study_id). The
+    database is opened read-only."""
     from leftturn.store.sqlite import ResultsStore
 
     if to.suffix not in (".parquet", ".csv"):
         raise InputError(f"--to: must end in .parquet or .csv (got {to.name!r})")
-    with ResultsStore(db, create=False) as store:
+    if to.is_dir():
+        raise InputError(f"--to {to}: is a folder; name a file in it")
+    if not to.parent.is_dir():
+        raise InputError(f"--to {to}: folder {to.parent} does not exist")
+    with ResultsStore(db, read_only=True) as store:
         frame = store.episodes()
     if to.suffix == ".parquet":
-        frame.to_parquet(to, index=False)
+        _atomic_write(to, lambda tmp: frame.to_parquet(tmp, index=False))
     else:
-        frame.to_csv(to, index=False)
+        _atomic_write(to, lambda tmp: frame.to_csv(tmp, index=False))
     typer.echo(f"{len(frame)} episodes written to {to}")
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through a temporary file in the same folder, renamed into place: a failure
+    (a full disk) leaves neither a partial file nor the temporary behind."""
+    import tempfile
+
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        tmp.replace(path)
+    except OSError as err:
+        raise InputError(f"--to {path}: cannot write ({err.strerror or err})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 @app.command("report")
 def report(
     db: Annotated[Path, typer.Option(help="Results database.")] = Path("results.sqlite"),
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("report"),
+    study: StudyOpt = None,
 ) -> None:
-    """Write an HTML page with the paper's Figs. 7-9 and its headline table beside ours."""
+    """Write an HTML page with the paper's Figs. 7-9 and its headline table beside ours.
+    The database is opened read-only; one study is reported at a time."""
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore
 
-    with ResultsStore(db, create=False) as store:
+    with ResultsStore(db, read_only=True) as store:
         episodes = store.episodes()
         if episodes.empty:
             raise InputError(f"--db {db}: no episodes yet (run `leftturn sweep` first)")
-        traj = store.trajectories()
+        episodes = _one_study(episodes, db, study)
+        traj = store.trajectories(episodes["key"])
+    _out_dir("--out", out)
     page = build_report(episodes, traj, out)
     typer.echo(f"report written to {page.resolve()}")
 
@@ -313,11 +443,21 @@ def bench(
     typer.echo(format_rows(run_bench(spec)))
 
 
+# Failures of the machine rather than of the code: a full disk, a read-only or forbidden path.
+_ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
+
+
 def main() -> None:
     try:
         app()
     except InputError as err:
         print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as err:
+        if err.errno not in _ENVIRONMENT_ERRNOS:
+            raise
+        where = f" ({err.filename})" if err.filename else ""
+        print(f"error: {err.strerror}{where}", file=sys.stderr)
         sys.exit(2)
 
 

@@ -8,9 +8,9 @@ reads class constants.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -20,10 +20,14 @@ from leftturn.errors import InputError
 
 # A through lane cannot carry more than about 1800-1900 veh/h (HCM base saturation flow).
 SATURATION_VPHPL = 1800.0
+MAX_SEED = 2**31 - 1
+MAX_SEEDS = 1_000_000
+"""A sweep names at most this many seeds (checked before any range is expanded)."""
 
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+    # Strict: "3.6" is not a width, true is not a lane count (ints are accepted as floats).
+    model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, strict=True)
 
 
 class NetworkSpec(_Spec):
@@ -111,7 +115,8 @@ class VehicleSpec(_Spec):
 
 
 class SimulationSpec(_Spec):
-    step_length_s: float = Field(0.1, gt=0.0, le=1.0)
+    step_length_s: float = Field(0.1, ge=0.001, le=1.0)
+    """SUMO's step; its smallest is 1 ms."""
     time_limit_s: float = Field(900.0, gt=10.0, le=36000.0)
     """Episode ends this long after the leader's departure if not completed before."""
     record_range_m: float = Field(200.0, ge=0.0, le=2000.0)
@@ -374,14 +379,6 @@ class ScenarioSpec(_Spec):
         data["demand"]["opposing_volume_vphpl"] = volume_vphpl
         return validate_scenario(data, source="--volume")
 
-    def network_key(self) -> str:
-        """Hash of everything the SUMO network files depend on (cache key)."""
-        blob = json.dumps(
-            {"network": self.network.model_dump(), "signal": self.signal.model_dump()},
-            sort_keys=True,
-        )
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
 
 def _format_validation_error(err: ValidationError, source: str) -> str:
     first = err.errors()[0]
@@ -407,10 +404,15 @@ def validate_scenario(data: dict[str, Any], source: str = "scenario") -> Scenari
 
 def load_toml(path: Path) -> dict[str, Any]:
     if not path.is_file():
-        raise InputError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: not UTF-8 text (byte {err.start}); TOML must be UTF-8") from None
+    except OSError as err:
+        raise InputError(f"{path}: cannot read ({err.strerror})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"{path}: not valid TOML: {err}") from None
 
@@ -500,8 +502,8 @@ class SweepSpec(_Spec):
             for v in values:
                 if (msg := unknown_name(field, v, allowed)) is not None:
                     raise ValueError(msg)
-        if not self.seeds or min(self.seeds) < 0 or max(self.seeds) > 2**31 - 1:
-            raise ValueError("seeds must be at least one integer in 0..2147483647")
+        if not self.seeds or min(self.seeds) < 0 or max(self.seeds) > MAX_SEED:
+            raise ValueError(f"seeds must be at least one integer in 0..{MAX_SEED}")
         if not self.volumes_vphpl:
             raise ValueError("volumes_vphpl must name at least one volume")
         for v in self.volumes_vphpl:
@@ -517,21 +519,30 @@ class SweepSpec(_Spec):
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"1-5"``, ``"1,3,7"`` or a mix (``"1-3,10"``) -> seeds, in order, without repeats."""
-    out: list[int] = []
+    """``"1-5"``, ``"1,3,7"`` or a mix (``"1-3,10"``) -> seeds, in order (repeats are kept
+    here; the sweep removes and reports them). Ranges are checked before expansion."""
+    parts: list[tuple[int, int]] = []
     try:
         for part in text.split(","):
             part = part.strip()
-            if "-" in part:
+            if "-" in part[1:]:
                 lo, hi = (int(x) for x in part.split("-", 1))
                 if hi < lo:
                     raise ValueError
-                out.extend(range(lo, hi + 1))
+                parts.append((lo, hi))
             elif part:
-                out.append(int(part))
+                parts.append((int(part), int(part)))
     except ValueError:
         raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {text!r})") from None
-    return tuple(dict.fromkeys(out))
+    for lo, hi in parts:
+        if lo < 0 or hi > MAX_SEED:
+            raise InputError(f"--seeds: seeds must be in 0..{MAX_SEED} (got {text!r})")
+    count = sum(hi - lo + 1 for lo, hi in parts)
+    if count > MAX_SEEDS:
+        raise InputError(f"--seeds: {count} seeds; at most {MAX_SEEDS} per sweep")
+    if not parts:
+        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {text!r})")
+    return tuple(seed for lo, hi in parts for seed in range(lo, hi + 1))
 
 
 def parse_list(flag: str, text: str) -> tuple[str, ...]:
@@ -541,11 +552,58 @@ def parse_list(flag: str, text: str) -> tuple[str, ...]:
     return items
 
 
-def load_sweep(path: Path | None, overrides: dict[str, Any]) -> SweepSpec:
-    """A sweep spec from TOML (top-level lists plus a ``[scenario.*]`` table), then flags."""
+SWEEP_LISTS = ("volumes_vphpl", "seeds", "strategies", "followers")
+
+
+def load_sweep(
+    path: Path | None,
+    overrides: dict[str, Any],
+    notes: Callable[[str], None] | None = None,
+) -> SweepSpec:
+    """A sweep spec from TOML (top-level lists plus a ``[scenario.*]`` table), then flags.
+
+    Repeated volumes, seeds, strategies or followers would run the same episode again: they
+    are removed, and each removal is reported through ``notes``."""
+    source = str(path) if path else "sweep"
     data: dict[str, Any] = load_toml(path) if path is not None else {}
     data.update({k: v for k, v in overrides.items() if v is not None})
+    for field in SWEEP_LISTS:
+        if field not in data:
+            continue
+        values = data[field]
+        if not isinstance(values, list | tuple):
+            raise InputError(f"{source}: {field}: must be a list (got {values!r})")
+        if field == "seeds" and len(values) > MAX_SEEDS:
+            raise InputError(f"{source}: seeds: {len(values)} seeds; at most {MAX_SEEDS}")
+        unique = _unique(values)
+        if len(unique) < len(values) and notes is not None:
+            repeated = sorted({repr(v) for v in values if values.count(v) > 1})
+            notes(
+                f"{field}: removed {len(values) - len(unique)} repeated "
+                f"({', '.join(repeated[:5])}{', ...' if len(repeated) > 5 else ''})"
+            )
+        data[field] = tuple(unique)
     try:
         return SweepSpec.model_validate(data)
     except ValidationError as err:
-        raise InputError(_format_validation_error(err, str(path) if path else "sweep")) from None
+        raise InputError(_format_validation_error(err, source)) from None
+
+
+def _unique(values: list[Any] | tuple[Any, ...]) -> list[Any]:
+    """First occurrences, in order; ``1`` and ``1.0`` are one value, ``true`` stays apart
+    (and is then refused by the strict types)."""
+    seen: set[tuple[type, Any]] = set()
+    out = []
+    for v in values:
+        tag = (bool if isinstance(v, bool) else float if isinstance(v, int | float) else type(v), v)
+        try:
+            hashable = hash(tag) is not None
+        except TypeError:
+            hashable = False
+        if not hashable:
+            out.append(v)
+            continue
+        if tag not in seen:
+            seen.add(tag)
+            out.append(v)
+    return out

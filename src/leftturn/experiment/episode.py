@@ -20,6 +20,7 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
+from leftturn.provenance import leftturn_version, scenario_hash
 from leftturn.scenario.build import build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
@@ -139,7 +140,8 @@ def run_episode(
         tmp = Path(tempfile.mkdtemp(prefix="leftturn-"))
         work = tmp
     else:
-        work = out_dir
+        # SUMO resolves output paths against the sumocfg's folder: hand it absolute ones.
+        work = out_dir = Path(out_dir).resolve()
     try:
         files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
         junction = read_junction_map(files.network.net, spec)
@@ -179,6 +181,7 @@ def run_episode(
             extra_args=extra,
         ) as sim:
             result = _loop(spec, sim, agents, truth)
+            sumo_release = sim.sumo_version
         ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
         opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
         result.summary.update(
@@ -192,6 +195,9 @@ def run_episode(
             seed=seed,
             backend=backend,
             wall_time_s=time.perf_counter() - wall0,
+            leftturn_version=leftturn_version(),
+            sumo_version=sumo_release,
+            scenario_hash=scenario_hash(spec.model_dump_json()),
         )
         if out_dir is not None:
             _write_outputs(result, out_dir)

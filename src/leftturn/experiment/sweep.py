@@ -12,16 +12,19 @@ import hashlib
 import json
 import os
 import tempfile
+import time
 import traceback
-from collections.abc import Callable, Iterator
+import uuid
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.errors import InputError
+from leftturn.provenance import leftturn_version
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore, frame_to_parquet
 
 
@@ -33,23 +36,42 @@ class Task:
     follower: str
     volume_vphpl: float
     seed: int
+    leftturn_version: str = ""
+    sumo_version: str = ""
 
 
-def episode_key(scenario_json: str, strategy: str, follower: str, seed: int) -> str:
-    """The identity of an episode: everything that determines its result."""
-    blob = json.dumps([json.loads(scenario_json), strategy, follower, seed], sort_keys=True)
+def code_versions() -> tuple[str, str]:
+    """(leftturn, SUMO) versions of this process: part of every episode's identity."""
+    from leftturn.sim.backend import sumo_version
+
+    return leftturn_version(), sumo_version()
+
+
+def episode_key(
+    scenario_json: str,
+    strategy: str,
+    follower: str,
+    seed: int,
+    versions: tuple[str, str] = ("", ""),
+) -> str:
+    """The identity of an episode: everything that determines its result, the code that
+    computes it included (another leftturn or SUMO never counts as done)."""
+    blob = json.dumps(
+        [json.loads(scenario_json), strategy, follower, seed, *versions], sort_keys=True
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:24]
 
 
 def tasks_of(spec: SweepSpec) -> list[Task]:
+    versions = code_versions()
     out = []
     for volume in spec.volumes_vphpl:
         scen = spec.scenario.with_volume(volume).model_dump_json()
         for strategy in spec.strategies:
             for follower in spec.followers:
                 for seed in spec.seeds:
-                    key = episode_key(scen, strategy, follower, seed)
-                    out.append(Task(key, scen, strategy, follower, volume, seed))
+                    key = episode_key(scen, strategy, follower, seed, versions)
+                    out.append(Task(key, scen, strategy, follower, volume, seed, *versions))
     return out
 
 
@@ -69,13 +91,7 @@ def run_task(task: Task) -> EpisodeRecord:
             network_dir=net_dir,
         )
         s = res.summary
-        safe = s["safety_ok"]
-        status = "ok" if safe and s["completed"] else "failed"
-        error = None
-        if not safe:
-            error = f"SAFETY FAILURE: {s['safety_violation']}"
-        elif not s["completed"]:
-            error = "time limit reached before both vehicles reached their target roads"
+        status, error = episode_status(s)
         return _record(
             task,
             status,
@@ -89,6 +105,16 @@ def run_task(task: Task) -> EpisodeRecord:
         return error_record(task, msg + "\n" + traceback.format_exc(limit=5))
 
 
+def episode_status(summary: dict[str, Any]) -> tuple[str, str | None]:
+    """(status, error) of a finished episode: ``failed`` if it broke the safety invariant
+    or ran out of time, else ``ok``."""
+    if not summary["safety_ok"]:
+        return "failed", f"SAFETY FAILURE: {summary['safety_violation']}"
+    if not summary["completed"]:
+        return "failed", "time limit reached before both vehicles reached their target roads"
+    return "ok", None
+
+
 @dataclass
 class SweepReport:
     total: int
@@ -96,6 +122,10 @@ class SweepReport:
     ok: int
     failed: int
     errors: int
+    elsewhere: int = 0
+    """Episodes a concurrent sweep on the same database computed meanwhile."""
+    keys: tuple[str, ...] = ()
+    """Every episode of the sweep (done before, now, or elsewhere)."""
 
 
 Runner = Callable[[Task], EpisodeRecord]
@@ -124,32 +154,123 @@ def run_sweep(
     done = store.done_keys()
     todo = [t for t in tasks if t.key not in done]
     sweep_id = store.add_sweep(spec.model_dump_json())
-    counts = {"ok": 0, "failed": 0, "error": 0}
+    owner = uuid.uuid4().hex
+    counts = {"ok": 0, "failed": 0, "error": 0, "elsewhere": 0}
+    by_key = {t.key: t for t in todo}
 
-    def record(rec: EpisodeRecord) -> None:
-        store.put(sweep_id, rec)
-        counts[rec.status] += 1
+    def tick() -> None:
         if progress is not None:
             progress(sum(counts.values()), len(todo))
 
-    if scheduler is not None:
-        results = _dask(todo, scheduler, runner)
-    elif (workers or os.cpu_count() or 1) <= 1:
-        results = (runner(t) for t in todo)
-    else:
-        results = _processes(todo, workers or os.cpu_count() or 1, runner)
-    for rec in results:
-        record(rec)
+    def record(rec: EpisodeRecord) -> None:
+        rec = _checked(rec, by_key[rec.key])
+        store.put(sweep_id, rec, owner)
+        counts[rec.status] += 1
+        tick()
+
+    def claimed(batch: list[Task], others: list[Task]) -> Iterator[Task]:
+        for t in batch:
+            if store.claim(t.key, owner):
+                yield t
+            else:
+                others.append(t)
+
+    try:
+        batch = todo
+        while batch:
+            others: list[Task] = []
+            stream = claimed(batch, others)
+            if scheduler is not None:
+                results = _dask(list(stream), scheduler, runner)
+            elif (workers or os.cpu_count() or 1) <= 1:
+                results = (runner(t) for t in stream)
+            else:
+                results = _processes(stream, workers or os.cpu_count() or 1, runner)
+            for rec in results:
+                record(rec)
+            batch = _wait_for_others(store, owner, others, counts, tick)
+    finally:
+        store.release(owner)
     return SweepReport(
-        len(tasks), len(tasks) - len(todo), counts["ok"], counts["failed"], counts["error"]
+        len(tasks),
+        len(tasks) - len(todo),
+        counts["ok"],
+        counts["failed"],
+        counts["error"],
+        counts["elsewhere"],
+        tuple(t.key for t in tasks),
     )
 
 
-def _processes(todo: list[Task], workers: int, runner: Runner) -> Iterator[EpisodeRecord]:
+def _wait_for_others(
+    store: ResultsStore,
+    owner: str,
+    others: list[Task],
+    counts: dict[str, int],
+    tick: Callable[[], None],
+    poll_s: float = 0.5,
+) -> list[Task]:
+    """Wait for the episodes a concurrent sweep claimed; return those it left unfinished
+    (its claims went stale or were released), for this sweep to run."""
+    waiting = list(others)
+    while waiting:
+        done = store.done_keys()
+        finished = [t for t in waiting if t.key in done]
+        counts["elsewhere"] += len(finished)
+        if finished:
+            tick()
+        waiting = [t for t in waiting if t.key not in done]
+        orphans = [t for t in waiting if not store.claimed_elsewhere(t.key, owner)]
+        if orphans:
+            return orphans
+        if waiting:
+            time.sleep(poll_s)
+    return []
+
+
+def _checked(rec: EpisodeRecord, task: Task) -> EpisodeRecord:
+    """Provenance on the record; an episode computed by another leftturn or SUMO (a
+    mismatched cluster worker) is an error, never a result of this sweep."""
+    s = rec.summary or {}
+    got = (
+        s.get("leftturn_version", task.leftturn_version),
+        s.get("sumo_version", task.sumo_version),
+    )
+    rec = replace(
+        rec,
+        leftturn_version=got[0],
+        sumo_version=got[1],
+        backend=str(s.get("backend", "libsumo")),
+    )
+    want = (task.leftturn_version, task.sumo_version)
+    if rec.status != "error" and got != want:
+        return replace(
+            rec,
+            status="error",
+            error=f"computed by leftturn {got[0]} / SUMO {got[1]}, the sweep runs {want[0]} / "
+            f"SUMO {want[1]}",
+            summary=None,
+            trajectories=None,
+            intent=None,
+        )
+    return rec
+
+
+def _processes(todo: Iterable[Task], workers: int, runner: Runner) -> Iterator[EpisodeRecord]:
     """A process pool that survives its workers dying. When the pool breaks, the episodes
     that were in flight are run again one by one, each in a process of its own, so that the
-    one that kills its process is recorded as an error and the others complete."""
-    pending = list(reversed(todo))
+    one that kills its process is recorded as an error and the others complete. Tasks are
+    drawn from ``todo`` only as workers free up (each is claimed as it is drawn)."""
+    source = iter(todo)
+    pending: list[Task] = []
+
+    def refill() -> None:
+        if not pending:
+            nxt = next(source, None)
+            if nxt is not None:
+                pending.append(nxt)
+
+    refill()
     while pending:
         pool = ProcessPoolExecutor(max_workers=workers)
         running: dict[Future, Task] = {}
@@ -159,6 +280,7 @@ def _processes(todo: list[Task], workers: int, runner: Runner) -> Iterator[Episo
                 while pending and len(running) < 2 * workers:
                     t = pending.pop()
                     running[pool.submit(runner, t)] = t
+                    refill()
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     task = running.pop(fut)
@@ -173,6 +295,7 @@ def _processes(todo: list[Task], workers: int, runner: Runner) -> Iterator[Episo
             pool.shutdown(wait=not suspects, cancel_futures=True)
         for task in suspects:
             yield _isolated(task, runner)
+        refill()
 
 
 def _isolated(task: Task, runner: Runner) -> EpisodeRecord:
@@ -203,6 +326,8 @@ def _record(
         summary,
         trajectories,
         intent,
+        task.leftturn_version,
+        task.sumo_version,
     )
 
 
@@ -222,7 +347,7 @@ def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeR
         raise InputError(f"--scheduler needs dask distributed: {err}") from None
     try:
         client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as err:
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
         raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
     try:
         futures = {client.submit(runner, t, pure=False, key=f"episode-{t.key}"): t for t in todo}
@@ -236,7 +361,8 @@ def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeR
 
 
 def describe(report: SweepReport) -> str:
+    elsewhere = f", {report.elsewhere} by a concurrent sweep" if report.elsewhere else ""
     return (
         f"{report.total} episodes: {report.skipped} already done, {report.ok} ok, "
-        f"{report.failed} failed, {report.errors} errors"
+        f"{report.failed} failed, {report.errors} errors{elsewhere}"
     )

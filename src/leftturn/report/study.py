@@ -24,6 +24,29 @@ SA = "situation-aware"
 COLORS = {"base1": "#7f7f7f", "base2": "#1f77b4", SA: "#d62728", "sumo": "#2ca02c"}
 
 
+def studies(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The studies in a table of episodes, one row each: ``study_id``, ``episodes``,
+    ``leftturn_version``, ``sumo_version`` and ``volumes``. Episodes of different studies
+    (another scenario, another leftturn or SUMO) must never be paired with each other."""
+    if "study_id" not in episodes.columns:
+        return pd.DataFrame(
+            {"study_id": ["-"], "episodes": [len(episodes)], "leftturn_version": ["?"],
+             "sumo_version": ["?"], "volumes": [""]}
+        )  # fmt: skip
+    rows = []
+    for sid, g in episodes.groupby("study_id", sort=True):
+        rows.append(
+            {
+                "study_id": sid,
+                "episodes": len(g),
+                "leftturn_version": g["leftturn_version"].iloc[0],
+                "sumo_version": g["sumo_version"].iloc[0],
+                "volumes": ",".join(f"{v:g}" for v in sorted(g["volume_vphpl"].unique())),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
 def reduction_pct(sa: np.ndarray, base: np.ndarray) -> float:
     """100 (1 - mean(sa) / mean(base)); NaN if the base mean is 0."""
     mb = float(np.mean(base))

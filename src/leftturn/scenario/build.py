@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -9,8 +14,11 @@ import numpy as np
 import sumolib
 
 from leftturn.config import ScenarioSpec
+from leftturn.errors import InputError
+from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
 from leftturn.scenario.network import APPROACH_EDGE, NetworkFiles, build_network
+from leftturn.scenario.tools import netconvert_version
 
 
 @dataclass(frozen=True)
@@ -38,24 +46,66 @@ def corridor_start_m(net_path: Path, spec: ScenarioSpec) -> float:
 
 
 def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
-    """Build the network once per distinct network spec under ``cache_dir``."""
-    directory = cache_dir / f"net-{spec.network_key()}"
-    net = directory / "net.net.xml"
-    if not net.is_file():
-        tmp = cache_dir / f".tmp-net-{spec.network_key()}-{np.random.SeedSequence().entropy}"
-        build_network(spec, tmp)
-        try:
-            tmp.rename(directory)
-        except OSError:  # another process built it first: theirs is identical
-            pass
-    return NetworkFiles(
-        directory=directory,
-        nodes=directory / "net.nod.xml",
-        edges=directory / "net.edg.xml",
-        connections=directory / "net.con.xml",
-        tllogic=directory / "net.tll.xml",
-        net=net,
+    """The network of ``spec`` from the cache under ``cache_dir``, built on a miss.
+
+    An entry is keyed by its content (the network and signal spec and the netconvert
+    version), carries a manifest of its files' SHA-256 and is checked against it before
+    every use; a damaged entry is rebuilt. Entries are built in a private folder and renamed
+    into place, so a reader never sees half an entry, and nothing is left behind."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    key = json_hash(
+        {
+            "network": spec.network.model_dump(),
+            "signal": spec.signal.model_dump(),
+            "netconvert": netconvert_version(),
+        }
     )
+    directory = cache_dir / f"net-{key}"
+    if not _verified(directory):
+        tmp = Path(tempfile.mkdtemp(prefix=".tmp-net-", dir=cache_dir))
+        try:
+            build_network(spec, tmp)
+            _write_manifest(tmp)
+            if directory.exists():  # damaged or foreign: move it out of the way first
+                stale = Path(tempfile.mkdtemp(prefix=".stale-net-", dir=cache_dir))
+                with contextlib.suppress(OSError):
+                    directory.rename(stale / "entry")
+                shutil.rmtree(stale, ignore_errors=True)
+            with contextlib.suppress(OSError):  # another process put one in place first
+                tmp.rename(directory)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if not _verified(directory):
+            raise InputError(f"network cache {directory}: entry fails its checksum after rebuild")
+    return NetworkFiles.in_dir(directory)
+
+
+_MANIFEST = "manifest.json"
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _write_manifest(directory: Path) -> None:
+    files = sorted(p for p in directory.iterdir() if p.is_file() and p.name != _MANIFEST)
+    manifest = {p.name: _digest(p) for p in files}
+    (directory / _MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True))
+
+
+def _verified(directory: Path) -> bool:
+    """Every file of the entry is there and matches its manifest."""
+    try:
+        manifest = json.loads((directory / _MANIFEST).read_text())
+        names = {p.name for p in directory.iterdir()} - {_MANIFEST}
+        return (
+            isinstance(manifest, dict)
+            and "net.net.xml" in manifest
+            and names == set(manifest)
+            and all(_digest(directory / n) == h for n, h in manifest.items())
+        )
+    except (OSError, ValueError):
+        return False
 
 
 def write_sumocfg(spec: ScenarioSpec, path: Path, net: Path, routes: Path, seed: int) -> Path:

@@ -67,6 +67,18 @@ class NetworkFiles:
     tllogic: Path
     net: Path
 
+    @classmethod
+    def in_dir(cls, directory: Path) -> NetworkFiles:
+        """The file names of a network in ``directory`` (built there or cached)."""
+        return cls(
+            directory=directory,
+            nodes=directory / "net.nod.xml",
+            edges=directory / "net.edg.xml",
+            connections=directory / "net.con.xml",
+            tllogic=directory / "net.tll.xml",
+            net=directory / "net.net.xml",
+        )
+
 
 def _node_positions(spec: ScenarioSpec) -> dict[str, tuple[float, float]]:
     n = spec.network
@@ -161,14 +173,7 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
 
 def write_plain_files(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
     directory.mkdir(parents=True, exist_ok=True)
-    files = NetworkFiles(
-        directory=directory,
-        nodes=directory / "net.nod.xml",
-        edges=directory / "net.edg.xml",
-        connections=directory / "net.con.xml",
-        tllogic=directory / "net.tll.xml",
-        net=directory / "net.net.xml",
-    )
+    files = NetworkFiles.in_dir(directory)
     nodes = ["<nodes>"]
     for node, (x, y) in _node_positions(spec).items():
         kind = "traffic_light" if node == JUNCTION else "dead_end"

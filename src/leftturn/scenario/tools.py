@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 from functools import cache
 from pathlib import Path
 
@@ -33,3 +34,19 @@ def sumo_binary(name: str) -> str:
     if found:
         return found
     raise InputError(f"SUMO binary {name!r} not found under {sumo_home() / 'bin'}")
+
+
+@cache
+def netconvert_version() -> str:
+    """The version line of the netconvert that builds the networks (a cache key)."""
+    try:
+        out = subprocess.run(
+            [sumo_binary("netconvert"), "--version"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=60,
+        ).stdout
+    except (OSError, subprocess.SubprocessError) as err:
+        raise InputError(f"netconvert --version failed: {err}") from None
+    return out.splitlines()[0].strip() if out.strip() else "unknown"

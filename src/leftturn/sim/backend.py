@@ -9,6 +9,7 @@ costs one round trip per step, not one per value.
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import sys
 from dataclasses import dataclass
@@ -73,6 +74,15 @@ class Backend(Protocol):
 _labels = itertools.count()
 
 
+@functools.cache
+def sumo_version() -> str:
+    """The SUMO release of the bindings episodes run on (``"1.28.0"``). libsumo and the
+    ``sumo`` binary TraCI starts come from one pinned release."""
+    import libsumo
+
+    return str(libsumo.getVersion()[1]).removeprefix("SUMO ").strip()
+
+
 class SumoBackend:
     """A running SUMO instance.
 
@@ -128,6 +138,8 @@ class SumoBackend:
                 traci.start(cmd, label=self._label)
             self._conn = traci.getConnection(self._label)
         self.name: BackendName = backend
+        self.sumo_version = str(self._conn.getVersion()[1]).removeprefix("SUMO ").strip()
+        """The SUMO release this instance runs (as it reports itself)."""
         self._junction = junction
         self._conn.junction.subscribeContext(
             junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._vars

@@ -1,17 +1,24 @@
 """The results store: one SQLite file per study.
 
-Tables: ``meta`` (what this file is), ``sweeps`` (each resolved sweep spec run into it),
-``episodes`` (one row per episode: parameters, status, error, the summary as JSON) and
-``trajectories`` (the leader's and follower's recorded steps, Parquet bytes). Every finished
-episode is committed on its own, so a sweep killed at any moment loses nothing finished.
-A file that is not SQLite, or is SQLite but not ours, is refused and left untouched.
+Tables: ``meta`` (what this file is: ``schema_version``), ``sweeps`` (each resolved sweep
+spec run into it), ``episodes`` (one row per episode: parameters, status, error, the
+summary as JSON, and which leftturn, SUMO and backend computed it), ``trajectories`` (the
+leader's and follower's recorded steps, Parquet bytes), ``intent`` and ``claims`` (the
+episodes running sweeps have taken, so that concurrent sweeps share the work). Every
+finished episode is committed on its own, so a sweep killed at any moment loses nothing
+finished. A file that is not SQLite, or is SQLite but not ours, is refused and left
+untouched; read-only commands open it read-only.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
+import os
+import socket
 import sqlite3
+import time
 from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -21,10 +28,15 @@ from typing import Any
 import pandas as pd
 
 from leftturn.errors import InputError
+from leftturn.provenance import json_hash, scenario_hash, study_hash
 
 APPLICATION_ID = 0x4C54524E  # "LTRN"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_SCHEMAS = (1, 2)
+"""Read-only commands also read files of these schemas (older ones lack provenance)."""
 _SQLITE_MAGIC = b"SQLite format 3\x00"
+STALE_CLAIM_S = 600.0
+"""A claim whose sweep has written nothing for this long is taken over (its sweep died)."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -42,13 +54,24 @@ CREATE TABLE IF NOT EXISTS episodes (
     status TEXT NOT NULL CHECK (status IN ('ok', 'failed', 'error')),
     error TEXT,
     summary TEXT,
-    finished TEXT NOT NULL
+    finished TEXT NOT NULL,
+    leftturn_version TEXT NOT NULL,
+    sumo_version TEXT NOT NULL,
+    backend TEXT NOT NULL,
+    scenario_hash TEXT NOT NULL
 );
 CREATE TABLE IF NOT EXISTS trajectories (
     key TEXT PRIMARY KEY REFERENCES episodes(key), data BLOB NOT NULL
 );
 CREATE TABLE IF NOT EXISTS intent (
     key TEXT PRIMARY KEY REFERENCES episodes(key), data BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS claims (
+    key TEXT PRIMARY KEY,
+    owner TEXT NOT NULL,
+    host TEXT NOT NULL,
+    pid INTEGER NOT NULL,
+    heartbeat REAL NOT NULL
 );
 """
 
@@ -66,56 +89,140 @@ class EpisodeRecord:
     summary: dict[str, Any] | None
     trajectories: bytes | None = None
     intent: bytes | None = None
+    leftturn_version: str = ""
+    sumo_version: str = ""
+    backend: str = "libsumo"
 
 
-def _check_file(path: Path) -> None:
-    if not path.exists():
-        return
+def _inspect(path: Path, flag: str) -> tuple[int, int, bool]:
+    """(application id, schema version, has tables) of an existing SQLite file, read-only;
+    refuses what is not SQLite."""
     if path.is_dir():
-        raise InputError(f"--db {path}: is a folder, not a results database")
+        raise InputError(f"{flag} {path}: is a folder, not a results database")
     with path.open("rb") as fh:
         head = fh.read(16)
-    if path.stat().st_size == 0:
-        return
     if head != _SQLITE_MAGIC:
-        raise InputError(f"--db {path}: not a SQLite database (left untouched)")
+        raise InputError(f"{flag} {path}: not a SQLite database (left untouched)")
     try:
         con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
         try:
             app = con.execute("PRAGMA application_id").fetchone()[0]
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+            version = 0
+            if "meta" in tables:
+                row = con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+                version = int(row[0]) if row and str(row[0]).isdigit() else 0
         finally:
             con.close()
     except sqlite3.DatabaseError as err:
-        raise InputError(f"--db {path}: corrupt SQLite database ({err}; left untouched)") from None
+        raise InputError(
+            f"{flag} {path}: corrupt SQLite database ({err}; left untouched)"
+        ) from None
     if app != APPLICATION_ID and tables:
         raise InputError(
-            f"--db {path}: a SQLite database of something else, not leftturn results "
+            f"{flag} {path}: a SQLite database of something else, not leftturn results "
             "(left untouched)"
         )
+    return app, version, bool(tables)
+
+
+def set_aside(path: Path) -> Path | None:
+    """Move an existing results database out of the way (``NAME.<UTC time>.sqlite``) so
+    that a new one starts at ``path``; nothing in it is lost. Returns where it went."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    _inspect(path, "--db")  # never move a file that is not ours
+    con = sqlite3.connect(path)
+    try:  # fold the write-ahead log into the file before moving it
+        con.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    finally:
+        con.close()
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+    target = path.with_name(f"{path.stem}.{stamp}{path.suffix}")
+    path.rename(target)
+    for ext in ("-wal", "-shm"):
+        side = path.with_name(path.name + ext)
+        if side.exists():
+            side.unlink()
+    return target
 
 
 class ResultsStore:
-    """A leftturn results database (created if missing)."""
+    """A leftturn results database.
 
-    def __init__(self, path: Path, create: bool = True) -> None:
+    Parameters
+    ----------
+    path
+        The SQLite file.
+    create
+        Create it if missing (sweeps); otherwise it must exist.
+    read_only
+        Open it read-only (export, report): never created, migrated or altered; a 0-byte
+        or foreign file is refused.
+    """
+
+    def __init__(self, path: Path, create: bool = True, read_only: bool = False) -> None:
         self.path = Path(path)
-        if not create and not self.path.is_file():
+        self.read_only = read_only
+        if read_only:
+            self._open_read_only()
+        else:
+            self._open_writable(create)
+
+    def _open_read_only(self) -> None:
+        if not self.path.exists():
             raise InputError(f"--db {self.path}: no such file")
-        _check_file(self.path)
+        if self.path.is_file() and self.path.stat().st_size == 0:
+            raise InputError(f"--db {self.path}: an empty file, not a results database")
+        app, version, _ = _inspect(self.path, "--db")
+        if app != APPLICATION_ID:
+            raise InputError(f"--db {self.path}: an empty SQLite file, not leftturn results")
+        if version not in READABLE_SCHEMAS:
+            raise InputError(
+                f"--db {self.path}: schema version {version}; this leftturn reads "
+                f"{', '.join(map(str, READABLE_SCHEMAS))}"
+            )
+        self.schema_version = version
+        uri = f"{self.path.resolve().as_uri()}?mode=ro"
+        self._con = sqlite3.connect(uri, uri=True, timeout=30.0)
+
+    def _open_writable(self, create: bool) -> None:
+        existed = self.path.exists()
+        if not create and not existed:
+            raise InputError(f"--db {self.path}: no such file")
+        fresh = not existed or (self.path.is_file() and self.path.stat().st_size == 0)
+        if not fresh:
+            app, version, has_tables = _inspect(self.path, "--db")
+            if app == APPLICATION_ID and version != SCHEMA_VERSION:
+                raise InputError(
+                    f"--db {self.path}: schema version {version}, written by another "
+                    f"leftturn (this one writes {SCHEMA_VERSION}); its episodes cannot be "
+                    "reused: pass --new-db to keep it under a dated name and start a new one"
+                )
+            fresh = not has_tables
+        if not self.path.parent.is_dir():
+            raise InputError(f"--db {self.path}: folder {self.path.parent} does not exist")
         try:
             self._con = sqlite3.connect(self.path, timeout=30.0)
             self._con.execute("PRAGMA journal_mode=WAL")
             self._con.execute("PRAGMA synchronous=NORMAL")
-            with self._con:
-                self._con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-                self._con.executescript(_SCHEMA)
-                self._con.execute(
-                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                    (str(SCHEMA_VERSION),),
-                )
+            if fresh:
+                with self._con:
+                    self._con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                    self._con.executescript(_SCHEMA)
+                    self._con.execute(
+                        "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                        (str(SCHEMA_VERSION),),
+                    )
         except sqlite3.DatabaseError as err:
-            raise InputError(f"--db {self.path}: corrupt SQLite database ({err})") from None
+            with contextlib.suppress(Exception):
+                self._con.close()
+            if not existed:  # leave no 0-byte or half-made file behind (a full disk)
+                for ext in ("", "-wal", "-shm"):
+                    Path(str(self.path) + ext).unlink(missing_ok=True)
+            raise InputError(f"--db {self.path}: cannot create the database ({err})") from None
+        self.schema_version = SCHEMA_VERSION
 
     def close(self) -> None:
         self._con.close()
@@ -126,39 +233,102 @@ class ResultsStore:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def _write(self, sql: str, params: tuple = ()) -> sqlite3.Cursor:
+        try:
+            with self._con:
+                return self._con.execute(sql, params)
+        except sqlite3.OperationalError as err:
+            raise InputError(
+                f"--db {self.path}: {err} (the episodes finished before are kept)"
+            ) from None
+
     # -- writing --------------------------------------------------------------------------
     def add_sweep(self, spec_json: str) -> int:
-        with self._con:
-            cur = self._con.execute(
-                "INSERT INTO sweeps (created, spec) VALUES (?, ?)",
-                (datetime.now(UTC).isoformat(timespec="seconds"), spec_json),
-            )
+        cur = self._write(
+            "INSERT INTO sweeps (created, spec) VALUES (?, ?)",
+            (datetime.now(UTC).isoformat(timespec="seconds"), spec_json),
+        )
         return int(cur.lastrowid)
 
-    def put(self, sweep_id: int, rec: EpisodeRecord) -> None:
-        """Record one finished episode, in one transaction of its own."""
-        with self._con:
-            self._con.execute(
-                "INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                (
-                    rec.key,
-                    sweep_id,
-                    rec.strategy,
-                    rec.follower,
-                    rec.volume_vphpl,
-                    rec.seed,
-                    rec.scenario,
-                    rec.status,
-                    rec.error,
-                    None if rec.summary is None else json.dumps(rec.summary, default=_json),
-                    datetime.now(UTC).isoformat(timespec="seconds"),
-                ),
-            )
-            for table, blob in (("trajectories", rec.trajectories), ("intent", rec.intent)):
-                if blob is not None:
+    def put(self, sweep_id: int, rec: EpisodeRecord, owner: str | None = None) -> None:
+        """Record one finished episode, in one transaction of its own (its claim, if any,
+        ends with it)."""
+        try:
+            with self._con:
+                self._con.execute(
+                    "INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    (
+                        rec.key,
+                        sweep_id,
+                        rec.strategy,
+                        rec.follower,
+                        rec.volume_vphpl,
+                        rec.seed,
+                        rec.scenario,
+                        rec.status,
+                        rec.error,
+                        None if rec.summary is None else json.dumps(rec.summary, default=_json),
+                        datetime.now(UTC).isoformat(timespec="seconds"),
+                        rec.leftturn_version,
+                        rec.sumo_version,
+                        rec.backend,
+                        scenario_hash(rec.scenario),
+                    ),
+                )
+                for table, blob in (("trajectories", rec.trajectories), ("intent", rec.intent)):
+                    if blob is not None:
+                        self._con.execute(
+                            f"INSERT OR REPLACE INTO {table} VALUES (?, ?)", (rec.key, blob)
+                        )
+                self._con.execute("DELETE FROM claims WHERE key = ?", (rec.key,))
+                if owner is not None:
                     self._con.execute(
-                        f"INSERT OR REPLACE INTO {table} VALUES (?, ?)", (rec.key, blob)
+                        "UPDATE claims SET heartbeat = ? WHERE owner = ?", (time.time(), owner)
                     )
+        except sqlite3.OperationalError as err:
+            raise InputError(
+                f"--db {self.path}: {err} (the episodes finished before are kept)"
+            ) from None
+
+    # -- claims: concurrent sweeps share the work ------------------------------------------
+    def claim(self, key: str, owner: str) -> bool:
+        """Claim an episode for ``owner`` before running it. False if it is done, or if a
+        live sweep holds it (a claim of a dead one is taken over)."""
+        try:
+            self._con.execute("BEGIN IMMEDIATE")
+            try:
+                done = self._con.execute(
+                    "SELECT 1 FROM episodes WHERE key = ? AND status != 'error'", (key,)
+                ).fetchone()
+                held = self._con.execute(
+                    "SELECT owner, host, pid, heartbeat FROM claims WHERE key = ?", (key,)
+                ).fetchone()
+                free = not done and (held is None or held[0] == owner or _stale(*held[1:]))
+                if free:
+                    self._con.execute(
+                        "INSERT OR REPLACE INTO claims VALUES (?, ?, ?, ?, ?)",
+                        (key, owner, socket.gethostname(), os.getpid(), time.time()),
+                    )
+                self._con.execute("COMMIT")
+            except BaseException:
+                self._con.execute("ROLLBACK")
+                raise
+        except sqlite3.OperationalError as err:
+            raise InputError(f"--db {self.path}: {err}") from None
+        return bool(free)
+
+    def claimed_elsewhere(self, key: str, owner: str) -> bool:
+        """A live sweep other than ``owner`` holds this episode."""
+        held = self._con.execute(
+            "SELECT owner, host, pid, heartbeat FROM claims WHERE key = ?", (key,)
+        ).fetchone()
+        return held is not None and held[0] != owner and not _stale(*held[1:])
+
+    def release(self, owner: str) -> None:
+        """Drop the claims ``owner`` still holds (episodes it did not finish)."""
+        with contextlib.suppress(sqlite3.Error):
+            with self._con:
+                self._con.execute("DELETE FROM claims WHERE owner = ?", (owner,))
 
     # -- reading --------------------------------------------------------------------------
     def done_keys(self) -> set[str]:
@@ -167,13 +337,24 @@ class ResultsStore:
         return {r[0] for r in rows}
 
     def episodes(self) -> pd.DataFrame:
-        """One row per episode: the ``run --json`` summary fields plus status and error."""
+        """One row per episode: the ``run --json`` summary fields plus status, error and
+        provenance (``leftturn_version``, ``sumo_version``, ``backend``, ``scenario_hash``,
+        ``sweep_id``, ``study_id``)."""
+        prov = (
+            "leftturn_version, sumo_version, backend, scenario_hash"
+            if self.schema_version >= 2
+            else "'unknown', 'unknown', 'libsumo', ''"
+        )
         rows = self._con.execute(
-            "SELECT key, strategy, follower, volume_vphpl, seed, status, error, summary "
+            "SELECT key, strategy, follower, volume_vphpl, seed, status, error, summary, "
+            f"sweep_id, scenario, {prov} "
             "FROM episodes ORDER BY volume_vphpl, strategy, follower, seed"
         ).fetchall()
         out = []
-        for key, strategy, follower, volume, seed, status, error, summary in rows:
+        for (
+            key, strategy, follower, volume, seed, status, error, summary,
+            sweep_id, scenario, lt_version, sumo_v, backend, scen_hash,
+        ) in rows:  # fmt: skip
             row: dict[str, Any] = json.loads(summary) if summary else {}
             row.update(
                 key=key,
@@ -183,6 +364,12 @@ class ResultsStore:
                 seed=seed,
                 status=status,
                 error=error,
+                leftturn_version=lt_version,
+                sumo_version=sumo_v,
+                backend=backend,
+                scenario_hash=scen_hash or scenario_hash(scenario),
+                sweep_id=sweep_id,
+                study_id=study_id(scenario, lt_version, sumo_v),
             )
             out.append(row)
         return pd.DataFrame(out)
@@ -199,11 +386,14 @@ class ResultsStore:
         if keys is None:
             rows = self._con.execute(f"SELECT key, data FROM {table}").fetchall()
         else:
+            rows = []
             keys = list(keys)
-            marks = ",".join("?" * len(keys))
-            rows = self._con.execute(
-                f"SELECT key, data FROM {table} WHERE key IN ({marks})", keys
-            ).fetchall()
+            for i in range(0, len(keys), 500):  # SQLite caps the number of parameters
+                chunk = keys[i : i + 500]
+                marks = ",".join("?" * len(chunk))
+                rows += self._con.execute(
+                    f"SELECT key, data FROM {table} WHERE key IN ({marks})", chunk
+                ).fetchall()
         frames = []
         for key, blob in rows:
             df = pd.read_parquet(io.BytesIO(blob))
@@ -216,6 +406,25 @@ class ResultsStore:
             {"id": i, "created": c, "spec": json.loads(s)}
             for i, c, s in self._con.execute("SELECT id, created, spec FROM sweeps")
         ]
+
+
+def study_id(scenario_json: str, leftturn_version: str, sumo_version: str) -> str:
+    """The episodes that may be pooled: one scenario up to its opposing volume, run by one
+    leftturn and one SUMO."""
+    return json_hash([study_hash(scenario_json), leftturn_version, sumo_version], 10)
+
+
+def _stale(host: str, pid: int, heartbeat: float) -> bool:
+    if time.time() - heartbeat > STALE_CLAIM_S:
+        return True
+    if host == socket.gethostname():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        except PermissionError:
+            return False
+    return False
 
 
 def frame_to_parquet(df: pd.DataFrame) -> bytes:
