@@ -34,6 +34,12 @@ def _one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
         ("[demand]\nopposing_volume_vphpl = 2400\n", ("opposing_volume_vphpl", "1800")),
         ("[demand]\nspeed_factor_min = 0.95\n", ("speed_factor_min",)),
         ("[demand\n", ("not valid TOML",)),
+        # Strict types: no string for a number, no bool for a count or a string for a bool.
+        ('[network]\nlane_width_m = "3.6"\n', ("network.lane_width_m", "valid number")),
+        ("[network]\nmajor_lanes = true\n", ("network.major_lanes", "valid integer")),
+        ('[cav]\nplan_beyond_coverage = "yes"\n', ("cav.plan_beyond_coverage", "boolean")),
+        ("[simulation]\nstep_length_s = 1e-9\n", ("step_length_s", "0.001")),
+        ("[demand]\nwarmup_s = nan\n", ("demand.warmup_s",)),
     ],
 )
 def test_bad_scenario_file(tmp_path: Path, toml: str, needles: tuple[str, ...]) -> None:
@@ -41,6 +47,43 @@ def test_bad_scenario_file(tmp_path: Path, toml: str, needles: tuple[str, ...]) 
     p.write_text(toml)
     _one_line_error(run("scenario", "show", str(p)), str(p), *needles)
     _one_line_error(run("run", "--spec", str(p)), *needles)
+
+
+def test_non_utf8_file(tmp_path: Path) -> None:
+    p = tmp_path / "latin1.toml"
+    p.write_bytes("[network]\n# caf\u00e9\n".encode("latin-1"))
+    _one_line_error(run("scenario", "show", str(p)), str(p), "UTF-8")
+
+
+def test_version() -> None:
+    proc = run("--version")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("leftturn 0.") and lines[1].startswith("SUMO 1.")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("run", "--out", "{file}"),
+        ("scenario", "build", "--out", "{file}"),
+        ("report", "--db", "{db}", "--out", "{file}"),
+        ("export", "--db", "{db}", "--to", "{dir}/missing/runs.csv"),
+        ("export", "--db", "{db}", "--to", "{dir}/folder.csv"),
+        ("run", "--out", "/proc/leftturn-cannot-be-here/ep"),
+    ],
+)
+def test_bad_output_paths_are_refused(tmp_path: Path, args) -> None:
+    from leftturn.store.sqlite import ResultsStore
+
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    (tmp_path / "folder.csv").mkdir()
+    db = tmp_path / "r.sqlite"
+    ResultsStore(db).close()  # an empty results database
+    fill = {"file": str(afile), "db": str(db), "dir": str(tmp_path)}
+    _one_line_error(run(*(a.format(**fill) for a in args)))
+    assert afile.read_text() == "keep me"
 
 
 def test_missing_file(tmp_path: Path) -> None:
@@ -97,6 +140,25 @@ def test_run_json() -> None:
     ):
         assert key in s
     assert s["volume_vphpl"] == 800 and s["seed"] == 3
+
+
+@pytest.mark.sumo
+def test_run_out_relative_path(tmp_path: Path) -> None:
+    """SUMO resolves output paths against the sumocfg's folder; a relative --out works."""
+    proc = subprocess.run(
+        [*LEFTTURN, "run", "--volume", "600", "--seed", "1", "--out", "ep", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr
+    for name in ("ssm.xml", "tripinfo.xml", "summary.json", "scenario.sumocfg"):
+        assert (tmp_path / "ep" / name).is_file()
+    assert not (tmp_path / "ep" / "ep").exists()
+    s = json.loads(proc.stdout)
+    assert s["sumo_version"].startswith("1.") and s["backend"] == "libsumo"
+    assert s["leftturn_version"].startswith("0.") and len(s["scenario_hash"]) == 16
 
 
 @pytest.mark.sumo

@@ -268,3 +268,69 @@ def test_report_has_every_figure_and_the_table(small_db: Path, tmp_path: Path) -
     # A row per (metric, volume, base): 2 volumes x (2 + 1 + 1).
     assert page.count("<tr><td>") >= 8
     assert "why they differ" in page
+
+
+# -- one study at a time -----------------------------------------------------------------
+@pytest.mark.sumo
+def test_report_never_pools_two_studies(small_db: Path, tmp_path: Path) -> None:
+    db = tmp_path / "two.sqlite"
+    db.write_bytes(small_db.read_bytes())
+    other = tmp_path / "other.toml"
+    other.write_text("[scenario.metrics]\nabrupt_decel_mps2 = 3.5\n")
+    args = ("--db", str(db), "--seeds", "1", "--volumes", "600", "--strategies", "base1")
+    assert cli("sweep", str(other), *args).returncode == 0
+    proc = cli("report", "--db", str(db), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "holds 2 studies" in proc.stderr and "--study" in proc.stderr
+    assert not (tmp_path / "r").exists()
+    out = tmp_path / "runs.csv"
+    assert cli("export", "--db", str(db), "--to", str(out)).returncode == 0
+    runs = pd.read_csv(out)
+    for col in ("leftturn_version", "sumo_version", "scenario_hash", "sweep_id", "study_id"):
+        assert runs[col].notna().all(), col
+    sizes = runs.groupby("study_id").size().sort_values()
+    assert list(sizes) == [1, 18]
+    proc = cli("report", "--db", str(db), "--out", str(tmp_path / "r"), "--study", sizes.index[1])
+    assert proc.returncode == 0, proc.stderr
+    assert "18 episodes in the database" in (tmp_path / "r" / "index.html").read_text()
+
+
+@pytest.mark.sumo
+def test_report_handles_unequal_cells(small_db: Path, tmp_path: Path) -> None:
+    db = tmp_path / "holes.sqlite"
+    db.write_bytes(small_db.read_bytes())
+    con = sqlite3.connect(db)  # an unfinished study: cells of unequal size, one empty
+    con.execute("DELETE FROM episodes WHERE strategy = 'situation-aware' AND seed = 1")
+    con.execute("DELETE FROM episodes WHERE strategy = 'base1' AND volume_vphpl = 800")
+    con.commit()
+    con.close()
+    proc = cli("report", "--db", str(db), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 0, proc.stderr
+    head = pd.read_csv(tmp_path / "r" / "headline.csv")
+    assert set(head["seeds"]) == {2}  # paired on the seeds both strategies have
+    assert not ((head["volume_vphpl"] == 800) & (head["baseline"] == "base1")).any()
+
+
+def test_sweep_removes_and_reports_duplicates(tmp_path: Path) -> None:
+    p = tmp_path / "dup.toml"
+    p.write_text('seeds = [1, 1, 2]\nvolumes_vphpl = [600, 600.0]\nstrategies = ["a", "a"]\n')
+    notes: list[str] = []
+    with pytest.raises(Exception, match="strategies"):  # the names are checked after dedup
+        load_sweep(p, {}, notes=notes.append)
+    s = load_sweep(p, {"strategies": ("base1", "base1")}, notes=notes.append)
+    assert s.seeds == (1, 2) and s.volumes_vphpl == (600.0,) and s.strategies == ("base1",)
+    assert any(n.startswith("seeds: removed 1") for n in notes)
+    assert any(n.startswith("volumes_vphpl: removed 1") for n in notes)
+
+
+def test_huge_seed_ranges_are_refused_before_expansion(tmp_path: Path) -> None:
+    proc = cli("sweep", "--db", str(tmp_path / "x.sqlite"), "--seeds", "0-2147483647")
+    assert proc.returncode == 2 and "2147483648 seeds; at most" in proc.stderr
+    assert not (tmp_path / "x.sqlite").exists()
+    proc = cli("sweep", "--db", str(tmp_path / "x.sqlite"), "--seeds", "1-2147483648")
+    assert proc.returncode == 2 and "0..2147483647" in proc.stderr
+
+
+def test_a_bad_scheduler_address_is_refused_before_any_database(tmp_path: Path) -> None:
+    proc = cli("sweep", "--db", str(tmp_path / "x.sqlite"), "--scheduler", "not-an-address")
+    assert proc.returncode == 2 and "--scheduler" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "x.sqlite").exists()

@@ -282,6 +282,10 @@ def sweep(
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
     resolved = load_sweep(spec, overrides, notes=_notes)
+    if scheduler is not None:  # refuse a bad address before a database is made
+        from leftturn.experiment.sweep import connect_scheduler
+
+        connect_scheduler(scheduler).close()
     _fresh_db(db, new_db)
     with ResultsStore(db) as store:
         report = _sweep_with_progress(resolved, store, workers, scheduler)

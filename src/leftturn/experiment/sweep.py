@@ -151,6 +151,8 @@ def run_sweep(
         Called with (done, to_do) after each finished episode.
     """
     tasks = tasks_of(spec)
+    # Connect before touching the store: a bad address leaves it as it was.
+    client = connect_scheduler(scheduler) if scheduler is not None else None
     done = store.done_keys()
     todo = [t for t in tasks if t.key not in done]
     sweep_id = store.add_sweep(spec.model_dump_json())
@@ -180,8 +182,8 @@ def run_sweep(
         while batch:
             others: list[Task] = []
             stream = claimed(batch, others)
-            if scheduler is not None:
-                results = _dask(list(stream), scheduler, runner)
+            if client is not None:
+                results = _dask(list(stream), client, runner)
             elif (workers or os.cpu_count() or 1) <= 1:
                 results = (runner(t) for t in stream)
             else:
@@ -191,6 +193,8 @@ def run_sweep(
             batch = _wait_for_others(store, owner, others, counts, tick)
     finally:
         store.release(owner)
+        if client is not None:
+            client.close()
     return SweepReport(
         len(tasks),
         len(tasks) - len(todo),
@@ -340,24 +344,26 @@ def _crashed(task: Task) -> EpisodeRecord:
     return error_record(task, "worker process died while running this episode")
 
 
-def _dask(todo: list[Task], scheduler: str, runner: Runner) -> Iterator[EpisodeRecord]:
+def connect_scheduler(scheduler: str) -> Any:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError as err:  # pragma: no cover - a declared dependency
         raise InputError(f"--scheduler needs dask distributed: {err}") from None
     try:
-        client = Client(scheduler, timeout="10s")
+        return Client(scheduler, timeout="10s")
     except (OSError, TimeoutError, ValueError, TypeError) as err:
         raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
-    try:
-        futures = {client.submit(runner, t, pure=False, key=f"episode-{t.key}"): t for t in todo}
-        for fut in as_completed(futures):
-            try:
-                yield fut.result()
-            except Exception as err:  # the worker died: record it, go on
-                yield error_record(futures[fut], f"dask worker failed: {err}")
-    finally:
-        client.close()
+
+
+def _dask(todo: list[Task], client: Any, runner: Runner) -> Iterator[EpisodeRecord]:
+    from distributed import as_completed
+
+    futures = {client.submit(runner, t, pure=False, key=f"episode-{t.key}"): t for t in todo}
+    for fut in as_completed(futures):
+        try:
+            yield fut.result()
+        except Exception as err:  # the worker died: record it, go on
+            yield error_record(futures[fut], f"dask worker failed: {err}")
 
 
 def describe(report: SweepReport) -> str:

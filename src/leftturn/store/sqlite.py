@@ -225,6 +225,11 @@ class ResultsStore:
         self.schema_version = SCHEMA_VERSION
 
     def close(self) -> None:
+        if not self.read_only:
+            # At rest the file is one file: readers then open it without creating the
+            # write-ahead log's side files. Fails harmlessly while another sweep has it open.
+            with contextlib.suppress(sqlite3.Error):
+                self._con.execute("PRAGMA journal_mode=DELETE")
         self._con.close()
 
     def __enter__(self) -> ResultsStore:
