@@ -203,26 +203,51 @@ class ResultsStore:
             fresh = not has_tables
         if not self.path.parent.is_dir():
             raise InputError(f"--db {self.path}: folder {self.path.parent} does not exist")
-        try:
-            self._con = sqlite3.connect(self.path, timeout=30.0)
+        deadline = time.monotonic() + 60.0
+        while True:
+            try:
+                self._connect_writable(fresh)
+                break
+            except sqlite3.OperationalError as err:
+                with contextlib.suppress(Exception):
+                    self._con.close()
+                # Another sweep is creating or switching the same file: wait for it.
+                if "locked" in str(err) and time.monotonic() < deadline:
+                    time.sleep(0.2)
+                    continue
+                self._cleanup_failed_create(existed)
+                raise InputError(f"--db {self.path}: cannot open the database ({err})") from None
+            except sqlite3.DatabaseError as err:
+                with contextlib.suppress(Exception):
+                    self._con.close()
+                self._cleanup_failed_create(existed)
+                raise InputError(f"--db {self.path}: cannot create the database ({err})") from None
+        self.schema_version = SCHEMA_VERSION
+
+    def _connect_writable(self, fresh: bool) -> None:
+        self._con = sqlite3.connect(self.path, timeout=30.0)
+        mode = self._con.execute("PRAGMA journal_mode").fetchone()[0]
+        if mode != "wal":  # concurrent sweeps need the write-ahead log
             self._con.execute("PRAGMA journal_mode=WAL")
-            self._con.execute("PRAGMA synchronous=NORMAL")
-            if fresh:
-                with self._con:
-                    self._con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-                    self._con.executescript(_SCHEMA)
-                    self._con.execute(
-                        "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                        (str(SCHEMA_VERSION),),
-                    )
-        except sqlite3.DatabaseError as err:
-            with contextlib.suppress(Exception):
-                self._con.close()
-            if not existed:  # leave no 0-byte or half-made file behind (a full disk)
+        self._con.execute("PRAGMA synchronous=NORMAL")
+        if fresh:
+            with self._con:
+                self._con.execute(f"PRAGMA application_id = {APPLICATION_ID}")
+                self._con.executescript(_SCHEMA)
+                self._con.execute(
+                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                    (str(SCHEMA_VERSION),),
+                )
+
+    def _cleanup_failed_create(self, existed: bool) -> None:
+        """Leave no 0-byte file behind after a failed creation (a full disk). A file with
+        content is never removed: it may be another sweep's."""
+        if existed:
+            return
+        with contextlib.suppress(OSError):
+            if self.path.stat().st_size == 0:
                 for ext in ("", "-wal", "-shm"):
                     Path(str(self.path) + ext).unlink(missing_ok=True)
-            raise InputError(f"--db {self.path}: cannot create the database ({err})") from None
-        self.schema_version = SCHEMA_VERSION
 
     def close(self) -> None:
         if not self.read_only:
