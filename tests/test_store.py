@@ -49,19 +49,7 @@ class CountingRunner:
             self.ran.append(task.key)
         lt, sv = self.versions or (task.leftturn_version, task.sumo_version)
         summary = {"leftturn_version": lt, "sumo_version": sv, "backend": "libsumo", "x": 1.0}
-        return EpisodeRecord(
-            task.key,
-            task.strategy,
-            task.follower,
-            task.volume_vphpl,
-            task.seed,
-            task.scenario_json,
-            "ok",
-            None,
-            summary,
-            leftturn_version=task.leftturn_version,
-            sumo_version=task.sumo_version,
-        )
+        return sweep_mod._record(task, "ok", None, summary)
 
 
 # -- provenance --------------------------------------------------------------------------
