@@ -8,6 +8,9 @@ import pandas as pd
 import pytest
 
 from leftturn.experiment.episode import opposing_on_approach, run_episode
+from leftturn.scenario.roads import Roads
+
+ROADS = Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2)
 
 pytestmark = pytest.mark.sumo
 
@@ -44,8 +47,8 @@ def test_same_seed_same_bits(first, spec, network_dir) -> None:
 
 def test_other_seed_other_traffic(first, spec, network_dir) -> None:
     other = run_episode(spec.with_volume(800), seed=4, network_dir=network_dir)
-    a = opposing_on_approach(first.opposing).drop_duplicates("vid")
-    b = opposing_on_approach(other.opposing).drop_duplicates("vid")
+    a = opposing_on_approach(first.opposing, ROADS).drop_duplicates("vid")
+    b = opposing_on_approach(other.opposing, ROADS).drop_duplicates("vid")
     assert not a[["time_s", "vid", "lane_pos_m"]].equals(b[["time_s", "vid", "lane_pos_m"]])
 
 

@@ -41,11 +41,18 @@ def test_lanes_widths_and_speeds(built) -> None:
         assert edge.getLanes()[0].getWidth() == pytest.approx(3.6)
 
 
+def _start(path, spec) -> float:
+    from leftturn.scenario.roads import find_roads
+
+    net = sumolib.net.readNet(str(path), withInternal=False)
+    return corridor_start_m(net, spec, find_roads(net, "W2C", "C2N", "E2C"))
+
+
 def test_study_approach_is_337_m_to_the_stop_line(built) -> None:
     spec, path = built
     net = _net(path)
     length = net.getLane("W2C_1").getLength()
-    start = corridor_start_m(path, spec)
+    start = _start(path, spec)
     assert start > 0
     assert length - start == pytest.approx(337.0)
 
@@ -96,4 +103,4 @@ def test_lane_width_is_configurable(tmp_path: Path) -> None:
     path = build_network(spec, tmp_path).net
     net = _net(path)
     assert net.getLane("W2C_0").getWidth() == pytest.approx(3.2)
-    assert net.getLane("W2C_1").getLength() - corridor_start_m(path, spec) == pytest.approx(200)
+    assert net.getLane("W2C_1").getLength() - _start(path, spec) == pytest.approx(200)

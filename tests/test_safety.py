@@ -21,6 +21,7 @@ from leftturn.planning.gaps import (
 )
 from leftturn.scenario.geometry import ConflictPoint, JunctionMap, area_half_extent_m
 from leftturn.scenario.network import OPPOSING_EDGE
+from leftturn.scenario.roads import Roads
 from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading
 from leftturn.sensing.tracking import DetectionTracker
@@ -56,6 +57,8 @@ def toy_junction() -> JunctionMap:
         major_speed_mps=13.4,
         vehicle_length_m=L,
         vehicle_width_m=1.8,
+        roads=Roads("C", "W2C", "C2N", "C2E", OPPOSING_EDGE, "C2W", 1, (0, 1), "C", 3, 2),
+        lane_width_m=3.6,
     )
 
 
@@ -255,7 +258,8 @@ def test_strict_mode_is_written_into_the_opposing_type(tmp_path) -> None:
 
     for strict in (False, True):
         spec = ScenarioSpec(safety=SafetySpec(strict_opposing=strict))
-        text = write_routes(spec, [], tmp_path / "r.rou.xml", 10.0, 0.0).read_text()
+        roads = Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2)
+        text = write_routes(spec, [], tmp_path / "r.rou.xml", 10.0, 0.0, roads).read_text()
         opposing = next(line for line in text.splitlines() if 'vType id="opposing"' in line)
         assert ('jmIgnoreJunctionFoeProb="1"' in opposing) is strict
         assert "jmIgnoreJunctionFoeProb" not in text.replace(opposing, "")

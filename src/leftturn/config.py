@@ -8,6 +8,7 @@ reads class constants.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import tomllib
 from collections.abc import Callable
@@ -30,6 +31,19 @@ class _Spec(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True, strict=True)
 
 
+GENERATION_FIELDS = (
+    "lane_width_m",
+    "major_lanes",
+    "minor_lanes",
+    "major_speed_mps",
+    "minor_speed_mps",
+    "opposing_approach_m",
+    "minor_length_m",
+    "upstream_margin_m",
+)
+"""NetworkSpec fields that only shape the generated network."""
+
+
 class NetworkSpec(_Spec):
     """Geometry and speed limits of the study intersection."""
 
@@ -46,6 +60,32 @@ class NetworkSpec(_Spec):
     minor_length_m: float = Field(200.0, gt=20.0, le=5000.0)
     upstream_margin_m: float = Field(30.0, ge=10.0, le=500.0)
     """Road before the corridor start, so vehicles enter the corridor already on the road."""
+    net_file: str | None = None
+    """A SUMO network (``.net.xml``) to run on instead of generating one; relative to the
+    TOML file that names it. Its lanes, widths, speed limits, junction geometry and signal
+    program are then read from it, and the generation fields above must stay unset."""
+    net_file_sha256: str | None = None
+    """Filled in when the spec is loaded: the network file's content, part of the
+    scenario's identity (an edited file is a new scenario)."""
+    approach_edge: str = Field("W2C", min_length=1)
+    """The leader's and the follower's incoming edge."""
+    turn_edge: str = Field("C2N", min_length=1)
+    """The edge the leader turns left onto."""
+    opposing_edge: str = Field("E2C", min_length=1)
+    """The opposing through stream's incoming edge."""
+
+    @model_validator(mode="after")
+    def _generation_or_file(self) -> NetworkSpec:
+        if self.net_file is None:
+            if self.net_file_sha256 is not None:
+                raise ValueError("net_file_sha256 is set only together with net_file")
+            return self
+        for name in GENERATION_FIELDS:
+            if getattr(self, name) != NetworkSpec.model_fields[name].default:
+                raise ValueError(
+                    f"{name} is read from net_file; remove it (it would have no effect)"
+                )
+        return self
 
 
 class DemandSpec(_Spec):
@@ -87,8 +127,14 @@ class DemandSpec(_Spec):
 class SignalSpec(_Spec):
     """The signal at the study intersection."""
 
-    mode: Literal["permissive", "fixed"] = "permissive"
-    """``permissive``: major road green (left turns yield, ``g``) all episode long."""
+    mode: Literal["permissive", "fixed", "protected-permissive", "network"] = "permissive"
+    """``permissive``: major road green (left turns yield, ``g``) all episode long (the
+    paper's study). ``fixed``: a two-phase cycle, major then minor road, left turns
+    permissive. ``protected-permissive``: the major road's left turns first get a protected
+    arrow (``G``, opposing red), then turn permissively (``g``), then the minor road's green.
+    ``network``: the program in ``network.net_file`` (the default with a net_file)."""
+    protected_left_s: float = Field(8.0, gt=0.0, le=120.0)
+    """The protected left-turn phase of ``protected-permissive``."""
     major_green_s: float = Field(40.0, gt=0.0, le=300.0)
     minor_green_s: float = Field(20.0, gt=0.0, le=300.0)
     yellow_s: float = Field(3.0, ge=0.0, le=10.0)
@@ -103,6 +149,8 @@ class VehicleSpec(_Spec):
     max_accel_mps2: float = Field(2.6, gt=0.0, le=10.0)
     comfort_decel_mps2: float = Field(1.5, gt=0.0, le=10.0)
     emergency_decel_mps2: float = Field(7.5, gt=0.0, le=12.0)
+    yellow_stop_decel_mps2: float = Field(3.0, gt=0.0, le=12.0)
+    """A human driver stops for a yellow light if that takes at most this deceleration."""
 
     @model_validator(mode="after")
     def _decel_order(self) -> VehicleSpec:
@@ -358,15 +406,35 @@ class ScenarioSpec(_Spec):
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _signal_of_a_file(cls, data: Any) -> Any:
+        """With a net_file, the file's own signal program unless the spec says otherwise."""
+        if isinstance(data, dict):
+            net = data.get("network")
+            has_file = isinstance(net, dict) and net.get("net_file") is not None
+            has_file = has_file or (isinstance(net, NetworkSpec) and net.net_file is not None)
+            sig = data.get("signal")
+            if has_file and (sig is None or (isinstance(sig, dict) and "mode" not in sig)):
+                data = {**data, "signal": {**(sig or {}), "mode": "network"}}
+        return data
+
     @model_validator(mode="after")
     def _entry_within_limit(self) -> ScenarioSpec:
+        if (self.network.net_file is None) == (self.signal.mode == "network"):
+            raise ValueError(
+                'signal.mode "network" goes with network.net_file, and a net_file with it '
+                f"(got mode {self.signal.mode!r}, net_file {self.network.net_file!r})"
+            )
         end_s = self.demand.warmup_s + self.simulation.time_limit_s
         if self.demand.duration_s < end_s:
             raise ValueError(
                 "demand.duration_s must cover demand.warmup_s + simulation.time_limit_s "
                 f"(got {self.demand.duration_s} < {end_s}): the opposing stream would stop"
             )
-        if self.demand.entry_speed_mps > self.network.major_speed_mps:
+        if self.network.net_file is None and (
+            self.demand.entry_speed_mps > self.network.major_speed_mps
+        ):
             raise ValueError(
                 "demand.entry_speed_mps must not exceed network.major_speed_mps "
                 f"(got {self.demand.entry_speed_mps} > {self.network.major_speed_mps})"
@@ -417,11 +485,42 @@ def load_toml(path: Path) -> dict[str, Any]:
         raise InputError(f"{path}: not valid TOML: {err}") from None
 
 
-def load_scenario(path: Path | None) -> ScenarioSpec:
-    """Load a scenario spec from TOML; ``None`` gives the paper's defaults."""
+def resolve_net_file(data: dict[str, Any], base: Path, source: str) -> dict[str, Any]:
+    """Make ``network.net_file`` absolute (relative to ``base``, the TOML's folder) and
+    record its content hash; refuses a missing file."""
+    net = data.get("network")
+    if not isinstance(net, dict) or net.get("net_file") is None:
+        return data
+    if not isinstance(net["net_file"], str):
+        return data  # the strict types refuse it with the field's name
+    path = Path(net["net_file"])
+    path = path if path.is_absolute() else (base / path)
+    if not path.is_file():
+        raise InputError(f"{source}: network.net_file: no such file {path}")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return {**data, "network": {**net, "net_file": str(path.resolve()), "net_file_sha256": digest}}
+
+
+BUILTIN_SCENARIOS = {
+    "table1": "table1.toml",
+    "protected-permissive": "protected-permissive.toml",
+}
+"""Scenarios that ship with leftturn; ``--spec NAME`` loads one."""
+
+
+def load_scenario(path: Path | str | None) -> ScenarioSpec:
+    """Load a scenario spec from TOML, or a built-in one by name (``BUILTIN_SCENARIOS``);
+    ``None`` gives the paper's defaults."""
     if path is None:
         return ScenarioSpec()
-    return validate_scenario(load_toml(path), source=str(path))
+    path = Path(path)
+    if not path.exists() and str(path) in BUILTIN_SCENARIOS:
+        from importlib.resources import files
+
+        text = files("leftturn").joinpath("data", BUILTIN_SCENARIOS[str(path)]).read_text()
+        return validate_scenario(tomllib.loads(text), source=f"built-in scenario {path}")
+    data = resolve_net_file(load_toml(path), path.parent, str(path))
+    return validate_scenario(data, source=str(path))
 
 
 def scenario_to_toml(spec: ScenarioSpec) -> str:
@@ -430,6 +529,9 @@ def scenario_to_toml(spec: ScenarioSpec) -> str:
     for section, values in spec.model_dump().items():
         lines.append(f"[{section}]")
         for key, value in values.items():
+            if value is None:  # TOML has no null: an unset option stays a comment
+                lines.append(f"# {key} = (unset)")
+                continue
             lines.append(f"{key} = {_toml_scalar(value)}")
         lines.append("")
     return "\n".join(lines)
@@ -566,6 +668,8 @@ def load_sweep(
     are removed, and each removal is reported through ``notes``."""
     source = str(path) if path else "sweep"
     data: dict[str, Any] = load_toml(path) if path is not None else {}
+    if path is not None and isinstance(data.get("scenario"), dict):
+        data["scenario"] = resolve_net_file(data["scenario"], path.parent, source)
     data.update({k: v for k, v in overrides.items() if v is not None})
     for field in SWEEP_LISTS:
         if field not in data:

@@ -26,6 +26,7 @@ from leftturn.planning.gaps import (
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading
+from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,6 +36,8 @@ class AVObservation:
     ego: EgoReading
     front: FrontReading
     dt_s: float
+    signal: LinkSignal = ALWAYS_PERMISSIVE
+    """Its own movement's signal, as its camera reads the signal head."""
 
 
 def time_to_conflict_s(
@@ -159,6 +162,11 @@ class StopLineRule:
         d_go = max(d, 0.0)
         to_line = self.time_to_stop_line_s(d_go, v, v_turn)
         go = gap - to_line >= s.accepted_gap_s
+        sig = obs.signal
+        # It stops on red and on yellow, and enters on green only if it gets there before
+        # the signal changes to something else.
+        if not sig.green or (to_line >= sig.time_to_change_s and sig.next_state not in "gGoO"):
+            go = False
         if go and not self.within_envelope(
             obs.front, to_line, self.line_speed_mps(d_go, v, v_turn)
         ):

@@ -50,11 +50,13 @@ from leftturn.planning.gaps import (
     is_gap,
     occupation_offsets,
     predicted_occupations,
+    signal_blocks,
 )
 from leftturn.planning.profiles import ProfileResult
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
+from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +68,8 @@ class CAVObservation:
     front: FrontReading
     v2i: V2IMessage | None
     dt_s: float
+    signal: LinkSignal = ALWAYS_PERMISSIVE
+    """Its own movement's signal state and timing (SPaT from the roadside unit)."""
 
 
 def profile_bounds(spec: CAVSpec) -> ProfileBounds:
@@ -158,6 +162,7 @@ class SituationAwareCAV:
         )
 
     def __post_init__(self) -> None:
+        self._blocked: tuple = ()  # arrival times the signal forbids (set each step)
         self.recogniser = Recogniser(self.intent)
         self._estimator = (
             KalmanEstimator(
@@ -260,7 +265,9 @@ class SituationAwareCAV:
             return None
         offsets = self._offsets(plans[0].outflow)
         margin = self._margin
-        target = earliest_gap_s(occ, offsets, plans[0].arrival_s, plans[-1].arrival_s, margin)
+        target = earliest_gap_s(
+            occ, offsets, plans[0].arrival_s, plans[-1].arrival_s, margin, self._blocked
+        )
         if target is None:
             return None
         later = [p for p in plans if p.arrival_s >= target]
@@ -276,7 +283,7 @@ class SituationAwareCAV:
                 self.spec.accel_mps2,
                 bounds,
             )
-        if not is_gap(occ, self._offsets(chosen.outflow), chosen.arrival_s, margin):
+        if not self._gap(chosen.arrival_s, self._offsets(chosen.outflow), occ):
             return None
         self.plans_made += 1
         self.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
@@ -284,13 +291,22 @@ class SituationAwareCAV:
 
     def _plan_still_good(self, occ) -> bool:
         p = self.plan
-        return p is not None and is_gap(occ, self._offsets(p.outflow), p.arrival_s, self._margin)
+        return p is not None and self._gap(p.arrival_s, self._offsets(p.outflow), occ)
+
+    def _gap(self, arrival_s: float, offsets: dict[int, Interval], *occupations) -> bool:
+        """A stop-line crossing at ``arrival_s`` keeps the margin to every predicted
+        occupation (of each source: V2I, camera) and falls where the signal allows."""
+        return all(
+            is_gap(occ, offsets, arrival_s, self._margin, self._blocked) for occ in occupations
+        )
 
     # -- the step -------------------------------------------------------------------------
     def act(self, obs: CAVObservation) -> float:
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
+        sig = obs.signal
+        self._blocked = signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t)
         self._update_intent(obs)
         if self.mode != "turn" and d <= 0.0 and (self.plan is not None or self.mode == "pulling"):
             self._enter(t, v)
@@ -327,7 +343,7 @@ class SituationAwareCAV:
             self.plan = None
         if self.plan is not None and commit:
             cam = self._camera_occupations(obs.front, commit=True)
-            if not is_gap(cam, self._offsets(self.plan.outflow), self.plan.arrival_s, self._margin):
+            if not self._gap(self.plan.arrival_s, self._offsets(self.plan.outflow), cam):
                 self.plan = None
                 self.camera_aborts += 1
         if self.plan is not None:
@@ -349,10 +365,9 @@ class SituationAwareCAV:
             return False
         arrival = t + d / max(cmd, 1e-3)
         offsets = self._offsets(self.plan.outflow)
-        margin = self._margin
         occ = self._v2i_occupations(obs.v2i, commit=True) if obs.v2i is not None else occ
         cam = self._camera_occupations(obs.front, commit=True)
-        return is_gap(occ, offsets, arrival, margin) and is_gap(cam, offsets, arrival, margin)
+        return self._gap(arrival, offsets, occ, cam)
 
     def _within_check(self, v: float, d: float) -> bool:
         return d <= v * v / (2.0 * self.spec.check_decel_mps2) + 2.0 * v + 2.0
@@ -371,8 +386,7 @@ class SituationAwareCAV:
                 if obs.v2i is not None:
                     occ = self._v2i_occupations(obs.v2i, commit=True)
                 cam = self._camera_occupations(obs.front, commit=True)
-                margin = self._margin
-                if is_gap(occ, offsets, t, margin) and is_gap(cam, offsets, t, margin):
+                if self._gap(t, offsets, occ, cam):
                     self.mode = "pulling"
                     self.outflow = pull
                     self._pull_s = t

@@ -22,11 +22,11 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.localisation import Localiser
-from leftturn.sensing.perception import perceive_lead
+from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
-from leftturn.sim.backend import VehicleState
+from leftturn.sim.backend import LinkSignal, VehicleState
 
 STRATEGIES: tuple[str, ...] = STRATEGY_NAMES
 FOLLOWERS: tuple[str, ...] = FOLLOWER_NAMES
@@ -34,9 +34,14 @@ FOLLOWERS: tuple[str, ...] = FOLLOWER_NAMES
 
 class Agent(Protocol):
     def act(
-        self, t_s: float, states: dict[str, VehicleState], nearby: dict[str, VehicleState]
+        self,
+        t_s: float,
+        states: dict[str, VehicleState],
+        nearby: dict[str, VehicleState],
+        signal: LinkSignal,
     ) -> float | None:
-        """Speed command for the next step, m/s; ``None`` leaves the vehicle to SUMO."""
+        """Speed command for the next step, m/s; ``None`` leaves the vehicle to SUMO.
+        ``signal``: what the vehicle's own movement's signal shows."""
         ...
 
     def summary(self, prefix: str) -> dict[str, Any]: ...
@@ -61,12 +66,13 @@ class BaseAVAgent:
     decision_times_s: list[float] = field(default_factory=list)
     _last_cmd: float | None = field(default=None, init=False)
 
-    def act(self, t_s, states, nearby) -> float | None:
+    def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
         obs = AVObservation(
             ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
             front=self.tracker.update(self.front.measure(t_s, own, nearby)),
             dt_s=self.dt_s,
+            signal=signal,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
         return self._last_cmd
@@ -93,7 +99,7 @@ class SituationAwareAgent:
     decision_times_s: list[float] = field(default_factory=list)
     _last_cmd: float | None = field(default=None, init=False)
 
-    def act(self, t_s, states, nearby) -> float | None:
+    def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
         others = {**nearby, **states}
         dist = float(np.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1]))
@@ -103,6 +109,7 @@ class SituationAwareAgent:
             front=self.tracker.update(self.front.measure(t_s, own, nearby)),
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
             dt_s=self.dt_s,
+            signal=signal,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
         return self._last_cmd
@@ -147,10 +154,14 @@ class FollowerAgent:
     driver: DriverModel
     junction: JunctionMap
     dt_s: float
+    yellow_decel_mps2: float = 3.0
 
-    def act(self, t_s, states, nearby) -> float | None:
+    def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
-        lead = perceive_lead(own, states.get(self.leader_vid), self.junction)
+        lead = nearest(
+            perceive_lead(own, states.get(self.leader_vid), self.junction),
+            perceive_signal(own, signal, self.junction, self.yellow_decel_mps2),
+        )
         obs = DriverObservation(
             t_s=t_s,
             speed_mps=own.speed_mps,
@@ -234,5 +245,7 @@ def make_agents(
             if follower == "aggressive"
             else NormalDriver(spec.normal)
         )
-        agents[FOLLOWER_ID] = FollowerAgent(FOLLOWER_ID, LEADER_ID, driver, junction, dt)
+        agents[FOLLOWER_ID] = FollowerAgent(
+            FOLLOWER_ID, LEADER_ID, driver, junction, dt, spec.vehicle.yellow_stop_decel_mps2
+        )
     return agents

@@ -24,13 +24,8 @@ from leftturn.provenance import leftturn_version, scenario_hash
 from leftturn.scenario.build import build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
-from leftturn.scenario.network import (
-    FOLLOWER_TARGET_EDGE,
-    JUNCTION,
-    LEADER_TARGET_EDGE,
-    OPPOSING_EDGE,
-)
-from leftturn.sim.backend import BackendName, Collision, SumoBackend
+from leftturn.scenario.roads import Roads
+from leftturn.sim.backend import BackendName, Collision, LinkSignal, SumoBackend
 
 TRAJ_COLUMNS = [
     "time_s",
@@ -43,7 +38,9 @@ TRAJ_COLUMNS = [
     "y_m",
     "speed_mps",
     "accel_mps2",
+    "signal",
 ]
+"""``signal``: what the vehicle's own signal link shows (SUMO's state character)."""
 OPP_COLUMNS = ["time_s", "vid", "edge", "lane", "lane_pos_m", "x_m", "y_m", "speed_mps"]
 
 
@@ -69,11 +66,20 @@ class EpisodeResult:
 
 
 class _Recorder:
-    def __init__(self) -> None:
+    def __init__(self, center_xy: tuple[float, float]) -> None:
         self.rows: list[tuple] = []
         self.opp: list[tuple] = []
+        self.center_xy = center_xy
 
-    def record(self, t: float, states: dict, nearby: dict, record_range_m: float) -> None:
+    def record(
+        self,
+        t: float,
+        states: dict,
+        nearby: dict,
+        record_range_m: float,
+        signals: dict[str, LinkSignal],
+    ) -> None:
+        cx, cy = self.center_xy
         for vid, s in states.items():
             self.rows.append(
                 (
@@ -87,10 +93,14 @@ class _Recorder:
                     s.y_m,
                     s.speed_mps,
                     s.accel_mps2,
+                    signals[vid].state,
                 )
             )
         for vid, s in nearby.items():
-            if vid.startswith(OPPOSING_PREFIX) and np.hypot(s.x_m, s.y_m) <= record_range_m:
+            if (
+                vid.startswith(OPPOSING_PREFIX)
+                and np.hypot(s.x_m - cx, s.y_m - cy) <= record_range_m
+            ):
                 self.opp.append(
                     (t, vid, s.edge, s.lane_index, s.lane_pos_m, s.x_m, s.y_m, s.speed_mps)
                 )
@@ -176,8 +186,8 @@ def run_episode(
         with SumoBackend(
             files.sumocfg,
             backend=backend,
-            junction=JUNCTION,
-            nearby_range_m=max(spec.simulation.record_range_m, 300.0),
+            junction=junction.roads.junction,
+            nearby_range_m=nearby_range_m(spec),
             extra_args=extra,
         ) as sim:
             result = _loop(spec, sim, agents, truth)
@@ -214,10 +224,12 @@ def _loop(
     agents: dict[str, Agent],
     truth: JunctionMap,
 ) -> EpisodeResult:
-    rec = _Recorder()
+    rec = _Recorder(truth.center_xy)
     dt = spec.simulation.step_length_s
     t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
-    targets = {LEADER_ID: LEADER_TARGET_EDGE, FOLLOWER_ID: FOLLOWER_TARGET_EDGE}
+    roads = truth.roads
+    targets = {LEADER_ID: roads.turn_edge, FOLLOWER_ID: roads.through_edge}
+    links = (roads.leader_link, roads.follower_link)
     reached: set[str] = set()
     collisions: list[Collision] = []
     completed = False
@@ -233,7 +245,8 @@ def _loop(
                     sim.take_control(vid)
         states = sim.tracked()
         nearby = sim.nearby()
-        rec.record(t, states, nearby, spec.simulation.record_range_m)
+        signals = dict(zip((LEADER_ID, FOLLOWER_ID), sim.signal(roads.tls, links), strict=True))
+        rec.record(t, states, nearby, spec.simulation.record_range_m, signals)
         for c in sim.collisions():
             if c.collider in targets or c.victim in targets:
                 collisions.append(c)
@@ -245,7 +258,7 @@ def _loop(
                 reached.add(vid)
         for vid, agent in agents.items():
             if vid in states:
-                cmd = agent.act(t, states, nearby)
+                cmd = agent.act(t, states, nearby, signals[vid])
                 if cmd is not None:
                     sim.set_speed(vid, cmd)
         if reached >= set(targets):
@@ -290,8 +303,8 @@ def _summarise(
     areas = safety.area_occupations(lead, opp_paths, truth)
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
-        "leader_travel_time_s": m.travel_time_s(lead, LEADER_TARGET_EDGE),
-        "follower_travel_time_s": m.travel_time_s(fol, FOLLOWER_TARGET_EDGE),
+        "leader_travel_time_s": m.travel_time_s(lead, truth.roads.turn_edge),
+        "follower_travel_time_s": m.travel_time_s(fol, truth.roads.through_edge),
         "follower_abrupt_brakes": brakes,
         "follower_any_abrupt_brake": int(brakes > 0),
         "follower_abrupt_runs_any": m.abrupt_braking_events(fol_acc, thr),
@@ -310,6 +323,9 @@ def _summarise(
             spec.metrics.forced_yield_horizon_s,
             spec.metrics.forced_yield_range_m,
         ),
+        "stop_line_route_m": truth.stop_line_route_m,
+        "leader_red_entries": safety.red_entries(lead, truth.stop_line_route_m),
+        "follower_red_entries": safety.red_entries(fol, truth.stop_line_route_m),
         "collisions": len(collisions),
         "controlled_collisions": sum(
             1 for c in collisions if c.collider in agents or c.victim in agents
@@ -347,6 +363,17 @@ def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:
     (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
 
 
-def opposing_on_approach(opp: pd.DataFrame) -> pd.DataFrame:
+def opposing_on_approach(opp: pd.DataFrame, roads: Roads) -> pd.DataFrame:
     """Rows of opposing vehicles still approaching the junction."""
-    return opp[opp["edge"] == OPPOSING_EDGE]
+    return opp[opp["edge"] == roads.opposing_edge]
+
+
+def nearby_range_m(spec: ScenarioSpec) -> float:
+    """Radius around the junction within which SUMO reports vehicles: far enough for every
+    sensor, the roadside unit and the recorder (no range in the spec is cut short)."""
+    s = spec.sensors
+    return max(
+        spec.simulation.record_range_m,
+        spec.v2i.coverage_m,
+        spec.network.approach_length_m + s.front_camera_range_m,
+    )

@@ -201,4 +201,21 @@ def violations(summary: dict, pet_margin_s: float, leader_controlled: bool) -> l
         pet = summary.get("leader_min_pet_s", math.nan)
         if pet is not None and not math.isnan(pet) and pet < pet_margin_s - 1e-9:
             out.append(f"post-encroachment time {pet:.2f} s below the {pet_margin_s:g} s margin")
+        if summary.get("leader_red_entries", 0):
+            out.append("the leader crossed its stop line on red")
     return out
+
+
+RED = "ru"
+
+
+def red_entries(vehicle: pd.DataFrame, stop_line_route_m: float) -> int:
+    """1 if the vehicle crossed its stop line while its signal showed red, else 0 (from the
+    recorded trajectory: the signal at the last step before the crossing)."""
+    if vehicle.empty or "signal" not in vehicle.columns:
+        return 0
+    pos = vehicle["route_pos_m"].to_numpy()
+    over = np.flatnonzero(pos >= stop_line_route_m)
+    if over.size == 0 or over[0] == 0:
+        return 0
+    return int(str(vehicle["signal"].iloc[over[0] - 1]) in RED)

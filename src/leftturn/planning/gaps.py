@@ -150,10 +150,14 @@ def occupation_offsets(
 
 
 def forbidden_arrivals(
-    occupations: dict[int, list[Interval]], offsets: dict[int, Interval], margin_s: float
+    occupations: dict[int, list[Interval]],
+    offsets: dict[int, Interval],
+    margin_s: float,
+    blocked: tuple[Interval, ...] = (),
 ) -> list[Interval]:
-    """Stop-line arrival times at which some own occupation meets an opposing one."""
-    bad = []
+    """Stop-line arrival times at which some own occupation meets an opposing one, plus
+    ``blocked`` ones (the signal's red, :func:`signal_blocks`)."""
+    bad = list(blocked)
     for lane, own in offsets.items():
         for opp in occupations.get(lane, []):
             bad.append(
@@ -169,10 +173,11 @@ def earliest_gap_s(
     earliest_s: float,
     latest_s: float,
     margin_s: float,
+    blocked: tuple[Interval, ...] = (),
 ) -> float | None:
     """The first stop-line arrival time in [earliest_s, latest_s] that is a gap, or None."""
     t = earliest_s
-    for iv in forbidden_arrivals(occupations, offsets, margin_s):
+    for iv in forbidden_arrivals(occupations, offsets, margin_s, blocked):
         if iv.end_s <= t:
             continue
         if iv.start_s > t:
@@ -186,11 +191,25 @@ def is_gap(
     offsets: dict[int, Interval],
     arrival_s: float,
     margin_s: float,
+    blocked: tuple[Interval, ...] = (),
 ) -> bool:
     return all(
         not (iv.start_s <= arrival_s < iv.end_s)
-        for iv in forbidden_arrivals(occupations, offsets, margin_s)
+        for iv in forbidden_arrivals(occupations, offsets, margin_s, blocked)
     )
+
+
+def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: float):
+    """Stop-line arrival times the signal forbids, as far as its phase timing says: from
+    now until the change while it is not green, from the change on if it turns to not
+    green. Yellow counts as not green: no plan enters on it."""
+    green = "gGoO"
+    change = t_s + time_to_change_s
+    if state in green:
+        return () if next_state in green else (Interval(change, math.inf),)
+    if next_state in green:
+        return (Interval(-math.inf, change),)
+    return (Interval(-math.inf, math.inf),)
 
 
 def time_to_travel_s(

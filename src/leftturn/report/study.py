@@ -384,7 +384,8 @@ def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path) -> Path:
                 color=COLORS.get(s, "black"),
                 ls="--" if s == SA else "-",
             )
-        ax.axhline(337.0, color="black", lw=0.6, ls=":")
+        for line_m in sorted(set(at.get("stop_line_route_m", pd.Series([337.0])).dropna())):
+            ax.axhline(float(line_m), color="black", lw=0.6, ls=":")
         ax.set_title(f"{v:g} veh/h/lane (seed {seed})")
         ax.set_xlabel("time since departure (s)")
         ax.set_ylabel("follower position (m)")

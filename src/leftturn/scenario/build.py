@@ -17,7 +17,8 @@ from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
-from leftturn.scenario.network import APPROACH_EDGE, NetworkFiles, build_network
+from leftturn.scenario.network import NetworkFiles, build_network
+from leftturn.scenario.roads import Roads, find_roads
 from leftturn.scenario.tools import netconvert_version
 
 
@@ -29,20 +30,36 @@ class ScenarioFiles:
     routes: Path
     sumocfg: Path
     corridor_start_m: float
-    """Position on the approach lane where the corridor starts (337 m before the stop line)."""
+    """Position on the approach lane where the corridor starts (``approach_length_m``
+    before the stop line)."""
     opposing: tuple[OpposingVehicle, ...]
+    roads: Roads
 
 
-def approach_lane_length_m(net_path: Path, spec: ScenarioSpec) -> float:
-    net = sumolib.net.readNet(str(net_path), withInternal=False)
-    return net.getLane(f"{APPROACH_EDGE}_{spec.network.major_lanes - 1}").getLength()
-
-
-def corridor_start_m(net_path: Path, spec: ScenarioSpec) -> float:
-    start = approach_lane_length_m(net_path, spec) - spec.network.approach_length_m
-    if start < 0:  # the node layout leaves upstream_margin_m for this; a guard, not a branch
-        raise ValueError("approach edge shorter than the study approach")
+def corridor_start_m(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> float:
+    """Where the corridor starts on the shared lane; refuses an approach the network does
+    not have room for."""
+    length = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}").getLength()
+    start = length - spec.network.approach_length_m
+    if start < 0:
+        raise InputError(
+            f"network.approach_length_m: {spec.network.approach_length_m:g} m does not fit "
+            f"on approach edge {roads.approach_edge!r} ({length:.1f} m long)"
+        )
     return start
+
+
+def external_network(spec: ScenarioSpec) -> NetworkFiles:
+    """The user's network file, checked against the content the spec was loaded with."""
+    path = Path(spec.network.net_file or "")
+    if not path.is_file():
+        raise InputError(f"network.net_file: no such file {path}")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    if spec.network.net_file_sha256 not in (None, digest):
+        raise InputError(
+            f"network.net_file: {path} changed since the scenario was loaded; load it again"
+        )
+    return NetworkFiles.in_dir(path.parent, net_name=path.name)
 
 
 def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
@@ -158,14 +175,26 @@ def build_scenario(
 ) -> ScenarioFiles:
     """Write network (or reuse a cached one), routes for ``seed`` and the sumocfg."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    if network_dir is None:
+    if spec.network.net_file is not None:
+        network = external_network(spec)
+    elif network_dir is None:
         network = build_network(spec, out_dir)
     else:
         network = ensure_network(spec, network_dir)
-    start = corridor_start_m(network.net, spec)
-    vehicles = opposing_stream(spec, traffic_rng)
+    net = sumolib.net.readNet(str(network.net), withInternal=False)
+    roads = find_roads(
+        net, spec.network.approach_edge, spec.network.turn_edge, spec.network.opposing_edge
+    )
+    start = corridor_start_m(net, spec, roads)
+    limit = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}").getSpeed()
+    if spec.demand.entry_speed_mps > limit:
+        raise InputError(
+            f"demand.entry_speed_mps: {spec.demand.entry_speed_mps:g} exceeds the approach's "
+            f"speed limit {limit:g} m/s"
+        )
+    vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
     routes = write_routes(
-        spec, vehicles, out_dir / "routes.rou.xml", start, spec.demand.entry_speed_mps
+        spec, vehicles, out_dir / "routes.rou.xml", start, spec.demand.entry_speed_mps, roads
     )
     cfg = write_sumocfg(spec, out_dir / "scenario.sumocfg", network.net, routes, seed)
-    return ScenarioFiles(network, routes, cfg, start, tuple(vehicles))
+    return ScenarioFiles(network, routes, cfg, start, tuple(vehicles), roads)

@@ -14,13 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from leftturn.config import ScenarioSpec
-from leftturn.scenario.network import (
-    APPROACH_EDGE,
-    FOLLOWER_TARGET_EDGE,
-    LEADER_TARGET_EDGE,
-    OPPOSING_EDGE,
-    OPPOSING_EXIT_EDGE,
-)
+from leftturn.scenario.roads import Roads
 
 LEADER_ID = "leader"
 FOLLOWER_ID = "follower"
@@ -49,8 +43,11 @@ def truncated_normal(
     return out
 
 
-def opposing_stream(spec: ScenarioSpec, rng: np.random.Generator) -> list[OpposingVehicle]:
-    """Random arrivals on each opposing lane: shifted-exponential headways.
+def opposing_stream(
+    spec: ScenarioSpec, rng: np.random.Generator, lanes: tuple[int, ...]
+) -> list[OpposingVehicle]:
+    """Random arrivals on each opposing through lane (``lanes``, SUMO indices):
+    shifted-exponential headways.
 
     The mean headway is 3600 / volume; ``min_headway_s`` of it is a fixed shift, the rest
     exponential, so the expected volume is exactly the asked one.
@@ -58,7 +55,7 @@ def opposing_stream(spec: ScenarioSpec, rng: np.random.Generator) -> list[Opposi
     d = spec.demand
     mean_s = 3600.0 / d.opposing_volume_vphpl
     vehicles: list[OpposingVehicle] = []
-    for lane in range(spec.network.major_lanes):
+    for lane in lanes:
         # Enough draws to cover the duration with a wide margin, then cut.
         n_draw = int(d.duration_s / mean_s * 1.5) + 20
         headways = d.min_headway_s + rng.exponential(mean_s - d.min_headway_s, size=n_draw)
@@ -95,10 +92,11 @@ def write_routes(
     path: Path,
     corridor_start_m: float,
     entry_speed_mps: float,
+    roads: Roads,
 ) -> Path:
     """Write the route file: vehicle types, routes, and every vehicle sorted by departure."""
     v = spec.vehicle
-    inner = spec.network.major_lanes - 1
+    inner = roads.approach_lane
     # Strict mode: priority drivers do not give way to a vehicle already in the junction,
     # so a turn that cuts in front of them ends in a collision SUMO detects.
     strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""
@@ -115,9 +113,10 @@ def write_routes(
         # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
         f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
         f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"{strict}/>',
-        f'    <route id="leader_route" edges="{APPROACH_EDGE} {LEADER_TARGET_EDGE}"/>',
-        f'    <route id="follower_route" edges="{APPROACH_EDGE} {FOLLOWER_TARGET_EDGE}"/>',
-        f'    <route id="opposing_route" edges="{OPPOSING_EDGE} {OPPOSING_EXIT_EDGE}"/>',
+        f'    <route id="leader_route" edges="{roads.approach_edge} {roads.turn_edge}"/>',
+        f'    <route id="follower_route" edges="{roads.approach_edge} {roads.through_edge}"/>',
+        f'    <route id="opposing_route" '
+        f'edges="{roads.opposing_edge} {roads.opposing_exit_edge}"/>',
     ]
     studied = [
         (

@@ -15,16 +15,27 @@ import numpy as np
 import sumolib
 
 from leftturn.config import ScenarioSpec
-from leftturn.scenario.network import (
-    APPROACH_EDGE,
-    FOLLOWER_TARGET_EDGE,
-    JUNCTION,
-    LEADER_TARGET_EDGE,
-    OPPOSING_EDGE,
-    OPPOSING_EXIT_EDGE,
-)
+from leftturn.errors import InputError
+from leftturn.scenario.roads import Roads, find_roads
 
 Polyline = np.ndarray  # shape (n, 2), metres
+
+
+def parabolic_arc_length(a_m: float, b_m: float) -> float:
+    """Eq. (7): arc length of a parabola with axis length ``a_m`` and chord ``b_m``, m.
+
+    AL = sqrt(b^2 + 16 a^2) / 2 + b^2 / (8 a) ln((4 a + sqrt(b^2 + 16 a^2)) / b).
+    The paper takes a = 2.5 w_l and b = 3 w_l for two lanes per direction.
+    """
+    if a_m <= 0.0 or b_m <= 0.0:
+        raise ValueError(f"a_m and b_m must be positive (got {a_m}, {b_m})")
+    root = math.sqrt(b_m * b_m + 16.0 * a_m * a_m)
+    return 0.5 * root + b_m * b_m / (8.0 * a_m) * math.log((4.0 * a_m + root) / b_m)
+
+
+def paper_turn_length_m(lane_width_m: float) -> float:
+    """The left-turn path length of the paper's model for a lane width, m."""
+    return parabolic_arc_length(2.5 * lane_width_m, 3.0 * lane_width_m)
 
 
 def polyline_length(p: Polyline) -> float:
@@ -137,9 +148,15 @@ class JunctionMap:
     approach_lane_index: int
     """SUMO index of the shared left + through lane on the approach."""
     minor_speed_mps: float
+    """Speed limit of the road the leader turns onto."""
     major_speed_mps: float
+    """Speed limit of the shared approach lane."""
     vehicle_length_m: float
     vehicle_width_m: float
+    roads: Roads
+    """The edges and signal links of the study movement."""
+    lane_width_m: float
+    """Width of the shared approach lane."""
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -156,12 +173,12 @@ class JunctionMap:
         """(opposing lane, distance of the front to the opposing stop line, m) for a vehicle
         on the opposing through path (negative once past the stop line); ``None`` for any
         other position."""
-        if edge == OPPOSING_EDGE:
+        if edge == self.roads.opposing_edge:
             return lane_index, self.opposing_approach_m - lane_pos_m
         lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
         if lane is not None:
             return lane, -lane_pos_m
-        if edge == OPPOSING_EXIT_EDGE:
+        if edge == self.roads.opposing_exit_edge:
             return lane_index, -(self.through_length_m + lane_pos_m)
         return None
 
@@ -195,26 +212,37 @@ def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
     return np.array(pts)
 
 
+def study_roads(net: sumolib.net.Net, spec: ScenarioSpec) -> Roads:
+    """The study movement the spec names, found on ``net``."""
+    n = spec.network
+    return find_roads(net, n.approach_edge, n.turn_edge, n.opposing_edge)
+
+
 def read_junction_map(
     net_path: Path, spec: ScenarioSpec, path_model: str | None = None
 ) -> JunctionMap:
-    """The junction map of a built network. ``path_model`` overrides the spec's
-    ``conflict.path_model`` (the truth metrics always read the network's own path)."""
+    """The junction map of a network (generated or the user's). ``path_model`` overrides
+    the spec's ``conflict.path_model`` (the truth metrics always read the network's own
+    path)."""
     net = sumolib.net.readNet(str(net_path), withInternal=True)
-    inner = spec.network.major_lanes - 1
-    approach = f"{APPROACH_EDGE}_{inner}"
-    leader_via = _via_chain(net, approach, LEADER_TARGET_EDGE)
-    follower_via = _via_chain(net, approach, FOLLOWER_TARGET_EDGE)
+    roads = study_roads(net, spec)
+    approach_lane = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}")
+    approach = approach_lane.getID()
+    leader_via = _via_chain(net, approach, roads.turn_edge)
+    follower_via = _via_chain(net, approach, roads.through_edge)
     turn = _shape(net, leader_via)
     through = _shape(net, follower_via)
     conflicts = []
     opposing_via = []
-    for lane in range(spec.network.major_lanes):
-        via = _via_chain(net, f"{OPPOSING_EDGE}_{lane}", OPPOSING_EXIT_EDGE)
+    for lane in roads.opposing_lanes:
+        via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
         opposing_via.append((lane, via[0]))
         hits = _crossings(turn, _shape(net, via))
         if not hits:
-            raise ValueError(f"left-turn path does not cross opposing lane {lane}")
+            raise InputError(
+                f"network.opposing_edge: the left-turn path does not cross opposing lane "
+                f"{roads.opposing_edge}_{lane}"
+            )
         s_l, s_o, sin = hits[0]
         conflicts.append((s_l, lane, s_o, sin))
     conflicts.sort()
@@ -237,7 +265,8 @@ def read_junction_map(
         if distance_to_polyline(through, point_at(turn, s)) > w + 0.3:
             clear = float(s)
             break
-    cx, cy = net.getNode(JUNCTION).getCoord()
+    cx, cy = net.getNode(roads.junction).getCoord()
+    turn_lane = net.getEdge(roads.turn_edge).getLanes()[0]
     junction = JunctionMap(
         # The corridor starts approach_length_m before the stop line (scenario.build).
         stop_line_route_m=spec.network.approach_length_m,
@@ -248,18 +277,20 @@ def read_junction_map(
         through_length_m=sum(net.getLane(v).getLength() for v in follower_via),
         conflicts=points,
         clear_s_m=clear,
-        opposing_approach_m=net.getLane(f"{OPPOSING_EDGE}_0").getLength(),
+        opposing_approach_m=net.getEdge(roads.opposing_edge).getLength(),
         opposing_via=tuple(opposing_via),
         leader_via=tuple(leader_via),
         follower_via=tuple(follower_via),
-        approach_lane_index=inner,
-        minor_speed_mps=spec.network.minor_speed_mps,
-        major_speed_mps=spec.network.major_speed_mps,
+        approach_lane_index=roads.approach_lane,
+        minor_speed_mps=float(turn_lane.getSpeed()),
+        major_speed_mps=float(approach_lane.getSpeed()),
         vehicle_length_m=spec.vehicle.length_m,
         vehicle_width_m=w,
+        roads=roads,
+        lane_width_m=float(approach_lane.getWidth()),
     )
     if (path_model or spec.conflict.path_model) == "parabola":
-        return with_parabolic_path(junction, spec.network.lane_width_m)
+        return with_parabolic_path(junction, junction.lane_width_m)
     return junction
 
 
@@ -268,8 +299,6 @@ def with_parabolic_path(junction: JunctionMap, lane_width_m: float) -> JunctionM
     b = 3 w_l, and each crossing point (and the clearance point) lies at the same fraction
     of it as on the network's own path. Only the controllers' picture changes; SUMO still
     drives the network's junction lanes."""
-    from leftturn.planning.path import paper_turn_length_m
-
     length = paper_turn_length_m(lane_width_m)
     scale = length / junction.turn_length_m
     return replace(

@@ -68,15 +68,16 @@ class NetworkFiles:
     net: Path
 
     @classmethod
-    def in_dir(cls, directory: Path) -> NetworkFiles:
-        """The file names of a network in ``directory`` (built there or cached)."""
+    def in_dir(cls, directory: Path, net_name: str = "net.net.xml") -> NetworkFiles:
+        """The file names of a network in ``directory`` (built there or cached; a user's
+        network file has only ``net``)."""
         return cls(
             directory=directory,
             nodes=directory / "net.nod.xml",
             edges=directory / "net.edg.xml",
             connections=directory / "net.con.xml",
             tllogic=directory / "net.tll.xml",
-            net=directory / "net.net.xml",
+            net=directory / net_name,
         )
 
 
@@ -142,7 +143,9 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
     """The signal program as (duration_s, state) phases, one character per link index.
 
     Permissive: one phase, major through and right ``G``, major left ``g`` (yield to
-    opposing through traffic), minor approaches red.
+    opposing through traffic), minor approaches red. Fixed: major then minor road green,
+    each followed by yellow. Protected-permissive: the study approach's protected arrow
+    first, then as fixed.
     """
     conns = connections(spec)
 
@@ -162,7 +165,13 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
     if s.mode == "permissive":
         # One very long phase: the state never changes within any episode.
         return [(100000.0, state(True, False))]
-    phases = [(s.major_green_s, state(True, False))]
+    phases = []
+    if s.mode == "protected-permissive":
+        # The study approach alone goes, its left turn protected ("G"); the opposing
+        # approach then joins it (from red straight to green: no yellow is needed).
+        arrow = "".join("G" if c.from_edge == APPROACH_EDGE else "r" for c in conns)
+        phases.append((s.protected_left_s, arrow))
+    phases.append((s.major_green_s, state(True, False)))
     if s.yellow_s > 0:
         phases.append((s.yellow_s, state(True, True)))
     phases.append((s.minor_green_s, state(False, False)))

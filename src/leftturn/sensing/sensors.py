@@ -14,7 +14,6 @@ import numpy as np
 
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.scenario.network import APPROACH_EDGE
 from leftturn.sim.backend import VehicleState
 
 
@@ -105,7 +104,7 @@ class RearCamera:
         inner = self._junction.approach_lane_index
         return (
             own_lane in self._junction.leader_via
-            and other.edge == APPROACH_EDGE
+            and other.edge == self._junction.roads.approach_edge
             and other.lane_index == inner
         )
 

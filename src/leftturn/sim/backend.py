@@ -46,6 +46,31 @@ class VehicleState:
 
 
 @dataclass(frozen=True, slots=True)
+class LinkSignal:
+    """What the signal shows one movement (SUMO's link state characters)."""
+
+    state: str
+    """``G`` protected green, ``g`` permissive green (yield), ``y`` yellow, ``r`` red,
+    ``u`` red-yellow, ``o``/``O`` off."""
+    time_to_change_s: float
+    """Until the signal's next phase change (inf: it never changes)."""
+    next_state: str
+    """What the movement shows after that change."""
+
+    @property
+    def green(self) -> bool:
+        return self.state in "gGoO"
+
+    @property
+    def protected(self) -> bool:
+        return self.state in "GO"
+
+
+ALWAYS_PERMISSIVE = LinkSignal("g", float("inf"), "g")
+"""An unsignalised movement that yields: a permanent permissive green."""
+
+
+@dataclass(frozen=True, slots=True)
 class Collision:
     collider: str
     victim: str
@@ -67,6 +92,25 @@ class Backend(Protocol):
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
     def take_control(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
+    def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]:
+        """The signal state of each link index of ``tls`` now, with the time to the next
+        phase change and the state after it (read from the running program)."""
+        if tls is None:
+            return tuple(ALWAYS_PERMISSIVE for _ in links)
+        tl = self._conn.trafficlight
+        state = tl.getRedYellowGreenState(tls)
+        left = tl.getNextSwitch(tls) - self.time_s()
+        program = self._programs.get(tls)
+        if program is None:
+            logic = next(
+                lg for lg in tl.getAllProgramLogics(tls) if lg.programID == tl.getProgram(tls)
+            )
+            program = self._programs[tls] = [ph.state for ph in logic.phases]
+        after = program[(tl.getPhase(tls) + 1) % len(program)]
+        if len(program) == 1:
+            left = float("inf")
+        return tuple(LinkSignal(state[i], left, after[i]) for i in links)
+
     def collisions(self) -> list[Collision]: ...
     def close(self) -> None: ...
 
@@ -145,6 +189,7 @@ class SumoBackend:
             junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._vars
         )
         self._tracked: list[str] = []
+        self._programs: dict[str, list[str]] = {}
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
@@ -205,6 +250,25 @@ class SumoBackend:
 
     def set_speed(self, vid: str, speed_mps: float) -> None:
         self._conn.vehicle.setSpeed(vid, max(0.0, float(speed_mps)))
+
+    def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]:
+        """The signal state of each link index of ``tls`` now, with the time to the next
+        phase change and the state after it (read from the running program)."""
+        if tls is None:
+            return tuple(ALWAYS_PERMISSIVE for _ in links)
+        tl = self._conn.trafficlight
+        state = tl.getRedYellowGreenState(tls)
+        left = tl.getNextSwitch(tls) - self.time_s()
+        program = self._programs.get(tls)
+        if program is None:
+            logic = next(
+                lg for lg in tl.getAllProgramLogics(tls) if lg.programID == tl.getProgram(tls)
+            )
+            program = self._programs[tls] = [ph.state for ph in logic.phases]
+        after = program[(tl.getPhase(tls) + 1) % len(program)]
+        if len(program) == 1:
+            left = float("inf")
+        return tuple(LinkSignal(state[i], left, after[i]) for i in links)
 
     def collisions(self) -> list[Collision]:
         return [
