@@ -31,7 +31,9 @@ def test_stream_is_a_function_of_the_seed(spec) -> None:
 
 
 def test_headways_are_random_not_even(spec) -> None:
-    veh = [v for v in opposing_stream(spec, EpisodeRandom.from_seed(1).traffic, (0, 1)) if v.lane == 0]
+    veh = [
+        v for v in opposing_stream(spec, EpisodeRandom.from_seed(1).traffic, (0, 1)) if v.lane == 0
+    ]
     h = np.diff([v.depart_s for v in veh])
     assert h.min() >= spec.demand.min_headway_s - 1e-9
     # Shifted exponential: the spread is the exponential part's mean.
