@@ -125,6 +125,24 @@ def scenario_build(
     typer.echo(f"wrote {files.sumocfg} (open with: sumo-gui -c {files.sumocfg})")
 
 
+@scenario_app.command("import-osm")
+def scenario_import_osm(
+    osm: Annotated[Path, typer.Argument(help="An OpenStreetMap extract (.osm).")],
+    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("osm-scenario"),
+) -> None:
+    """Import an OSM extract with netconvert: OUT/net.net.xml and OUT/scenario.toml, a
+    template naming the left-turn movements the study can run on it."""
+    from leftturn.scenario.osm import convert_osm, left_turn_candidates, scenario_template
+
+    _out_dir("--out", out)
+    net = convert_osm(osm, out)
+    candidates = left_turn_candidates(net)
+    (out / "scenario.toml").write_text(scenario_template(net.name, candidates))
+    for c in candidates:
+        typer.echo(f"  {c.name} (opposing {c.roads.opposing_edge})")
+    typer.echo(f"wrote {net} and {out / 'scenario.toml'} ({len(candidates)} movements)")
+
+
 @app.command("run")
 def run(
     spec: SpecOpt = None,

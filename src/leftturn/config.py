@@ -204,6 +204,11 @@ class SafetySpec(_Spec):
     opposing_speed_change_mps2: float = Field(0.0, ge=0.0, le=5.0)
     """Speed drift allowed for an opposing driver over the prediction horizon (constant
     speed is assumed; this widens the windows by 1/2 a t^2 of position)."""
+    queue_speed_mps: float = Field(5.0, ge=0.0, le=20.0)
+    """An opposing vehicle slower than this (a queue at a light, a driver pulling away) is
+    predicted to reach its conflict area as early as accelerating at the vehicle's
+    max_accel_mps2 would bring it, and to stay in the way until seen faster. 0: constant
+    speed for every vehicle."""
     strict_opposing: bool = True
     """Strict mode (the default): opposing SUMO drivers do not yield to a vehicle already
     inside the junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from leftturn.config import BaseAVSpec, SafetySpec, ScenarioSpec, VehicleSpec
-from leftturn.planning.conflicts import first_occupation_s
+from leftturn.planning.conflicts import QueueStart, first_occupation_s
 from leftturn.planning.gaps import (
     EXACT,
     Uncertainty,
@@ -22,6 +22,7 @@ from leftturn.planning.gaps import (
     is_gap,
     kinematic_offsets,
     predicted_occupations,
+    queue_start,
 )
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
@@ -41,7 +42,11 @@ class AVObservation:
 
 
 def time_to_conflict_s(
-    front: FrontReading, junction: JunctionMap, buffer_in_m: float, buffer_out_m: float
+    front: FrontReading,
+    junction: JunctionMap,
+    buffer_in_m: float,
+    buffer_out_m: float,
+    queue: QueueStart | None = None,
 ) -> float:
     """Time until the first opposing vehicle the camera sees occupies its conflict area, s."""
     return first_occupation_s(
@@ -49,6 +54,7 @@ def time_to_conflict_s(
         junction,
         buffer_in_m,
         buffer_out_m,
+        queue,
     )
 
 
@@ -69,6 +75,8 @@ class StopLineRule:
     """When it decides to turn: ``rolling`` (at every step of the approach), ``d_stop``
     (once, on reaching d_stop: pass without stopping or stop, Fig. 5 a/b) or ``stop``
     (only once stopped at the stop line)."""
+    queue: QueueStart | None = None
+    """How it predicts standing opposing vehicles (a queue pulling away)."""
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
@@ -96,7 +104,7 @@ class StopLineRule:
         return min(self.junction.turn_speed_mps, self.junction.minor_speed_mps)
 
     def gap_s(self, front: FrontReading) -> float:
-        return time_to_conflict_s(front, self.junction, *self.buffers_m)
+        return time_to_conflict_s(front, self.junction, *self.buffers_m, self.queue)
 
     def within_envelope(self, front: FrontReading, to_line_s: float, v_line_mps: float) -> bool:
         """Would a turn that crosses the stop line ``to_line_s`` from now at ``v_line_mps``
@@ -119,6 +127,7 @@ class StopLineRule:
             b_in,
             b_out,
             uncertainty=self.camera_uncertainty,
+            queue=self.queue,
         )
         return is_gap(occ, offsets, front.t_s + to_line_s, self.safety.pet_margin_s)
 
@@ -231,6 +240,7 @@ def stop_line_rule(
         camera_uncertainty=camera_uncertainty(spec.safety, spec.sensors, camera_std),
         own_position_std_m=own_position_std_m,
         decision=decision,
+        queue=queue_start(spec, junction),
     )
 
 

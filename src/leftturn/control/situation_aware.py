@@ -41,6 +41,7 @@ from leftturn.planning.approach import (
     plan_for_arrival,
     reachable_plans,
 )
+from leftturn.planning.conflicts import QueueStart
 from leftturn.planning.gaps import (
     EXACT,
     Interval,
@@ -50,6 +51,7 @@ from leftturn.planning.gaps import (
     is_gap,
     occupation_offsets,
     predicted_occupations,
+    queue_start,
     signal_blocks,
 )
 from leftturn.planning.profiles import ProfileResult
@@ -111,6 +113,8 @@ class SituationAwareCAV:
     """The same for its own front camera's detections."""
     own_position_std_m: float = 0.0
     """Error of its own position estimate (after the localiser), m."""
+    queue: QueueStart | None = None
+    """How it predicts standing opposing vehicles (a queue pulling away)."""
     recogniser: Recogniser = field(init=False)
     plan: ApproachPlan | None = field(default=None, init=False)
     mode: str = field(default="approach", init=False)
@@ -151,7 +155,7 @@ class SituationAwareCAV:
             intent=spec.intent,
             v2i=spec.v2i,
             camera_range_m=spec.sensors.front_camera_range_m,
-            opposing_max_speed_mps=spec.network.major_speed_mps * spec.demand.speed_factor_max,
+            opposing_max_speed_mps=junction.major_speed_mps * spec.demand.speed_factor_max,
             follower_position_std_m=math.hypot(
                 spec.sensors.gps_std_m, spec.sensors.rear_camera_std_m
             ),
@@ -159,6 +163,7 @@ class SituationAwareCAV:
             rsu_uncertainty=Uncertainty(drift_mps2=safety.opposing_speed_change_mps2),
             camera_uncertainty=camera_uncertainty(safety, spec.sensors, camera_std),
             own_position_std_m=own_position_std_m,
+            queue=queue_start(spec, junction),
         )
 
     def __post_init__(self) -> None:
@@ -220,6 +225,7 @@ class SituationAwareCAV:
             coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
             max_speed_mps=self.opposing_max_speed_mps,
             uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
+            queue=self.queue,
         )
 
     def _camera_occupations(
@@ -233,6 +239,7 @@ class SituationAwareCAV:
             self.junction,
             *self._buffers,
             uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
+            queue=self.queue,
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:

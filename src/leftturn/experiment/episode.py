@@ -41,7 +41,18 @@ TRAJ_COLUMNS = [
     "signal",
 ]
 """``signal``: what the vehicle's own signal link shows (SUMO's state character)."""
-OPP_COLUMNS = ["time_s", "vid", "edge", "lane", "lane_pos_m", "x_m", "y_m", "speed_mps"]
+OPP_COLUMNS = [
+    "time_s",
+    "vid",
+    "edge",
+    "lane",
+    "lane_pos_m",
+    "x_m",
+    "y_m",
+    "speed_mps",
+    "signal",
+]
+"""``signal``: what the opposing through movement of the vehicle's lane shows."""
 
 
 @dataclass
@@ -78,6 +89,7 @@ class _Recorder:
         nearby: dict,
         record_range_m: float,
         signals: dict[str, LinkSignal],
+        opposing_signal: dict[int, str],
     ) -> None:
         cx, cy = self.center_xy
         for vid, s in states.items():
@@ -102,7 +114,17 @@ class _Recorder:
                 and np.hypot(s.x_m - cx, s.y_m - cy) <= record_range_m
             ):
                 self.opp.append(
-                    (t, vid, s.edge, s.lane_index, s.lane_pos_m, s.x_m, s.y_m, s.speed_mps)
+                    (
+                        t,
+                        vid,
+                        s.edge,
+                        s.lane_index,
+                        s.lane_pos_m,
+                        s.x_m,
+                        s.y_m,
+                        s.speed_mps,
+                        opposing_signal.get(s.lane_index, "g"),
+                    )
                 )
 
     def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -229,7 +251,7 @@ def _loop(
     t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
     roads = truth.roads
     targets = {LEADER_ID: roads.turn_edge, FOLLOWER_ID: roads.through_edge}
-    links = (roads.leader_link, roads.follower_link)
+    links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
     reached: set[str] = set()
     collisions: list[Collision] = []
     completed = False
@@ -245,8 +267,12 @@ def _loop(
                     sim.take_control(vid)
         states = sim.tracked()
         nearby = sim.nearby()
-        signals = dict(zip((LEADER_ID, FOLLOWER_ID), sim.signal(roads.tls, links), strict=True))
-        rec.record(t, states, nearby, spec.simulation.record_range_m, signals)
+        lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
+        signals = {LEADER_ID: lead_sig, FOLLOWER_ID: fol_sig}
+        opposing_signal = {
+            lane: x.state for lane, x in zip(roads.opposing_lanes, opp_sig, strict=True)
+        }
+        rec.record(t, states, nearby, spec.simulation.record_range_m, signals, opposing_signal)
         for c in sim.collisions():
             if c.collider in targets or c.victim in targets:
                 collisions.append(c)

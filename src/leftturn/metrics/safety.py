@@ -11,6 +11,10 @@ import pandas as pd
 from leftturn.planning.conflicts import first_occupation_s
 from leftturn.scenario.geometry import JunctionMap
 
+RED = "ru"
+"""SUMO link states that forbid crossing the stop line."""
+GREEN = "gGoO"
+
 
 def entry_gap_s(
     leader: pd.DataFrame,
@@ -178,6 +182,9 @@ def forced_yields(
             acc = np.diff(v) / np.maximum(np.diff(t), 1e-9)
             t1, s1 = t[1:], s[1:]
             hard = (acc <= -decel_mps2) & (s1 < entry) & (s1 >= entry - range_m)
+            if "signal" in rows.columns:
+                # Braking for its own yellow or red is the signal's doing, not the leader's.
+                hard &= rows["signal"].astype(str).isin(list(GREEN)).to_numpy()[1:]
             for tk in t1[hard]:
                 if any(a0 - horizon_s <= tk <= a1 for a0, a1 in area.leader):
                     forced.add(str(vid))
@@ -204,9 +211,6 @@ def violations(summary: dict, pet_margin_s: float, leader_controlled: bool) -> l
         if summary.get("leader_red_entries", 0):
             out.append("the leader crossed its stop line on red")
     return out
-
-
-RED = "ru"
 
 
 def red_entries(vehicle: pd.DataFrame, stop_line_route_m: float) -> int:

@@ -1,11 +1,65 @@
-"""Occupation of the conflict areas by opposing vehicles (Sections III-B and III-C)."""
+"""Occupation of the conflict areas by opposing vehicles (Sections III-B and III-C): the one
+place that says when an observed opposing vehicle is on a conflict area."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 from leftturn.scenario.geometry import JunctionMap
+
+
+@dataclass(frozen=True)
+class QueueStart:
+    """A (nearly) standing opposing vehicle may pull away at any moment: at a light that
+    has just turned green, a queue discharges. Below ``speed_mps`` a vehicle is predicted
+    to enter its area as early as accelerating at ``accel_mps2`` up to ``top_speed_mps``
+    would bring it, and to stay in the way until it is seen moving."""
+
+    speed_mps: float
+    accel_mps2: float
+    top_speed_mps: float
+
+
+def time_to_travel_s(
+    distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float
+) -> float:
+    """Time to cover ``distance_m`` from ``v0_mps``, speeding up at ``accel_mps2`` to
+    ``v_top_mps`` and holding it (or holding ``v0_mps`` if already faster), s."""
+    if distance_m <= 0.0:
+        return 0.0
+    if v0_mps >= v_top_mps or accel_mps2 <= 0.0:
+        return distance_m / max(v0_mps, 1e-3)
+    d_acc = (v_top_mps**2 - v0_mps**2) / (2.0 * accel_mps2)
+    if distance_m <= d_acc:
+        return (-v0_mps + math.sqrt(v0_mps * v0_mps + 2.0 * accel_mps2 * distance_m)) / accel_mps2
+    return (v_top_mps - v0_mps) / accel_mps2 + (distance_m - d_acc) / v_top_mps
+
+
+def occupation_window(
+    to_crossing_m: float,
+    speed_mps: float,
+    length_m: float,
+    buffer_in_m: float,
+    buffer_out_m: float,
+    queue: QueueStart | None = None,
+) -> tuple[float, float] | None:
+    """(enter, leave), s from now, of one opposing vehicle on its conflict area; None once
+    it is past. It occupies the area from when its front is ``buffer_in_m`` before the
+    crossing point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs.
+    8-11), at constant speed, or as :class:`QueueStart` says for a standing one."""
+    v = max(speed_mps, 0.1)
+    leave = (to_crossing_m + length_m + buffer_out_m) / v
+    if leave <= 0.0:
+        return None
+    enter = max((to_crossing_m - buffer_in_m) / v, 0.0)
+    if queue is not None and speed_mps < queue.speed_mps:
+        early = time_to_travel_s(
+            to_crossing_m - buffer_in_m, max(speed_mps, 0.0), queue.accel_mps2, queue.top_speed_mps
+        )
+        enter, leave = min(enter, early), math.inf
+    return enter, leave
 
 
 def first_occupation_s(
@@ -13,21 +67,24 @@ def first_occupation_s(
     junction: JunctionMap,
     buffer_in_m: float,
     buffer_out_m: float,
+    queue: QueueStart | None = None,
 ) -> float:
     """Time until the first of ``approaches`` occupies its lane's conflict area, s.
 
     ``approaches`` are (opposing lane, distance of the front to the opposing stop line in
-    m, speed in m/s). A vehicle occupies the area from when its front is ``buffer_in_m``
-    before the crossing point until its rear is ``buffer_out_m`` past it (interpretation.md,
-    eqs. 8-11), at constant speed. 0 when one occupies it now; infinity for none coming.
+    m, speed in m/s). 0 when one occupies it now; infinity for none coming.
     """
     best = math.inf
-    length = junction.vehicle_length_m
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
     for lane, to_stop_line_m, speed_mps in approaches:
-        to_crossing = to_stop_line_m + crossing[lane]
-        if to_crossing > buffer_in_m:
-            best = min(best, (to_crossing - buffer_in_m) / max(speed_mps, 0.1))
-        elif -to_crossing < length + buffer_out_m:
-            return 0.0
+        window = occupation_window(
+            to_stop_line_m + crossing[lane],
+            speed_mps,
+            junction.vehicle_length_m,
+            buffer_in_m,
+            buffer_out_m,
+            queue,
+        )
+        if window is not None:
+            best = min(best, window[0])
     return best

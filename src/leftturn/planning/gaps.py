@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 from scipy.optimize import brentq
 
-from leftturn.config import SafetySpec, SensorSpec
+from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
+from leftturn.planning.conflicts import QueueStart, occupation_window, time_to_travel_s
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -42,11 +43,25 @@ class Uncertainty:
         return self.sigmas * noise + 0.5 * self.drift_mps2 * h * h
 
     def widen_s(self, horizon_s: float, speed_mps: float) -> float:
-        """Time by which an occupation predicted ``horizon_s`` ahead is widened, s."""
+        """Time by which an occupation predicted ``horizon_s`` ahead is widened, s (an
+        occupation without end stays without end)."""
+        if math.isinf(horizon_s):
+            return 0.0
         return self.position_error_m(horizon_s) / max(speed_mps, 0.1)
 
 
 EXACT = Uncertainty()
+
+
+def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
+    """How the scenario predicts standing opposing vehicles (None: at constant speed)."""
+    if spec.safety.queue_speed_mps <= 0.0:
+        return None
+    return QueueStart(
+        spec.safety.queue_speed_mps,
+        spec.vehicle.max_accel_mps2,
+        junction.major_speed_mps * spec.demand.speed_factor_max,
+    )
 
 
 def camera_uncertainty(
@@ -85,6 +100,7 @@ def predicted_occupations(
     coverage_m: float | None = None,
     max_speed_mps: float | None = None,
     uncertainty: Uncertainty = EXACT,
+    queue: QueueStart | None = None,
 ) -> dict[int, list[Interval]]:
     """Absolute occupation intervals of each opposing lane's conflict area.
 
@@ -92,18 +108,20 @@ def predicted_occupations(
     ``t_ref_s``. With ``coverage_m`` and ``max_speed_mps`` an unseen vehicle just beyond
     the coverage is assumed at the top speed: the area is occupied from then on, so no gap
     is promised beyond what the observer can see. Each interval is widened on both sides
-    by ``uncertainty`` over the time from the observation to that side.
+    by ``uncertainty`` over the time from the observation to that side; a standing
+    vehicle is predicted by ``queue`` (:func:`occupation_window`).
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
     for lane, to_stop_line_m, speed_mps in vehicles:
-        to_crossing = to_stop_line_m + crossing[lane]
-        v = max(speed_mps, 0.1)
-        leave = (to_crossing + length + buffer_out_m) / v
-        if leave <= 0.0:
+        window = occupation_window(
+            to_stop_line_m + crossing[lane], speed_mps, length, buffer_in_m, buffer_out_m, queue
+        )
+        if window is None:
             continue  # already past the area
-        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        enter, leave = window
+        v = max(speed_mps, 0.1)
         out[lane].append(
             Interval(
                 t_ref_s + enter - uncertainty.widen_s(enter, v),
@@ -210,21 +228,6 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
     if next_state in green:
         return (Interval(-math.inf, change),)
     return (Interval(-math.inf, math.inf),)
-
-
-def time_to_travel_s(
-    distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float
-) -> float:
-    """Time to cover ``distance_m`` from ``v0_mps``, speeding up at ``accel_mps2`` to
-    ``v_top_mps`` and holding it (or holding ``v0_mps`` if already faster), s."""
-    if distance_m <= 0.0:
-        return 0.0
-    if v0_mps >= v_top_mps or accel_mps2 <= 0.0:
-        return distance_m / max(v0_mps, 1e-3)
-    d_acc = (v_top_mps**2 - v0_mps**2) / (2.0 * accel_mps2)
-    if distance_m <= d_acc:
-        return (-v0_mps + math.sqrt(v0_mps * v0_mps + 2.0 * accel_mps2 * distance_m)) / accel_mps2
-    return (v_top_mps - v0_mps) / accel_mps2 + (distance_m - d_acc) / v_top_mps
 
 
 def kinematic_offsets(

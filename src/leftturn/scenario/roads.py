@@ -41,6 +41,8 @@ class Roads:
     """Signal link index of the leader's left turn (-1 without a signal)."""
     follower_link: int
     """Signal link index of the follower's through movement."""
+    opposing_links: tuple[int, ...] = ()
+    """Signal link index of each opposing lane's through movement (as ``opposing_lanes``)."""
 
 
 def _edge(net: sumolib.net.Net, edge_id: str, field: str) -> sumolib.net.edge.Edge:
@@ -100,11 +102,13 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
     exit_edge = _straight_exit(o)
     if exit_edge is None:
         raise InputError(f"network.opposing_edge: {opposing!r} has no through movement")
-    opp_lanes = tuple(
-        ln.getIndex()
+    opp = [
+        (ln.getIndex(), c)
         for ln in o.getLanes()
-        if any(c.getTo().getID() == exit_edge for c in ln.getOutgoing())
-    )
+        for c in ln.getOutgoing()
+        if c.getTo().getID() == exit_edge and c.getDirection() in _STRAIGHT
+    ]
+    opp_lanes = tuple(i for i, _ in opp)
     tls = left.getTLSID() or None
     return Roads(
         junction=node.getID(),
@@ -118,4 +122,5 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
         tls=tls,
         leader_link=int(left.getTLLinkIndex()) if tls else -1,
         follower_link=int(through.getTLLinkIndex()) if through.getTLSID() else -1,
+        opposing_links=tuple(int(c.getTLLinkIndex()) if c.getTLSID() else -1 for _, c in opp),
     )
