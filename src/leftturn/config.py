@@ -579,17 +579,6 @@ def with_noise(spec: ScenarioSpec, preset: str) -> ScenarioSpec:
     return validate_scenario(data, source=f"noise preset {preset!r}")
 
 
-STRATEGY_NAMES = ("sumo", "base1", "base2", "situation-aware")
-FOLLOWER_NAMES = ("aggressive", "normal", "sumo")
-
-
-def unknown_name(field: str, value: str, allowed: tuple[str, ...]) -> str | None:
-    """The one-line complaint about a name that is not among ``allowed`` (None if it is)."""
-    if value in allowed:
-        return None
-    return f"{field}: unknown {value!r}; allowed: {', '.join(allowed)}"
-
-
 class SweepSpec(_Spec):
     """Volumes x seeds x strategies x follower types over one scenario; the paper's study
     by default. One seed gives every strategy the same opposing traffic (paired)."""
@@ -602,13 +591,17 @@ class SweepSpec(_Spec):
 
     @model_validator(mode="after")
     def _names(self) -> SweepSpec:
-        for field, allowed in (("strategies", STRATEGY_NAMES), ("followers", FOLLOWER_NAMES)):
+        from leftturn.registry import followers, strategies
+
+        for field, registry in (("strategies", strategies), ("followers", followers)):
             values = getattr(self, field)
             if not values:
                 raise ValueError(f"{field} must name at least one")
             for v in values:
-                if (msg := unknown_name(field, v, allowed)) is not None:
-                    raise ValueError(msg)
+                if v not in registry:
+                    raise ValueError(
+                        f"{field}: unknown {v!r}; allowed: {', '.join(registry.names())}"
+                    )
         if not self.seeds or min(self.seeds) < 0 or max(self.seeds) > MAX_SEED:
             raise ValueError(f"seeds must be at least one integer in 0..{MAX_SEED}")
         if not self.volumes_vphpl:

@@ -23,6 +23,7 @@ from leftturn.planning.gaps import (
     kinematic_offsets,
     predicted_occupations,
     queue_start,
+    queue_under,
 )
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
@@ -84,6 +85,8 @@ class StopLineRule:
     """Steps at which the 5 s rule said go and the safety envelope said wait."""
     _last_gap_s: float = field(default=math.inf, init=False)
     _passing: bool | None = field(default=None, init=False)
+    _queue_now: QueueStart | None = field(default=None, init=False)
+    """``queue`` under this step's signal (:func:`~leftturn.planning.gaps.queue_under`)."""
     """The d_stop decision: None before d_stop, True to pass, False to stop."""
 
     def summary(self) -> dict[str, Any]:
@@ -104,7 +107,7 @@ class StopLineRule:
         return min(self.junction.turn_speed_mps, self.junction.minor_speed_mps)
 
     def gap_s(self, front: FrontReading) -> float:
-        return time_to_conflict_s(front, self.junction, *self.buffers_m, self.queue)
+        return time_to_conflict_s(front, self.junction, *self.buffers_m, self._queue_now)
 
     def within_envelope(self, front: FrontReading, to_line_s: float, v_line_mps: float) -> bool:
         """Would a turn that crosses the stop line ``to_line_s`` from now at ``v_line_mps``
@@ -127,7 +130,7 @@ class StopLineRule:
             b_in,
             b_out,
             uncertainty=self.camera_uncertainty,
-            queue=self.queue,
+            queue=self._queue_now,
         )
         return is_gap(occ, offsets, front.t_s + to_line_s, self.safety.pet_margin_s)
 
@@ -163,6 +166,7 @@ class StopLineRule:
         ego, dt = obs.ego, obs.dt_s
         v = ego.speed_mps
         d = j.stop_line_route_m - ego.route_pos_m
+        self._queue_now = queue_under(self.queue, obs.signal.state, obs.signal.time_to_change_s)
         if self.committed:
             return self._turning(ego.route_pos_m, v, dt)
         v_turn = self.turn_speed_mps

@@ -52,6 +52,7 @@ from leftturn.planning.gaps import (
     occupation_offsets,
     predicted_occupations,
     queue_start,
+    queue_under,
     signal_blocks,
 )
 from leftturn.planning.profiles import ProfileResult
@@ -168,6 +169,7 @@ class SituationAwareCAV:
 
     def __post_init__(self) -> None:
         self._blocked: tuple = ()  # arrival times the signal forbids (set each step)
+        self._queue_now = self.queue  # the queue prediction under this step's signal
         self.recogniser = Recogniser(self.intent)
         self._estimator = (
             KalmanEstimator(
@@ -225,7 +227,7 @@ class SituationAwareCAV:
             coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
             max_speed_mps=self.opposing_max_speed_mps,
             uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
-            queue=self.queue,
+            queue=self._queue_now,
         )
 
     def _camera_occupations(
@@ -239,7 +241,7 @@ class SituationAwareCAV:
             self.junction,
             *self._buffers,
             uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
-            queue=self.queue,
+            queue=self._queue_now,
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
@@ -314,6 +316,7 @@ class SituationAwareCAV:
         d = self.junction.stop_line_route_m - ego.route_pos_m
         sig = obs.signal
         self._blocked = signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t)
+        self._queue_now = queue_under(self.queue, sig.state, sig.time_to_change_s)
         self._update_intent(obs)
         if self.mode != "turn" and d <= 0.0 and (self.plan is not None or self.mode == "pulling"):
             self._enter(t, v)

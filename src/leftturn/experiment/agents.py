@@ -13,12 +13,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from leftturn.config import FOLLOWER_NAMES, STRATEGY_NAMES, ScenarioSpec, unknown_name
+from leftturn.config import ScenarioSpec
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2, stop_line_rule
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
-from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
+from leftturn.registry import Strategy, followers, strategies
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.localisation import Localiser
@@ -27,9 +27,6 @@ from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
 from leftturn.sim.backend import LinkSignal, VehicleState
-
-STRATEGIES: tuple[str, ...] = STRATEGY_NAMES
-FOLLOWERS: tuple[str, ...] = FOLLOWER_NAMES
 
 
 class Agent(Protocol):
@@ -48,7 +45,19 @@ class Agent(Protocol):
 
 
 class AVController(Protocol):
-    def act(self, obs: AVObservation) -> float: ...
+    """A leader controller that sees what a base AV sees."""
+
+    def act(self, obs: AVObservation) -> float:
+        """The speed command for the next step, m/s."""
+        ...
+
+    def summary(self) -> dict[str, Any]: ...
+
+
+class CAVController(Protocol):
+    """A leader controller that also has the rear camera and V2I."""
+
+    def act(self, obs: CAVObservation) -> float: ...
     def summary(self) -> dict[str, Any]: ...
 
 
@@ -86,7 +95,7 @@ class SituationAwareAgent:
     """The CAV: GPS, rear and front cameras, and the V2I radio in; speed out."""
 
     vid: str
-    controller: SituationAwareCAV
+    controller: CAVController
     gps: Gps
     localiser: Localiser
     rear: RearCamera
@@ -121,7 +130,8 @@ class SituationAwareAgent:
         return out
 
     def intent_history(self) -> list[tuple[float, float]]:
-        return list(self.controller.recogniser.history)
+        recogniser = getattr(self.controller, "recogniser", None)
+        return list(recogniser.history) if recogniser is not None else []
 
 
 def _timed(act: Callable[[Any], float], obs: Any, times: list[float]) -> float:
@@ -175,14 +185,61 @@ class FollowerAgent:
         return {}
 
 
-def check_choice(field_name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if (msg := unknown_name(field_name, value, allowed)) is not None:
-        raise InputError(msg)
+@dataclass(frozen=True)
+class StrategyContext:
+    """What a strategy's controller is built from, for one episode."""
+
+    spec: ScenarioSpec
+    junction: JunctionMap
+    own_position_std_m: float
+    """Its localiser's settled position error, m."""
+    camera_std: tuple[float, float]
+    """Its front camera tracker's settled (distance m, speed m/s) error."""
+    strategy: str
+
+
+def _base_controller(decision_field: str, cls: type):
+    def build(ctx: StrategyContext):
+        spec = ctx.spec
+        rule = stop_line_rule(
+            spec,
+            ctx.junction,
+            ctx.own_position_std_m,
+            ctx.camera_std,
+            getattr(spec.base_av, decision_field),
+        )
+        return cls(spec.base_av, ctx.junction, spec.vehicle, rule)
+
+    return build
+
+
+def _situation_aware(ctx: StrategyContext) -> SituationAwareCAV:
+    return SituationAwareCAV.from_scenario(
+        ctx.spec, ctx.junction, ctx.own_position_std_m, ctx.camera_std
+    )
+
+
+SUMO_STRATEGY = Strategy(None)
+BASE1 = Strategy(_base_controller("base1_decision", BaseAV1), "av")
+BASE2 = Strategy(_base_controller("base2_decision", BaseAV2), "av")
+SITUATION_AWARE = Strategy(_situation_aware, "cav")
+
+
+def aggressive_driver(spec: ScenarioSpec) -> DriverModel:
+    return AggressiveDriver(spec.aggressive)
+
+
+def normal_driver(spec: ScenarioSpec) -> DriverModel:
+    return NormalDriver(spec.normal)
+
+
+def sumo_driver(spec: ScenarioSpec) -> None:
+    return None
 
 
 def check_names(strategy: str, follower: str) -> None:
-    check_choice("strategy", strategy, STRATEGIES)
-    check_choice("follower", follower, FOLLOWERS)
+    strategies.check(strategy, "strategy")
+    followers.check(follower, "follower")
 
 
 def make_agents(
@@ -192,59 +249,46 @@ def make_agents(
     rnd: EpisodeRandom,
     junction: JunctionMap,
 ) -> dict[str, Agent]:
-    """The agents of one episode, keyed by vehicle id (absent: SUMO drives it)."""
+    """The agents of one episode, keyed by vehicle id (absent: SUMO drives it). The
+    strategy and the follower model come from their registries."""
     check_names(strategy, follower)
     dt = spec.simulation.step_length_s
     agents: dict[str, Agent] = {}
     sens = spec.sensors
     localiser = Localiser(sens.gps_std_m, sens.speed_std_mps)
-    own_std = localiser.steady_position_std_m(dt)
     tracker = DetectionTracker(sens.front_camera_distance_std_m, sens.front_camera_speed_std_mps)
-    cam_std = tracker.steady_std(dt)
-    if strategy in ("base1", "base2"):
-        cls = BaseAV1 if strategy == "base1" else BaseAV2
-        agents[LEADER_ID] = BaseAVAgent(
-            vid=LEADER_ID,
-            controller=cls(
-                spec.base_av,
-                junction,
-                spec.vehicle,
-                stop_line_rule(
-                    spec,
-                    junction,
-                    own_std,
-                    cam_std,
-                    spec.base_av.base1_decision
-                    if strategy == "base1"
-                    else spec.base_av.base2_decision,
-                ),
-            ),
-            gps=Gps(spec.sensors, rnd.sensors),
-            localiser=localiser,
-            front=FrontCamera(spec.sensors, junction, rnd.sensors),
-            tracker=tracker,
-            dt_s=dt,
+    entry = strategies.get(strategy)
+    if entry.controller is not None:
+        ctx = StrategyContext(
+            spec, junction, localiser.steady_position_std_m(dt), tracker.steady_std(dt), strategy
         )
-    if strategy == "situation-aware":
-        agents[LEADER_ID] = SituationAwareAgent(
-            vid=LEADER_ID,
-            controller=SituationAwareCAV.from_scenario(spec, junction, own_std, cam_std),
-            gps=Gps(sens, rnd.sensors),
-            localiser=localiser,
-            rear=RearCamera(sens, junction, rnd.sensors),
-            front=FrontCamera(sens, junction, rnd.sensors),
-            tracker=tracker,
-            rsu=RoadsideUnit(spec.v2i, junction),
-            radio=V2IReceiver(spec.v2i, rnd.v2i),
-            center_xy=junction.center_xy,
-            dt_s=dt,
-        )
-    if follower != "sumo":
-        driver: DriverModel = (
-            AggressiveDriver(spec.aggressive)
-            if follower == "aggressive"
-            else NormalDriver(spec.normal)
-        )
+        controller = entry.controller(ctx)
+        if entry.observation == "cav":
+            agents[LEADER_ID] = SituationAwareAgent(
+                vid=LEADER_ID,
+                controller=controller,
+                gps=Gps(sens, rnd.sensors),
+                localiser=localiser,
+                rear=RearCamera(sens, junction, rnd.sensors),
+                front=FrontCamera(sens, junction, rnd.sensors),
+                tracker=tracker,
+                rsu=RoadsideUnit(spec.v2i, junction),
+                radio=V2IReceiver(spec.v2i, rnd.v2i),
+                center_xy=junction.center_xy,
+                dt_s=dt,
+            )
+        else:
+            agents[LEADER_ID] = BaseAVAgent(
+                vid=LEADER_ID,
+                controller=controller,
+                gps=Gps(sens, rnd.sensors),
+                localiser=localiser,
+                front=FrontCamera(sens, junction, rnd.sensors),
+                tracker=tracker,
+                dt_s=dt,
+            )
+    driver = followers.get(follower)(spec)
+    if driver is not None:
         agents[FOLLOWER_ID] = FollowerAgent(
             FOLLOWER_ID, LEADER_ID, driver, junction, dt, spec.vehicle.yellow_stop_decel_mps2
         )

@@ -21,6 +21,7 @@ from leftturn.metrics import episode as m
 from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
 from leftturn.provenance import leftturn_version, scenario_hash
+from leftturn.registry import episode_metrics
 from leftturn.scenario.build import build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
@@ -74,6 +75,21 @@ class EpisodeResult:
     def to_frame(self) -> pd.DataFrame:
         """One row: the summary."""
         return pd.DataFrame([self.summary])
+
+
+@dataclass(frozen=True)
+class EpisodeData:
+    """What a registered metric computes from (``leftturn.registry.episode_metrics``)."""
+
+    spec: ScenarioSpec
+    trajectories: pd.DataFrame
+    """The leader's and follower's recorded steps (``TRAJ_COLUMNS``)."""
+    opposing: pd.DataFrame
+    """Opposing vehicles within ``simulation.record_range_m`` (``OPP_COLUMNS``)."""
+    junction: JunctionMap
+    """The network's own geometry (the truth the safety metrics use)."""
+    summary: dict[str, Any]
+    """The built-in metrics (a copy)."""
 
 
 class _Recorder:
@@ -372,6 +388,13 @@ def _summarise(
     if collisions:
         first = collisions[0]
         summary["collision_detail"] = f"{first.collider} hit {first.victim} on {first.lane}"
+    data = EpisodeData(spec, traj, opp, truth, dict(summary))
+    for name in episode_metrics.names():
+        extra = episode_metrics.get(name)(data)
+        clash = set(extra) & set(summary)
+        if clash:
+            raise InputError(f"metric {name!r}: would overwrite {', '.join(sorted(clash))}")
+        summary.update(extra)
     broken = safety.violations(summary, spec.safety.pet_margin_s, LEADER_ID in agents)
     summary["safety_ok"] = not broken
     summary["safety_violation"] = "; ".join(broken) or None

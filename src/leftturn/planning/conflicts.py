@@ -20,6 +20,13 @@ class QueueStart:
     speed_mps: float
     accel_mps2: float
     top_speed_mps: float
+    not_before_s: float = 0.0
+    """It cannot pull away before this, s from now: while the observer's own movement has a
+    protected green, the opposing queue faces red until that phase ends."""
+
+    def held(self, not_before_s: float) -> QueueStart:
+        """The same queue, held until ``not_before_s`` from now."""
+        return QueueStart(self.speed_mps, self.accel_mps2, self.top_speed_mps, not_before_s)
 
 
 def time_to_travel_s(
@@ -55,7 +62,7 @@ def occupation_window(
         return None
     enter = max((to_crossing_m - buffer_in_m) / v, 0.0)
     if queue is not None and speed_mps < queue.speed_mps:
-        early = time_to_travel_s(
+        early = queue.not_before_s + time_to_travel_s(
             to_crossing_m - buffer_in_m, max(speed_mps, 0.0), queue.accel_mps2, queue.top_speed_mps
         )
         enter, leave = min(enter, early), math.inf

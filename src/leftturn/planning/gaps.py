@@ -53,6 +53,15 @@ class Uncertainty:
 EXACT = Uncertainty()
 
 
+def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float):
+    """The queue prediction under the observer's own signal: with a protected green
+    (``G``) opposing traffic faces red, so a standing vehicle can pull away only after the
+    change."""
+    if queue is None or state not in "GO":
+        return queue
+    return queue.held(time_to_change_s)
+
+
 def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
     """How the scenario predicts standing opposing vehicles (None: at constant speed)."""
     if spec.safety.queue_speed_mps <= 0.0:

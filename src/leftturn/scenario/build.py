@@ -83,7 +83,9 @@ def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
         try:
             build_network(spec, tmp)
             _write_manifest(tmp)
-            if directory.exists():  # damaged or foreign: move it out of the way first
+            # Damaged: move it out of the way first. Never a good one another process
+            # has just put in place (it may be reading it).
+            if directory.exists() and not _verified(directory):
                 stale = Path(tempfile.mkdtemp(prefix=".stale-net-", dir=cache_dir))
                 with contextlib.suppress(OSError):
                     directory.rename(stale / "entry")

@@ -1,0 +1,149 @@
+"""Registries: strategies, follower models and metrics are looked up by name here.
+
+Built-in entries name their module and attribute and are imported only when used (nothing
+happens on import); a package adds its own through an entry point in the groups
+``leftturn.strategies``, ``leftturn.followers`` and ``leftturn.metrics``, or a script calls
+``register`` before it runs episodes. An unknown name is refused with the known ones.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import Any, Generic, TypeVar
+
+from leftturn.errors import InputError
+
+T = TypeVar("T")
+
+
+class Registry(Generic[T]):
+    """Names -> entries of one kind.
+
+    Parameters
+    ----------
+    kind
+        What an entry is, for messages (``"strategy"``).
+    group
+        The entry-point group other packages register under.
+    builtins
+        Built-in entries as ``"module:attribute"`` paths, imported on first use.
+    """
+
+    def __init__(self, kind: str, group: str, builtins: dict[str, str]) -> None:
+        self.kind = kind
+        self.group = group
+        self._paths: dict[str, str] = dict(builtins)
+        self._loaded: dict[str, T] = {}
+        self._scanned = False
+
+    def register(self, name: str, entry: T | None = None, **options: Any):
+        """Register ``entry`` under ``name`` (or decorate: ``@registry.register("x")``).
+        ``options`` are passed to the registry's wrapper (see :data:`strategies`)."""
+
+        def add(obj: T) -> T:
+            if not name or not isinstance(name, str):
+                raise InputError(f"{self.kind}: a name must be a non-empty string")
+            self._loaded[name] = self._wrap(obj, options)
+            self._paths.pop(name, None)
+            return obj
+
+        return add if entry is None else add(entry)
+
+    def _wrap(self, obj: Any, options: dict[str, Any]) -> T:
+        return obj
+
+    def _scan(self) -> None:
+        if self._scanned:
+            return
+        self._scanned = True
+        for ep in entry_points(group=self.group):
+            if ep.name not in self._loaded:
+                self._paths.setdefault(ep.name, ep.value)
+
+    def names(self) -> tuple[str, ...]:
+        self._scan()
+        return tuple(dict.fromkeys([*self._paths, *self._loaded]))
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.names())
+
+    def check(self, name: str, field: str | None = None) -> None:
+        """Refuse an unknown name, listing the known ones."""
+        if name not in self.names():
+            raise InputError(
+                f"{field or self.kind}: unknown {name!r}; allowed: {', '.join(self.names())}"
+            )
+
+    def get(self, name: str) -> T:
+        self.check(name)
+        if name not in self._loaded:
+            module, _, attr = self._paths[name].partition(":")
+            obj: Any = importlib.import_module(module)
+            for part in attr.split("."):
+                obj = getattr(obj, part)
+            self._loaded[name] = self._wrap(obj, {})
+        return self._loaded[name]
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """How a strategy drives the leader.
+
+    ``controller(ctx)`` builds the controller of one episode from a
+    :class:`~leftturn.experiment.agents.StrategyContext`; it has ``act(obs) -> float``
+    (the speed command, m/s) and ``summary() -> dict``. ``observation`` says what it sees:
+    ``"av"`` (GPS, front camera, its signal: :class:`~leftturn.control.base_av.AVObservation`)
+    or ``"cav"`` (also the rear camera and V2I:
+    :class:`~leftturn.control.situation_aware.CAVObservation`). ``controller`` None: SUMO
+    drives the leader.
+    """
+
+    controller: Callable[[Any], Any] | None
+    observation: str = "av"
+
+
+class StrategyRegistry(Registry[Strategy]):
+    def _wrap(self, obj: Any, options: dict[str, Any]) -> Strategy:
+        if isinstance(obj, Strategy):
+            return obj
+        observation = options.get("observation", "av")
+        if observation not in ("av", "cav"):
+            raise InputError(f"strategy observation: {observation!r}; allowed: av, cav")
+        return Strategy(obj, observation)
+
+
+strategies = StrategyRegistry(
+    "strategy",
+    "leftturn.strategies",
+    {
+        "sumo": "leftturn.experiment.agents:SUMO_STRATEGY",
+        "base1": "leftturn.experiment.agents:BASE1",
+        "base2": "leftturn.experiment.agents:BASE2",
+        "situation-aware": "leftturn.experiment.agents:SITUATION_AWARE",
+    },
+)
+"""Leader strategies: ``strategies.register("name", ControllerClass)``."""
+
+followers: Registry[Callable[[Any], Any]] = Registry(
+    "follower",
+    "leftturn.followers",
+    {
+        "aggressive": "leftturn.experiment.agents:aggressive_driver",
+        "normal": "leftturn.experiment.agents:normal_driver",
+        "sumo": "leftturn.experiment.agents:sumo_driver",
+    },
+)
+"""Follower models: ``factory(spec) -> driver`` (``accel(obs) -> m/s^2``), or None for
+SUMO's own driver."""
+
+episode_metrics: Registry[Callable[[Any], dict[str, Any]]] = Registry(
+    "metric", "leftturn.metrics", {}
+)
+"""Extra per-episode metrics: ``fn(episode) -> {name: value}``, merged into the summary
+(``episode``: :class:`~leftturn.experiment.episode.EpisodeData`)."""
