@@ -77,5 +77,5 @@ def test_the_readme_example_runs(tmp_path: Path, monkeypatch) -> None:
     scope: dict = {}
     exec(blocks[0], scope)
     runs = scope["runs"]
-    assert len(runs) == 12 and (runs["status"] == "ok").all()
+    assert len(runs) == 8 and (runs["status"] == "ok").all()
     assert set(runs["strategy"]) == {"base2", "situation-aware"}

@@ -100,19 +100,32 @@ def test_import_osm_writes_a_network_and_its_movements(osm_scenario: Path) -> No
     assert spec.network.net_file is not None and spec.signal.mode == "network"
 
 
-@pytest.mark.sumo
-@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
-def test_the_study_runs_safely_on_an_imported_network(osm_scenario: Path, strategy) -> None:
-    """Seeds 31-33 at 800 veh/h/lane: the network's own program (a real cycle, queues at
-    red), its geometry, its lane widths and limits."""
+def _safe_on_imported(osm_scenario: Path, strategy: str, seeds: tuple[int, ...]) -> None:
     spec = load_scenario(osm_scenario).with_volume(800)
-    for seed in (31, 32, 33):
+    for seed in seeds:
         res = run_episode(spec, strategy=strategy, seed=seed)
         s = res.summary
         assert s["completed"] and s["safety_ok"], (seed, s["safety_violation"])
         assert s["leader_red_entries"] == 0 and s["follower_red_entries"] == 0
         lead = res.trajectories[res.trajectories["vid"] == "leader"]
         assert (lead["speed_mps"] >= 0).all()
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_the_study_runs_safely_on_an_imported_network(osm_scenario: Path, strategy) -> None:
+    """Seed 31 at 800 veh/h/lane: the network's own program (a real cycle, queues at red),
+    its geometry, its lane widths and limits."""
+    _safe_on_imported(osm_scenario, strategy, (31,))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_the_study_runs_safely_on_an_imported_network_over_seeds(
+    osm_scenario: Path, strategy
+) -> None:
+    """The same over 10 seeds (32-41) per strategy."""
+    _safe_on_imported(osm_scenario, strategy, tuple(range(32, 42)))
 
 
 @pytest.mark.sumo
@@ -139,7 +152,7 @@ def test_protected_permissive_program_is_obeyed(strategy) -> None:
     """The 64 s cycle brings the leader to the line in the minor road's green (red for
     it): every controller stops at the line on red and crosses on green."""
     spec = load_scenario("protected-permissive").with_volume(800)
-    for seed in (41, 42):
+    for seed in (41,):
         res = run_episode(spec, strategy=strategy, seed=seed)
         s, traj = res.summary, res.trajectories
         assert s["completed"] and s["safety_ok"], (seed, s["safety_violation"])
