@@ -75,23 +75,6 @@ class CAVObservation:
     """Its own movement's signal state and timing (SPaT from the roadside unit)."""
 
 
-def profile_bounds(spec: CAVSpec) -> ProfileBounds:
-    j = spec.initial_jerk_max_mps3
-    return ProfileBounds(
-        inflow_final_speed_mps=(spec.inflow_speed_min_mps, spec.inflow_speed_max_mps),
-        inflow_initial_jerk_mps3=(-j, j),
-        inflow_jerk_slope_mps4=(spec.inflow_jerk_slope_min_mps4, spec.inflow_jerk_slope_max_mps4),
-        inflow_max_duration_s=spec.inflow_max_duration_s,
-        outflow_final_speed_mps=(spec.outflow_speed_min_mps, spec.outflow_speed_max_mps),
-        outflow_initial_jerk_mps3=(-j, j),
-        outflow_jerk_slope_mps4=(
-            spec.outflow_jerk_slope_min_mps4,
-            spec.outflow_jerk_slope_max_mps4,
-        ),
-        outflow_duration_s=(spec.outflow_min_duration_s, spec.outflow_max_duration_s),
-    )
-
-
 @dataclass
 class SituationAwareCAV:
     """The paper's controller; returns a speed command every step."""
@@ -179,9 +162,9 @@ class SituationAwareCAV:
             if self.intent.estimator == "kalman"
             else RawEstimator()
         )
-        self._bounds = profile_bounds(self.spec)
-        self._hurry_bounds = replace(
-            self._bounds, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
+        self._bounds = ProfileBounds.from_spec(self.spec)
+        self._hurry_bounds = ProfileBounds.from_spec(
+            self.spec, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
         )
         self._buffers = self.conflict.buffers_m(self.vehicle.width_m)
         # Its own occupations widen by its own position error: it may be further on, or

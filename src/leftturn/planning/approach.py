@@ -12,44 +12,24 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-from leftturn.planning.profiles import ProfileResult, inflow_problem, outflow_problem
+from leftturn.planning.profiles import (
+    ProfileBounds,
+    ProfileResult,
+    inflow_problem,
+    outflow_problem,
+)
 
-
-@dataclass(frozen=True)
-class ProfileBounds:
-    """The printed bounds of eqs. (15) and (16)."""
-
-    inflow_final_speed_mps: tuple[float, float] = (0.1, 2.5)
-    inflow_initial_jerk_mps3: tuple[float, float] = (-1.5, 1.5)
-    inflow_jerk_slope_mps4: tuple[float, float] = (0.1, 0.8)
-    inflow_max_duration_s: float = 60.0
-    outflow_final_speed_mps: tuple[float, float] = (6.0, 7.0)
-    outflow_initial_jerk_mps3: tuple[float, float] = (-1.5, 1.5)
-    outflow_jerk_slope_mps4: tuple[float, float] = (-0.6, -0.2)
-    outflow_duration_s: tuple[float, float] = (5.0, 10.0)
+__all__ = ["ProfileBounds", "ApproachPlan", "outflow_for", "plan_for_arrival", "reachable_plans"]
 
 
 @lru_cache(maxsize=4096)
 def _inflow(v0: float, distance: float, bounds: ProfileBounds) -> ProfileResult:
-    return inflow_problem(
-        v0,
-        distance,
-        bounds.inflow_final_speed_mps,
-        bounds.inflow_initial_jerk_mps3,
-        bounds.inflow_jerk_slope_mps4,
-        bounds.inflow_max_duration_s,
-    ).solve_analytic()
+    return inflow_problem(v0, distance, bounds).solve_analytic()
 
 
 @lru_cache(maxsize=1024)
 def outflow_for(v0: float, bounds: ProfileBounds) -> ProfileResult:
-    return outflow_problem(
-        v0,
-        bounds.outflow_final_speed_mps,
-        bounds.outflow_initial_jerk_mps3,
-        bounds.outflow_jerk_slope_mps4,
-        bounds.outflow_duration_s,
-    ).solve_analytic()
+    return outflow_problem(v0, bounds).solve_analytic()
 
 
 @dataclass(frozen=True)

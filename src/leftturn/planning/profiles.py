@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq, minimize
 
+from leftturn.config import CAVSpec
+
 
 @dataclass(frozen=True)
 class JerkProfile:
@@ -294,48 +296,84 @@ class JerkProblem:
         ]
 
 
+@dataclass(frozen=True)
+class ProfileBounds:
+    """The bounds of eqs. (15) and (16), as the scenario's ``[cav]`` section sets them
+    (:meth:`from_spec`; the printed values are CAVSpec's defaults, written only there)."""
+
+    inflow_final_speed_mps: tuple[float, float]
+    inflow_initial_jerk_mps3: tuple[float, float]
+    inflow_jerk_slope_mps4: tuple[float, float]
+    inflow_max_duration_s: float
+    outflow_final_speed_mps: tuple[float, float]
+    outflow_initial_jerk_mps3: tuple[float, float]
+    outflow_jerk_slope_mps4: tuple[float, float]
+    outflow_duration_s: tuple[float, float]
+
+    @classmethod
+    def from_spec(cls, spec: CAVSpec, inflow_max_duration_s: float | None = None) -> ProfileBounds:
+        """The bounds of a CAV spec; ``inflow_max_duration_s`` overrides T_max (behind an
+        aggressive follower)."""
+        j = spec.initial_jerk_max_mps3
+        return cls(
+            inflow_final_speed_mps=(spec.inflow_speed_min_mps, spec.inflow_speed_max_mps),
+            inflow_initial_jerk_mps3=(-j, j),
+            inflow_jerk_slope_mps4=(
+                spec.inflow_jerk_slope_min_mps4,
+                spec.inflow_jerk_slope_max_mps4,
+            ),
+            inflow_max_duration_s=(
+                spec.inflow_max_duration_s
+                if inflow_max_duration_s is None
+                else inflow_max_duration_s
+            ),
+            outflow_final_speed_mps=(spec.outflow_speed_min_mps, spec.outflow_speed_max_mps),
+            outflow_initial_jerk_mps3=(-j, j),
+            outflow_jerk_slope_mps4=(
+                spec.outflow_jerk_slope_min_mps4,
+                spec.outflow_jerk_slope_max_mps4,
+            ),
+            outflow_duration_s=(spec.outflow_min_duration_s, spec.outflow_max_duration_s),
+        )
+
+
+PAPER_BOUNDS = ProfileBounds.from_spec(CAVSpec())
+"""The paper's printed bounds (the CAVSpec defaults)."""
+
+
 def inflow_problem(
-    v0_mps: float,
-    distance_m: float,
-    final_speed_bounds_mps: tuple[float, float] = (0.1, 2.5),
-    initial_jerk_bounds_mps3: tuple[float, float] = (-1.5, 1.5),
-    jerk_slope_bounds_mps4: tuple[float, float] = (0.1, 0.8),
-    max_duration_s: float = 60.0,
+    v0_mps: float, distance_m: float, bounds: ProfileBounds = PAPER_BOUNDS
 ) -> JerkProblem:
-    """Eq. (15): slow from ``v0_mps`` to reach the stop line at 0.1-2.5 m/s within
-    ``distance_m``."""
+    """Eq. (15): slow from ``v0_mps`` to reach the stop line within ``distance_m`` at a
+    speed inside ``bounds.inflow_final_speed_mps``."""
     return JerkProblem(
         v0_mps,
-        final_speed_bounds_mps,
-        initial_jerk_bounds_mps3,
-        jerk_slope_bounds_mps4,
-        (0.0, max_duration_s),
+        bounds.inflow_final_speed_mps,
+        bounds.inflow_initial_jerk_mps3,
+        bounds.inflow_jerk_slope_mps4,
+        (0.0, bounds.inflow_max_duration_s),
         distance_m,
     )
 
 
-def outflow_problem(
-    v0_mps: float,
-    final_speed_bounds_mps: tuple[float, float] = (6.0, 7.0),
-    initial_jerk_bounds_mps3: tuple[float, float] = (-1.5, 1.5),
-    jerk_slope_bounds_mps4: tuple[float, float] = (-0.6, -0.2),
-    duration_bounds_s: tuple[float, float] = (5.0, 10.0),
-) -> JerkProblem:
-    """Eq. (16): from the stop line up to the minor road's 6-7 m/s (j' as corrected)."""
+def outflow_problem(v0_mps: float, bounds: ProfileBounds = PAPER_BOUNDS) -> JerkProblem:
+    """Eq. (16): from the stop line up to the minor road's speed (j' as corrected)."""
     return JerkProblem(
         v0_mps,
-        final_speed_bounds_mps,
-        initial_jerk_bounds_mps3,
-        jerk_slope_bounds_mps4,
-        duration_bounds_s,
+        bounds.outflow_final_speed_mps,
+        bounds.outflow_initial_jerk_mps3,
+        bounds.outflow_jerk_slope_mps4,
+        bounds.outflow_duration_s,
     )
 
 
-def plan_inflow(v0_mps: float, distance_m: float, **bounds) -> ProfileResult:
+def plan_inflow(
+    v0_mps: float, distance_m: float, bounds: ProfileBounds = PAPER_BOUNDS
+) -> ProfileResult:
     """The inflow profile (eq. 15), analytically; see :func:`inflow_problem`."""
-    return inflow_problem(v0_mps, distance_m, **bounds).solve_analytic()
+    return inflow_problem(v0_mps, distance_m, bounds).solve_analytic()
 
 
-def plan_outflow(v0_mps: float, **bounds) -> ProfileResult:
+def plan_outflow(v0_mps: float, bounds: ProfileBounds = PAPER_BOUNDS) -> ProfileResult:
     """The outflow profile (eq. 16), analytically; see :func:`outflow_problem`."""
-    return outflow_problem(v0_mps, **bounds).solve_analytic()
+    return outflow_problem(v0_mps, bounds).solve_analytic()

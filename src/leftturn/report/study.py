@@ -47,6 +47,18 @@ def studies(episodes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def paired(at: pd.DataFrame, col: str, base: str) -> tuple[pd.Index, np.ndarray, np.ndarray]:
+    """(seeds, situation-aware values, ``base`` values) of one cell's ``col``, paired by
+    seed: the seeds both have, with a finite value in both (a timed-out run has no travel
+    time)."""
+    sa = at[at["strategy"] == SA].set_index("seed")[col]
+    b = at[at["strategy"] == base].set_index("seed")[col]
+    seeds = sa.index.intersection(b.index)
+    x, y = sa.loc[seeds].to_numpy(float), b.loc[seeds].to_numpy(float)
+    keep = np.isfinite(x) & np.isfinite(y)
+    return seeds[keep], x[keep], y[keep]
+
+
 def reduction_pct(sa: np.ndarray, base: np.ndarray) -> float:
     """100 (1 - mean(sa) / mean(base)); NaN if the base mean is 0."""
     mb = float(np.mean(base))
@@ -197,13 +209,8 @@ def headline_rows(episodes: pd.DataFrame) -> list[Row]:
     for name, (col, bases) in metrics.items():
         for volume in sorted(aggressive["volume_vphpl"].unique()):
             at = aggressive[aggressive["volume_vphpl"] == volume]
-            sa = at[at["strategy"] == SA].set_index("seed")[col]
             for base in bases:
-                b = at[at["strategy"] == base].set_index("seed")[col]
-                seeds = sa.index.intersection(b.index)
-                x, y = sa.loc[seeds].to_numpy(float), b.loc[seeds].to_numpy(float)
-                keep = np.isfinite(x) & np.isfinite(y)  # a timed-out run has no travel time
-                seeds, x, y = seeds[keep], x[keep], y[keep]
+                seeds, x, y = paired(at, col, base)
                 if len(seeds) == 0:
                     continue
                 ours = reduction_pct(x, y)
@@ -331,15 +338,8 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
     for k, base in enumerate(b for b in ("base1", "base2") if b in strategies):
         vals = []
         for v in vols:
-            at = agg[agg["volume_vphpl"] == v]
-            sa = at[at["strategy"] == SA].set_index("seed")[col]
-            b = at[at["strategy"] == base].set_index("seed")[col]
-            seeds = sa.index.intersection(b.index)
-            vals.append(
-                reduction_pct(sa.loc[seeds].to_numpy(), b.loc[seeds].to_numpy())
-                if len(seeds)
-                else np.nan
-            )
+            _, x, y = paired(agg[agg["volume_vphpl"] == v], col, base)
+            vals.append(reduction_pct(x, y) if len(x) else np.nan)
         ax2.bar(
             np.arange(len(vols)) + (k - 0.5) * width,
             vals,
