@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from leftturn.config import BaseAVSpec, SafetySpec, ScenarioSpec, VehicleSpec
-from leftturn.planning.conflicts import QueueStart, first_occupation_s
+from leftturn.planning.conflicts import QueueStart, first_occupation_s, sightings
 from leftturn.planning.gaps import (
     EXACT,
     Uncertainty,
@@ -51,7 +51,7 @@ def time_to_conflict_s(
 ) -> float:
     """Time until the first opposing vehicle the camera sees occupies its conflict area, s."""
     return first_occupation_s(
-        ((d.lane, d.to_stop_line_m, d.speed_mps) for d in front.detections),
+        sightings(front.detections),
         junction,
         buffer_in_m,
         buffer_out_m,
@@ -124,7 +124,7 @@ class StopLineRule:
             b_out + own_err,
         )
         occ = predicted_occupations(
-            ((x.lane, x.to_stop_line_m, x.speed_mps) for x in front.detections),
+            sightings(front.detections),
             front.t_s,
             self.junction,
             b_in,

@@ -41,7 +41,7 @@ from leftturn.planning.approach import (
     plan_for_arrival,
     reachable_plans,
 )
-from leftturn.planning.conflicts import QueueStart
+from leftturn.planning.conflicts import QueueStart, sightings
 from leftturn.planning.gaps import (
     EXACT,
     Interval,
@@ -203,7 +203,7 @@ class SituationAwareCAV:
         decision to enter, with the drivers' possible speed changes over the horizon too
         (a plan made far ahead is re-checked all the way, so it need not carry them)."""
         return predicted_occupations(
-            ((r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles),
+            sightings(msg.vehicles),
             msg.sent_s,
             self.junction,
             *self._buffers,
@@ -219,7 +219,7 @@ class SituationAwareCAV:
         # The camera confirms what it sees; what lies beyond its range is the roadside
         # unit's to report.
         return predicted_occupations(
-            ((x.lane, x.to_stop_line_m, x.speed_mps) for x in front.detections),
+            sightings(front.detections),
             front.t_s,
             self.junction,
             *self._buffers,

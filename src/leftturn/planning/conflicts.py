@@ -4,10 +4,28 @@ place that says when an observed opposing vehicle is on a conflict area."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 from leftturn.scenario.geometry import JunctionMap
+
+
+class Sighting(Protocol):
+    """An observed opposing vehicle: a camera detection, a roadside unit's report."""
+
+    @property
+    def lane(self) -> int: ...
+    @property
+    def to_stop_line_m(self) -> float: ...
+    @property
+    def speed_mps(self) -> float: ...
+
+
+def sightings(observed: Iterable[Sighting]) -> Iterator[tuple[int, float, float]]:
+    """(opposing lane, distance of the front to the opposing stop line m, speed m/s) of
+    each observed vehicle: the form every occupation prediction takes."""
+    return ((o.lane, o.to_stop_line_m, o.speed_mps) for o in observed)
 
 
 @dataclass(frozen=True)

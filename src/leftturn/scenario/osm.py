@@ -10,6 +10,7 @@ from pathlib import Path
 
 import sumolib
 
+from leftturn.config import NetworkSpec
 from leftturn.errors import InputError
 from leftturn.scenario.roads import Roads, find_roads
 from leftturn.scenario.tools import sumo_binary, sumo_home
@@ -29,6 +30,8 @@ OSM_OPTIONS = (
     "--output.street-names", "true",
     "--no-warnings", "true",
 )  # fmt: skip
+PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
+"""The paper's study approach; the template takes it where the network has room."""
 APPROACH_MARGIN_M = 10.0
 """The study approach stops this short of the approach edge's upstream end."""
 
@@ -128,7 +131,7 @@ def scenario_template(net_file: str, candidates: list[Candidate]) -> str:
         f'approach_edge = "{first.roads.approach_edge}"',
         f'turn_edge = "{first.roads.turn_edge}"',
         f'opposing_edge = "{first.roads.opposing_edge}"',
-        f"approach_length_m = {min(337.0, first.approach_length_m):.1f}",
+        f"approach_length_m = {min(PAPER_APPROACH_M, first.approach_length_m):.1f}",
         "",
     ]
     for c in rest:

@@ -147,9 +147,9 @@ class SumoBackend:
     def __init__(
         self,
         sumocfg: Path,
+        junction: str,
+        nearby_range_m: float,
         backend: BackendName = "libsumo",
-        junction: str = "C",
-        nearby_range_m: float = 300.0,
         extra_args: list[str] | None = None,
     ) -> None:
         if backend not in BACKENDS:
