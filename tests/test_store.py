@@ -148,7 +148,7 @@ def test_two_sweep_processes_share_one_database(tmp_path: Path) -> None:
     procs = [subprocess.Popen([*LEFTTURN, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for _ in range(2)]  # fmt: skip
     outs = [p.communicate(timeout=600) for p in procs]
-    assert all(p.returncode == 0 for p in procs), outs
+    assert all(p.returncode == 0 for p in procs), [err[-2000:] for _, err in outs]
     ok = [int(o.split(" ok")[0].rsplit(" ", 1)[-1]) for o, _ in outs]
     assert sum(ok) == 8, outs  # each episode computed by exactly one of them
     with ResultsStore(db, read_only=True) as store:
