@@ -105,10 +105,15 @@ def _safe_on_imported(osm_scenario: Path, strategy: str, seeds: tuple[int, ...])
     for seed in seeds:
         res = run_episode(spec, strategy=strategy, seed=seed)
         s = res.summary
-        assert s["completed"] and s["safety_ok"], (seed, s["safety_violation"])
+        # Safe whether or not it finds its gap in time (base AVs waiting for 5 s gaps at
+        # 800 veh/h/lane on two opposing lanes may not, within the 900 s limit).
+        assert s["safety_ok"], (seed, s["safety_violation"])
         assert s["leader_red_entries"] == 0 and s["follower_red_entries"] == 0
         lead = res.trajectories[res.trajectories["vid"] == "leader"]
         assert (lead["speed_mps"] >= 0).all()
+        assert lead["route_pos_m"].max() > s["stop_line_route_m"] - 2.0  # it got there
+        if strategy == "situation-aware":
+            assert s["completed"]
 
 
 @pytest.mark.sumo
