@@ -262,30 +262,26 @@ def make_agents(
         ctx = StrategyContext(
             spec, junction, localiser.steady_position_std_m(dt), tracker.steady_std(dt), strategy
         )
-        controller = entry.controller(ctx)
+        common: dict[str, Any] = {
+            "vid": LEADER_ID,
+            "controller": entry.controller(ctx),
+            "gps": Gps(sens, rnd.sensors),
+            "localiser": localiser,
+            "tracker": tracker,
+            "dt_s": dt,
+        }
         if entry.observation == "cav":
             agents[LEADER_ID] = SituationAwareAgent(
-                vid=LEADER_ID,
-                controller=controller,
-                gps=Gps(sens, rnd.sensors),
-                localiser=localiser,
+                **common,
                 rear=RearCamera(sens, junction, rnd.sensors),
                 front=FrontCamera(sens, junction, rnd.sensors),
-                tracker=tracker,
                 rsu=RoadsideUnit(spec.v2i, junction),
                 radio=V2IReceiver(spec.v2i, rnd.v2i),
                 center_xy=junction.center_xy,
-                dt_s=dt,
             )
         else:
             agents[LEADER_ID] = BaseAVAgent(
-                vid=LEADER_ID,
-                controller=controller,
-                gps=Gps(sens, rnd.sensors),
-                localiser=localiser,
-                front=FrontCamera(sens, junction, rnd.sensors),
-                tracker=tracker,
-                dt_s=dt,
+                **common, front=FrontCamera(sens, junction, rnd.sensors)
             )
     driver = followers.get(follower)(spec)
     if driver is not None:

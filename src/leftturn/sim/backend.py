@@ -92,25 +92,7 @@ class Backend(Protocol):
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
     def take_control(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
-    def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]:
-        """The signal state of each link index of ``tls`` now, with the time to the next
-        phase change and the state after it (read from the running program)."""
-        if tls is None:
-            return tuple(ALWAYS_PERMISSIVE for _ in links)
-        tl = self._conn.trafficlight
-        state = tl.getRedYellowGreenState(tls)
-        left = tl.getNextSwitch(tls) - self.time_s()
-        program = self._programs.get(tls)
-        if program is None:
-            logic = next(
-                lg for lg in tl.getAllProgramLogics(tls) if lg.programID == tl.getProgram(tls)
-            )
-            program = self._programs[tls] = [ph.state for ph in logic.phases]
-        after = program[(tl.getPhase(tls) + 1) % len(program)]
-        if len(program) == 1:
-            left = float("inf")
-        return tuple(LinkSignal(state[i], left, after[i]) for i in links)
-
+    def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]: ...
     def collisions(self) -> list[Collision]: ...
     def close(self) -> None: ...
 
