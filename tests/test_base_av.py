@@ -13,7 +13,8 @@ from leftturn.store.sqlite import ResultsStore
 
 pytestmark = pytest.mark.sumo
 
-SEEDS = range(1, 21)  # 20 seeds per (strategy, volume)
+SEEDS = range(1, 21)  # 20 seeds per (strategy, volume): the statistical checks, marked slow
+QUICK_SEEDS = (21, 22)  # the default suite's look at the same invariants
 VOLUMES = (600.0, 800.0, 1000.0)
 
 
@@ -25,13 +26,12 @@ def _dstop_time_s(traj: pd.DataFrame, spec) -> float:
     return float(at["time_s"].iloc[0] - lead["time_s"].iloc[0])
 
 
-@pytest.fixture(scope="module")
-def grid(spec, tmp_path_factory) -> pd.DataFrame:
+def _grid(spec, directory, seeds) -> pd.DataFrame:
     """Through the sweep machinery, on both cores."""
     sweep = SweepSpec(
-        volumes_vphpl=VOLUMES, seeds=tuple(SEEDS), strategies=("base1", "base2"), scenario=spec
+        volumes_vphpl=VOLUMES, seeds=tuple(seeds), strategies=("base1", "base2"), scenario=spec
     )
-    with ResultsStore(tmp_path_factory.mktemp("base") / "base.sqlite") as store:
+    with ResultsStore(directory / "base.sqlite") as store:
         run_sweep(sweep, store, workers=2)
         episodes = store.episodes()
         traj = store.trajectories()
@@ -39,13 +39,33 @@ def grid(spec, tmp_path_factory) -> pd.DataFrame:
     return episodes.assign(dstop_time_s=episodes["key"].map(times))
 
 
-def test_no_collision_and_every_run_completes(grid) -> None:
-    assert len(grid) == 2 * 3 * 20
+@pytest.fixture(scope="module")
+def grid(spec, tmp_path_factory) -> pd.DataFrame:
+    return _grid(spec, tmp_path_factory.mktemp("base"), SEEDS)
+
+
+def _invariants(grid, spec, n: int) -> None:
+    assert len(grid) == 2 * 3 * n
     assert (grid["collisions"] == 0).all()
     assert grid["completed"].astype(bool).all()
     assert (grid["leader_forced_commits"] == 0).all()
+    # Measured from the recorded truth at the step before the leader crosses its stop line,
+    # and from the AV's own camera at its decision.
+    assert (grid["leader_entry_gap_true_s"] >= spec.base_av.accepted_gap_s).all()
+    assert (grid["leader_entry_gap_s"] >= spec.base_av.accepted_gap_s).all()
 
 
+def test_base_avs_keep_their_rules_on_a_few_seeds(spec, tmp_path) -> None:
+    """2 seeds (21-22) x 3 volumes x 2 base AVs: the invariants the slow grid checks."""
+    _invariants(_grid(spec, tmp_path, QUICK_SEEDS), spec, len(QUICK_SEEDS))
+
+
+@pytest.mark.slow
+def test_no_collision_and_every_run_completes(grid, spec) -> None:
+    _invariants(grid, spec, len(SEEDS))
+
+
+@pytest.mark.slow
 def test_never_enter_on_a_gap_under_5_s(grid, spec) -> None:
     # Measured from the recorded truth at the step before the leader crosses its stop line.
     assert (grid["leader_entry_gap_true_s"] >= spec.base_av.accepted_gap_s).all()
@@ -53,6 +73,7 @@ def test_never_enter_on_a_gap_under_5_s(grid, spec) -> None:
     assert (grid["leader_entry_gap_s"] >= spec.base_av.accepted_gap_s).all()
 
 
+@pytest.mark.slow
 def test_base2_reaches_dstop_no_later_than_base1(grid) -> None:
     b1 = grid[grid["strategy"] == "base1"].set_index(["volume_vphpl", "seed"])
     b2 = grid[grid["strategy"] == "base2"].set_index(["volume_vphpl", "seed"])
@@ -61,6 +82,7 @@ def test_base2_reaches_dstop_no_later_than_base1(grid) -> None:
     assert b2["leader_plan_success"].all()
 
 
+@pytest.mark.slow
 def test_followers_behind_a_leader_that_stops(grid, spec, network_dir) -> None:
     """Seeds where base #1 stops at the stop line with the follower behind it: the
     aggressive follower brakes >= 3 m/s^2, the normal one stays under it."""
