@@ -109,3 +109,37 @@ def test_recogniser_latches_a_certainty_held() -> None:
     other = Recogniser(IntentSpec())
     other.update(0.0, 0.0, 2.5)
     assert other.aggressive is False and other.latched is None
+
+
+def test_kalman_equals_its_matrix_form() -> None:
+    """The filter's float arithmetic is the textbook constant-acceleration Kalman filter
+    (x <- F x, P <- F P F^T + Q, update with H = [1, 0, 0]) written with matrices."""
+    kal = KalmanEstimator(jerk_psd=4.0, position_std_m=0.3)
+    rng = np.random.default_rng(7)
+    r = 0.3**2
+    x = P = None
+    for k in range(60):
+        t = 0.1 * k
+        own, rel = 12.0 * t, -20.0 + rng.normal(0.0, 0.3)
+        est = kal.update(t, own, rel)
+        z = own + rel
+        if x is None:
+            x, P = np.array([z, 0.0, 0.0]), np.diag([r, 25.0, 9.0])
+            continue
+        dt = 0.1
+        F = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
+        Q = 4.0 * np.array(
+            [
+                [dt**5 / 20, dt**4 / 8, dt**3 / 6],
+                [dt**4 / 8, dt**3 / 3, dt**2 / 2],
+                [dt**3 / 6, dt**2 / 2, dt],
+            ]
+        )
+        x, P = F @ x, F @ P @ F.T + Q
+        H = np.array([1.0, 0.0, 0.0])
+        gain = P @ H / (H @ P @ H + r)
+        x = x + gain * (z - H @ x)
+        P = (np.eye(3) - np.outer(gain, H)) @ P
+        assert (est.position_m, est.speed_mps, est.accel_mps2) == pytest.approx(
+            tuple(x), rel=1e-9, abs=1e-9
+        )

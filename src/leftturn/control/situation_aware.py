@@ -37,9 +37,11 @@ from leftturn.intent.estimation import KalmanEstimator, RawEstimator
 from leftturn.planning.approach import (
     ApproachPlan,
     ProfileBounds,
+    cruise_grid,
     outflow_for,
-    plan_for_arrival,
-    reachable_plans,
+    plan_for_arrival_grid,
+    plan_grid,
+    warm_plan_grid,
 )
 from leftturn.planning.conflicts import QueueStart, sightings
 from leftturn.planning.gaps import (
@@ -60,6 +62,10 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
 from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
+
+_NEAR_CRUISE_MPS = 0.2
+"""Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
+_FINE_CRUISE_STEP_MPS = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,10 +121,17 @@ class SituationAwareCAV:
     solve_times_s: list[float] = field(default_factory=list, init=False)
     _last_plan_s: float = field(default=-math.inf, init=False)
     _pull_s: float | None = field(default=None, init=False)
-    _offset_cache: dict[ProfileResult, dict[int, Interval]] = field(
+    _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
         default_factory=dict, init=False
     )
     _planned_class: bool | None = field(default=None, init=False)
+    _aim_cruise_mps: float | None = field(default=None, init=False)
+    _grid_cache: dict = field(default_factory=dict, init=False)
+    """The cruise speed of the last plan chosen (or tried): where the next re-plan looks
+    closely."""
+    _occ_memo: dict[tuple, tuple[object, dict[int, list[Interval]]]] = field(
+        default_factory=dict, init=False
+    )
 
     @classmethod
     def from_scenario(
@@ -187,6 +200,13 @@ class SituationAwareCAV:
                 self.rsu_uncertainty.speed_std_mps, self.camera_uncertainty.speed_std_mps
             ),
         )
+        # What every re-plan reuses is solved now, before the first decision is timed: the
+        # cruise grids' distance-free inflows and the check that every inflow end speed
+        # has an outflow.
+        for bounds in (self._bounds, self._hurry_bounds):
+            for hurry in (False, True):
+                _, both = self._grids(self._cruise_bounds(hurry))
+                warm_plan_grid(both, bounds)
 
     # -- A: intent ------------------------------------------------------------------------
     def _update_intent(self, obs: CAVObservation) -> None:
@@ -198,19 +218,36 @@ class SituationAwareCAV:
             self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
 
     # -- B: prediction --------------------------------------------------------------------
+    def _memo(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
+        """One prediction per reading, envelope and queue rule: a step asks several times
+        (the plan, the confirmation), and a delayed message is the same for many steps."""
+        key = (id(reading), commit, self._queue_now)
+        hit = self._occ_memo.get(key)
+        if hit is not None and hit[0] is reading:
+            return hit[1]
+        if len(self._occ_memo) >= 8:
+            self._occ_memo.clear()
+        occ = make()
+        self._occ_memo[key] = (reading, occ)
+        return occ
+
     def _v2i_occupations(self, msg: V2IMessage, commit: bool = False) -> dict[int, list[Interval]]:
         """Predicted occupations from the roadside unit's report. ``commit``: for the
         decision to enter, with the drivers' possible speed changes over the horizon too
         (a plan made far ahead is re-checked all the way, so it need not carry them)."""
-        return predicted_occupations(
-            sightings(msg.vehicles),
-            msg.sent_s,
-            self.junction,
-            *self._buffers,
-            coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
-            max_speed_mps=self.opposing_max_speed_mps,
-            uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
-            queue=self._queue_now,
+        return self._memo(
+            msg,
+            commit,
+            lambda: predicted_occupations(
+                sightings(msg.vehicles),
+                msg.sent_s,
+                self.junction,
+                *self._buffers,
+                coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
+                max_speed_mps=self.opposing_max_speed_mps,
+                uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
+                queue=self._queue_now,
+            ),
         )
 
     def _camera_occupations(
@@ -218,68 +255,89 @@ class SituationAwareCAV:
     ) -> dict[int, list[Interval]]:
         # The camera confirms what it sees; what lies beyond its range is the roadside
         # unit's to report.
-        return predicted_occupations(
-            sightings(front.detections),
-            front.t_s,
-            self.junction,
-            *self._buffers,
-            uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
-            queue=self._queue_now,
+        return self._memo(
+            front,
+            commit,
+            lambda: predicted_occupations(
+                sightings(front.detections),
+                front.t_s,
+                self.junction,
+                *self._buffers,
+                uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
+                queue=self._queue_now,
+            ),
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
         """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short).
 
-        They depend on the outflow alone, and plans share a few cached outflows, so the
-        root finding runs once per outflow, not several times every step.
+        They depend on the outflow (and the lead) alone, and plans share a few cached
+        outflows, so the root finding runs once per outflow, not several times every step.
         """
-        if lead_m == 0.0:
-            cached = self._offset_cache.get(outflow)
-            if cached is None:
-                cached = self._offset_cache[outflow] = occupation_offsets(
-                    outflow.position, self.junction, *self._own_buffers
-                )
-            return cached
-        return occupation_offsets(
-            lambda t: outflow.position(t) - lead_m, self.junction, *self._own_buffers
-        )
+        key = (outflow, lead_m)
+        cached = self._offset_cache.get(key)
+        if cached is None:
+            if len(self._offset_cache) >= 512:
+                self._offset_cache.clear()  # bounded: waiting at the line makes new leads
+            cached = self._offset_cache[key] = occupation_offsets(
+                (lambda t: outflow.position(t) - lead_m) if lead_m else outflow.position,
+                self.junction,
+                *self._own_buffers,
+            )
+        return cached
 
     # -- C + D: the plan ------------------------------------------------------------------
-    def _cruise_bounds(self) -> tuple[float, float]:
+    def _cruise_bounds(self, hurry: bool | None = None) -> tuple[float, float]:
         limit = self.junction.major_speed_mps
-        hurry = self.recogniser.aggressive is True
+        if hurry is None:
+            hurry = self.recogniser.aggressive is True
         return self.spec.min_cruise_mps, limit + (self.spec.peak_margin_mps if hurry else 0.0)
 
     def _make_plan(self, t: float, v: float, d: float, occ) -> ApproachPlan | None:
         bounds = self._hurry_bounds if self.recogniser.aggressive is True else self._bounds
-        plans = reachable_plans(t, v, d, self._cruise_bounds(), self.spec.accel_mps2, bounds)
-        if not plans:
+        coarse, both = self._grids(self._cruise_bounds())
+        # Re-plan incrementally: the gap last aimed at is most likely the one to aim at
+        # again, so the fine grid's cruise speeds close around the last choice are solved
+        # in the same pass (the refinement toward the aim then rarely needs its own).
+        rows = np.arange(coarse)
+        if self._aim_cruise_mps is not None:
+            near = np.abs(both[coarse:] - self._aim_cruise_mps) <= _NEAR_CRUISE_MPS
+            rows = np.concatenate([rows, coarse + np.flatnonzero(near)])
+        grid = plan_grid(t, v, d, both, self.spec.accel_mps2, bounds, rows=rows)
+        # The earliest and latest crossings are the coarse grid's, as without the extras.
+        fits = np.flatnonzero(grid.fits[:coarse])
+        if fits.size == 0:
             return None
-        offsets = self._offsets(plans[0].outflow)
-        margin = self._margin
+        first = int(fits[np.argmin(grid.arrival_s[fits])])
+        offsets = self._offsets(grid.plan(first).outflow)
         target = earliest_gap_s(
-            occ, offsets, plans[0].arrival_s, plans[-1].arrival_s, margin, self._blocked
+            occ,
+            offsets,
+            float(grid.arrival_s[first]),
+            float(grid.arrival_s[fits].max()),
+            self._margin,
+            self._blocked,
         )
         if target is None:
             return None
-        later = [p for p in plans if p.arrival_s >= target]
-        earlier = [p for p in plans if p.arrival_s < target]
-        chosen = later[0]
-        if earlier:
-            chosen = plan_for_arrival(
-                t,
-                v,
-                d,
-                target + 0.05,
-                (earlier[-1], later[0]),
-                self.spec.accel_mps2,
-                bounds,
-            )
+        chosen = plan_for_arrival_grid(grid, target, coarse)
+        if chosen is None:
+            return None
+        self._aim_cruise_mps = chosen.cruise_mps
         if not self._gap(chosen.arrival_s, self._offsets(chosen.outflow), occ):
             return None
         self.plans_made += 1
         self.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
         return chosen
+
+    def _grids(self, bounds: tuple[float, float]) -> tuple[int, np.ndarray]:
+        """The coarse cruise grid's size and the coarse grid followed by the fine one."""
+        hit = self._grid_cache.get(bounds)
+        if hit is None:
+            coarse = cruise_grid(bounds)
+            fine = cruise_grid(bounds, step_mps=_FINE_CRUISE_STEP_MPS)
+            hit = self._grid_cache[bounds] = (coarse.size, np.concatenate([coarse, fine]))
+        return hit
 
     def _plan_still_good(self, occ) -> bool:
         p = self.plan

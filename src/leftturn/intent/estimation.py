@@ -7,9 +7,8 @@ the derivatives stay sane under camera noise. Both return :class:`FollowerEstima
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-
-import numpy as np
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,38 +79,60 @@ class KalmanEstimator:
 
     jerk_psd: float = 4.0
     position_std_m: float = 0.05
-    _x: np.ndarray | None = field(default=None, init=False)
-    _P: np.ndarray | None = field(default=None, init=False)
+    _x: list[float] | None = field(default=None, init=False)
+    """[position m, speed m/s, acceleration m/s^2]"""
+    _P: list[list[float]] | None = field(default=None, init=False)
     _t: float = field(default=0.0, init=False)
+    _dt: float = field(default=math.nan, init=False)
+    _Q: list[list[float]] | None = field(default=None, init=False)
 
     def update(self, t_s: float, own_position_m: float, relative_m: float) -> FollowerEstimate:
+        # Three states and one measurement: plain floats, a few microseconds a step (NumPy's
+        # per-call cost is many times the arithmetic here).
         z = follower_position_m(own_position_m, relative_m)
         r = max(self.position_std_m, 1e-3) ** 2
         if self._x is None:
-            self._x = np.array([z, 0.0, 0.0])
-            self._P = np.diag([r, 25.0, 9.0])
+            self._x = [z, 0.0, 0.0]
+            self._P = [[r, 0.0, 0.0], [0.0, 25.0, 0.0], [0.0, 0.0, 9.0]]
             self._t = t_s
             return FollowerEstimate(t_s, z, None, None, None)
         dt = t_s - self._t
         self._t = t_s
+        x, P = self._x, self._P
         if dt > 0:
-            F = np.array([[1.0, dt, dt * dt / 2], [0.0, 1.0, dt], [0.0, 0.0, 1.0]])
-            q = self.jerk_psd
-            Q = q * np.array(
-                [
-                    [dt**5 / 20, dt**4 / 8, dt**3 / 6],
-                    [dt**4 / 8, dt**3 / 3, dt**2 / 2],
-                    [dt**3 / 6, dt**2 / 2, dt],
+            if dt != self._dt:  # the step is constant: Q once
+                self._dt = dt
+                q = self.jerk_psd
+                self._Q = [
+                    [q * dt**5 / 20, q * dt**4 / 8, q * dt**3 / 6],
+                    [q * dt**4 / 8, q * dt**3 / 3, q * dt**2 / 2],
+                    [q * dt**3 / 6, q * dt**2 / 2, q * dt],
                 ]
-            )
-            self._x = F @ self._x
-            self._P = F @ self._P @ F.T + Q
-        H = np.array([1.0, 0.0, 0.0])
-        s = H @ self._P @ H + r
-        k = self._P @ H / s
-        self._x = self._x + k * (z - H @ self._x)
-        self._P = (np.eye(3) - np.outer(k, H)) @ self._P
-        p, v, a = (float(x) for x in self._x)
+            h = dt * dt / 2
+            # x <- F x and P <- F P F^T + Q with F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]].
+            x = [x[0] + dt * x[1] + h * x[2], x[1] + dt * x[2], x[2]]
+            fp = [
+                [P[0][j] + dt * P[1][j] + h * P[2][j] for j in range(3)],
+                [P[1][j] + dt * P[2][j] for j in range(3)],
+                list(P[2]),
+            ]
+            P = [
+                [
+                    fp[i][0] + dt * fp[i][1] + h * fp[i][2],
+                    fp[i][1] + dt * fp[i][2],
+                    fp[i][2],
+                ]
+                for i in range(3)
+            ]
+            Q = self._Q
+            P = [[P[i][j] + Q[i][j] for j in range(3)] for i in range(3)]
+        # The measurement is the position alone (H = [1, 0, 0]).
+        s = P[0][0] + r
+        k = [P[0][0] / s, P[1][0] / s, P[2][0] / s]
+        innov = z - x[0]
+        self._x = [x[i] + k[i] * innov for i in range(3)]
+        self._P = [[P[i][j] - k[i] * P[0][j] for j in range(3)] for i in range(3)]
+        p, v, a = self._x
         return FollowerEstimate(t_s, p, v, a, time_headway_s(own_position_m - p, v))
 
     def reset(self) -> None:

@@ -12,19 +12,27 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
+import numpy as np
+
 from leftturn.planning.profiles import (
+    FreeSolution,
+    ProfileBatch,
     ProfileBounds,
     ProfileResult,
     inflow_problem,
     outflow_problem,
 )
 
-__all__ = ["ProfileBounds", "ApproachPlan", "outflow_for", "plan_for_arrival", "reachable_plans"]
-
-
-@lru_cache(maxsize=4096)
-def _inflow(v0: float, distance: float, bounds: ProfileBounds) -> ProfileResult:
-    return inflow_problem(v0, distance, bounds).solve_analytic()
+__all__ = [
+    "ProfileBounds",
+    "ApproachPlan",
+    "PlanGrid",
+    "cruise_grid",
+    "outflow_for",
+    "plan_for_arrival_grid",
+    "plan_grid",
+    "warm_plan_grid",
+]
 
 
 @lru_cache(maxsize=1024)
@@ -108,7 +116,7 @@ def plan_approach(
     rest = distance_m - change_m
     if rest <= 0.0:
         return None
-    inflow = _inflow(round(cruise_mps, 6), round(rest, 6), bounds)
+    inflow = inflow_problem(cruise_mps, rest, bounds).solve_analytic()
     if not inflow.success:
         return None
     cruise_m = rest - inflow.distance_m
@@ -130,50 +138,188 @@ def plan_approach(
     )
 
 
-def reachable_plans(
+@dataclass(frozen=True)
+class PlanGrid:
+    """The trapezoids of many cruise speeds from one state, solved at once (arrays, one
+    entry per cruise speed; ``arrival_s`` is infinite where a trapezoid does not fit)."""
+
+    t0_s: float
+    v0_mps: float
+    distance_m: float
+    rate_mps2: float
+    bounds: ProfileBounds
+    cruise_mps: np.ndarray
+    change_s: np.ndarray
+    cruise_s: np.ndarray
+    inflow: ProfileBatch
+    arrival_s: np.ndarray
+
+    @property
+    def fits(self) -> np.ndarray:
+        return np.isfinite(self.arrival_s)
+
+    def plan(self, i: int) -> ApproachPlan:
+        """The trapezoid of entry ``i`` (which must fit) as an :class:`ApproachPlan`."""
+        inflow = self.inflow.result(i)
+        cruise = float(self.cruise_mps[i])
+        change = float(self.change_s[i])
+        return ApproachPlan(
+            t0_s=self.t0_s,
+            v0_mps=self.v0_mps,
+            cruise_mps=cruise,
+            rate_mps2=math.copysign(self.rate_mps2, cruise - self.v0_mps) if change > 0 else 0.0,
+            change_s=change,
+            cruise_s=float(self.cruise_s[i]),
+            inflow=inflow,
+            outflow=outflow_for(round(inflow.final_speed_mps, 6), self.bounds),
+            start_m=-self.distance_m,
+        )
+
+
+@lru_cache(maxsize=64)
+def _free_solution(cruise_key: bytes, bounds: ProfileBounds) -> FreeSolution:
+    """The inflows of a cruise grid without their distance bound (a grid is reused every
+    re-plan, so this is solved once per grid)."""
+    cruise = np.frombuffer(cruise_key)
+    problems = inflow_problem(1.0, 1.0, bounds).batch(cruise, np.full(cruise.shape, np.inf))
+    return problems.free_solution()
+
+
+def _trapezoids(v0_mps: float, distance_m: float, cruise: np.ndarray, rate_mps2: float, bounds):
+    """(change s, distance left for cruise and inflow m, which fit a trapezoid at all)."""
+    change_s = np.abs(cruise - v0_mps) / rate_mps2
+    rest = distance_m - 0.5 * (v0_mps + cruise) * change_s
+    ok = (cruise > bounds.inflow_final_speed_mps[1]) & (distance_m > 0.0) & (rest > 0.0)
+    return change_s, rest, ok
+
+
+@lru_cache(maxsize=16)
+def _outflows_feasible(bounds: ProfileBounds, samples: int = 2001) -> bool:
+    """Has every final speed the inflow may end with a feasible outflow? (Checked on a
+    dense grid of them, once per set of bounds; for the paper's bounds, yes.)"""
+    lo, hi = bounds.inflow_final_speed_mps
+    v = np.linspace(lo, hi, samples)
+    problems = outflow_problem(lo, bounds).batch(v, np.full(v.shape, np.inf))
+    return bool(problems.solve_analytic().success.all())
+
+
+def warm_plan_grid(cruise_mps: np.ndarray, bounds: ProfileBounds) -> None:
+    """Solve now what :func:`plan_grid` caches for this grid and these bounds."""
+    _free_solution(np.ascontiguousarray(cruise_mps, dtype=float).tobytes(), bounds)
+    _outflows_feasible(bounds)
+
+
+def plan_grid(
     t0_s: float,
     v0_mps: float,
     distance_m: float,
-    cruise_bounds_mps: tuple[float, float],
+    cruise_mps: np.ndarray,
     rate_mps2: float,
     bounds: ProfileBounds,
-    step_mps: float = 0.25,
-) -> list[ApproachPlan]:
-    """Every trapezoid that fits, on a grid of cruise speeds, sorted by arrival time."""
+    rows: np.ndarray | None = None,
+    cached: bool = True,
+) -> PlanGrid:
+    """The trapezoid of each cruise speed (:func:`plan_approach`, vectorised).
+
+    ``cruise_mps`` is a grid reused from call to call (``cached``: its distance-free
+    inflows are solved once); ``rows`` picks the entries to plan (all: None).
+    """
+    cr = np.ascontiguousarray(cruise_mps, dtype=float)
+    if cached:
+        free = _free_solution(cr.tobytes(), bounds)
+    else:
+        free = inflow_problem(1.0, 1.0, bounds).batch(cr, np.full(cr.shape, np.inf)).free_solution()
+    if rows is not None:
+        cr = cr[rows]
+        free = FreeSolution(*(a[rows] for a in free))
+    change_s, rest, ok = _trapezoids(v0_mps, distance_m, cr, rate_mps2, bounds)
+    # A row that cannot fit gets an unbounded distance: the cheap case of the solver.
+    problems = inflow_problem(1.0, 1.0, bounds).batch(cr, np.where(ok, rest, np.inf))
+    inflow = problems.solve_analytic(free=free)
+    cruise_m = rest - inflow.distance_m
+    ok &= inflow.success & (cruise_m >= -1e-6)
+    if not _outflows_feasible(bounds):
+        finals = np.round(inflow.final_speed_mps, 6)
+        for v_t in np.unique(finals[ok]):
+            if not outflow_for(float(v_t), bounds).success:
+                ok &= finals != v_t
+    cruise_s = np.maximum(cruise_m, 0.0) / cr
+    arrival = np.where(ok, t0_s + change_s + cruise_s + inflow.duration_s, np.inf)
+    return PlanGrid(
+        t0_s, v0_mps, distance_m, rate_mps2, bounds, cr, change_s, cruise_s, inflow, arrival
+    )
+
+
+def cruise_grid(cruise_bounds_mps: tuple[float, float], step_mps: float = 0.25) -> np.ndarray:
+    """Cruise speeds from the lower to the upper bound, about ``step_mps`` apart."""
     lo, hi = cruise_bounds_mps
     n = max(int(math.ceil((hi - lo) / step_mps)), 1)
-    plans = []
-    for k in range(n + 1):
-        p = plan_approach(t0_s, v0_mps, distance_m, lo + (hi - lo) * k / n, rate_mps2, bounds)
-        if p is not None:
-            plans.append(p)
-    plans.sort(key=lambda p: p.arrival_s)
-    return plans
+    return lo + (hi - lo) * np.arange(n + 1) / n
 
 
-def plan_for_arrival(
-    t0_s: float,
-    v0_mps: float,
-    distance_m: float,
+def plan_for_arrival_grid(
+    grid: PlanGrid,
     arrival_s: float,
-    bracket: tuple[ApproachPlan, ApproachPlan],
-    rate_mps2: float,
-    bounds: ProfileBounds,
-) -> ApproachPlan:
-    """Between two fitting plans (one arriving no later, one no earlier than ``arrival_s``),
-    bisect the cruise speed for the plan that crosses the stop line just after it."""
-    early, late = bracket
-    a, b = early.cruise_mps, late.cruise_mps  # a arrives before the target, b after
-    best = late
-    for _ in range(30):
-        mid = 0.5 * (a + b)
-        p = plan_approach(t0_s, v0_mps, distance_m, mid, rate_mps2, bounds)
-        if p is None:
+    coarse: int | None = None,
+    aim_after_s: float = 0.05,
+    tolerance_s: float = 0.02,
+    points: int = 24,
+    rounds: int = 3,
+) -> ApproachPlan | None:
+    """The plan of :func:`plan_for_arrival`, from a grid.
+
+    Among the first ``coarse`` entries (all: None), the fitting trapezoid that crosses the
+    stop line soonest at or after ``arrival_s``; where one of them crosses earlier, the
+    cruise speeds between the two are searched for one that crosses within
+    ``tolerance_s`` after ``arrival_s + aim_after_s``: first the grid's other entries
+    that lie between, then ``points`` evenly across the narrowing bracket (solved at
+    once) for up to ``rounds`` rounds. None if no coarse entry arrives that late.
+    """
+    n = grid.cruise_mps.size if coarse is None else coarse
+    fits, arr, cr = grid.fits[:n], grid.arrival_s[:n], grid.cruise_mps[:n]
+    late = np.flatnonzero(fits & (arr >= arrival_s))
+    if late.size == 0:
+        return None
+    b = int(late[np.argmin(arr[late])])
+    early = np.flatnonzero(fits & (arr < arrival_s))
+    if early.size == 0:
+        return grid.plan(b)
+    aim = arrival_s + aim_after_s
+    a_mps = float(cr[early[np.argmax(arr[early])]])
+    b_mps = float(cr[b])
+    best_grid, best = grid, b
+    sources = [(grid, np.arange(n, grid.cruise_mps.size))]
+    for k in range(rounds + 1):
+        src, idx = sources[-1]
+        lo, hi = min(a_mps, b_mps), max(a_mps, b_mps)
+        inside = idx[(src.cruise_mps[idx] >= lo) & (src.cruise_mps[idx] <= hi) & src.fits[idx]]
+        hits = inside[src.arrival_s[inside] >= aim]
+        if hits.size:
+            i = int(hits[np.argmin(src.arrival_s[hits])])
+            if src.arrival_s[i] < best_grid.arrival_s[best] or best_grid.arrival_s[best] < aim:
+                best_grid, best = src, i
+        if best_grid.arrival_s[best] >= aim and best_grid.arrival_s[best] < aim + tolerance_s:
             break
-        if p.arrival_s >= arrival_s:
-            best, b = p, mid
-        else:
-            a = mid
-        if abs(best.arrival_s - arrival_s) < 0.02:
+        if k == rounds or best_grid.arrival_s[best] < aim:
+            # Nothing in the bracket reaches the aim (its late end arrives before it): the
+            # late end is the plan, as bisecting toward the aim would find.
             break
-    return best
+        # Narrow the bracket to the closest entries either side of the aim seen so far.
+        below = inside[src.arrival_s[inside] < aim]
+        if below.size:
+            a_mps = float(src.cruise_mps[below[np.argmax(src.arrival_s[below])]])
+        if best_grid.arrival_s[best] >= aim:
+            b_mps = float(best_grid.cruise_mps[best])
+        # Evenly across the bracket: one pass usually lands within the tolerance.
+        span = np.linspace(0.0, 1.0, points + 2)[1:-1]
+        fine = plan_grid(
+            grid.t0_s,
+            grid.v0_mps,
+            grid.distance_m,
+            a_mps + (b_mps - a_mps) * span,
+            grid.rate_mps2,
+            grid.bounds,
+            cached=False,
+        )
+        sources.append((fine, np.arange(fine.cruise_mps.size)))
+    return best_grid.plan(best)

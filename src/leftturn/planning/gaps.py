@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from scipy.optimize import brentq
 
@@ -91,8 +92,9 @@ def camera_uncertainty(
     )
 
 
-@dataclass(frozen=True, slots=True)
-class Interval:
+class Interval(NamedTuple):
+    """[start_s, end_s), s (a tuple: predictions make many of them every step)."""
+
     start_s: float
     end_s: float
 
@@ -123,6 +125,7 @@ def predicted_occupations(
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    widen = uncertainty.widen_s if uncertainty != EXACT else None
     for lane, to_stop_line_m, speed_mps in vehicles:
         window = occupation_window(
             to_stop_line_m + crossing[lane], speed_mps, length, buffer_in_m, buffer_out_m, queue
@@ -130,19 +133,19 @@ def predicted_occupations(
         if window is None:
             continue  # already past the area
         enter, leave = window
-        v = max(speed_mps, 0.1)
-        out[lane].append(
-            Interval(
-                t_ref_s + enter - uncertainty.widen_s(enter, v),
-                t_ref_s + leave + uncertainty.widen_s(leave, v),
+        if widen is None:
+            out[lane].append(Interval(t_ref_s + enter, t_ref_s + leave))
+        else:
+            v = max(speed_mps, 0.1)
+            out[lane].append(
+                Interval(t_ref_s + enter - widen(enter, v), t_ref_s + leave + widen(leave, v))
             )
-        )
     if coverage_m is not None and max_speed_mps is not None:
         for lane, s_o in crossing.items():
             t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
             out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
-    for lane in out:
-        out[lane].sort(key=lambda iv: iv.start_s)
+    for ivs in out.values():
+        ivs.sort()  # by start (then end): tuples
     return out
 
 
@@ -183,14 +186,14 @@ def forbidden_arrivals(
     blocked: tuple[Interval, ...] = (),
 ) -> list[Interval]:
     """Stop-line arrival times at which some own occupation meets an opposing one, plus
-    ``blocked`` ones (the signal's red, :func:`signal_blocks`)."""
+    ``blocked`` ones (the signal's red, :func:`signal_blocks`), sorted by start."""
     bad = list(blocked)
-    for lane, own in offsets.items():
-        for opp in occupations.get(lane, []):
-            bad.append(
-                Interval(opp.start_s - own.end_s - margin_s, opp.end_s - own.start_s + margin_s)
-            )
-    bad.sort(key=lambda iv: iv.start_s)
+    for lane, (own_start, own_end) in offsets.items():
+        bad.extend(
+            Interval(s - own_end - margin_s, e - own_start + margin_s)
+            for s, e in occupations.get(lane, ())
+        )
+    bad.sort()
     return bad
 
 
@@ -204,12 +207,12 @@ def earliest_gap_s(
 ) -> float | None:
     """The first stop-line arrival time in [earliest_s, latest_s] that is a gap, or None."""
     t = earliest_s
-    for iv in forbidden_arrivals(occupations, offsets, margin_s, blocked):
-        if iv.end_s <= t:
+    for start, end in forbidden_arrivals(occupations, offsets, margin_s, blocked):
+        if end <= t:
             continue
-        if iv.start_s > t:
+        if start > t:
             break
-        t = iv.end_s + 1e-6  # just past the boundary, whatever the rounding
+        t = end + 1e-6  # just past the boundary, whatever the rounding
     return t if t <= latest_s else None
 
 
@@ -220,10 +223,15 @@ def is_gap(
     margin_s: float,
     blocked: tuple[Interval, ...] = (),
 ) -> bool:
-    return all(
-        not (iv.start_s <= arrival_s < iv.end_s)
-        for iv in forbidden_arrivals(occupations, offsets, margin_s, blocked)
-    )
+    """Is a stop-line arrival at ``arrival_s`` outside every :func:`forbidden_arrivals`?"""
+    for start, end in blocked:
+        if start <= arrival_s < end:
+            return False
+    for lane, (own_start, own_end) in offsets.items():
+        for s, e in occupations.get(lane, ()):
+            if s - own_end - margin_s <= arrival_s < e - own_start + margin_s:
+                return False
+    return True
 
 
 def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: float):

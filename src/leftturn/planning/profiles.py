@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq, minimize
+from scipy.optimize import minimize
 
 from leftturn.config import CAVSpec
 
@@ -158,60 +160,45 @@ class JerkProblem:
     def _slack(self, v_t: float) -> float:
         return min(self._upper_T(v_t)) - max(self._lower_T(v_t))
 
-    def _objective_at(self, v_t: float) -> float:
-        return 6.0 * abs(self.v0_mps - v_t) / min(self._upper_T(v_t)) ** 2
-
     def solve_analytic(self) -> ProfileResult:
-        """The optimum over v_T: at a bound, or where the active constraint on T changes."""
+        """The optimum over v_T, in closed form (:class:`JerkProblems` with one row; where
+        the distance bound is slack, the same arithmetic without arrays)."""
+        free = self._free_scalar()
+        if free is not None:
+            return free
+        return self.batch([self.v0_mps], [self.max_distance_m]).solve_analytic().result(0)
+
+    def _free_scalar(self) -> ProfileResult | None:
+        """:meth:`JerkProblems.free_solution` for this one problem, if it is the optimum
+        (the same operations, on floats: the same result to the last bit)."""
+        v0 = self.v0_mps
         lo, hi = self.final_speed_bounds_mps
-        fast = self._unconstrained_by_distance()
-        if fast is not None:
-            return fast
-        grid = np.linspace(lo, hi, 41)
-        cands = [lo, hi]
-
-        def switches(f) -> None:
-            vals = [f(v) for v in grid]
-            for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:], strict=True):
-                if fa == 0.0:
-                    cands.append(a)
-                elif fa * fb < 0.0:
-                    cands.append(brentq(f, a, b, xtol=1e-14))
-
-        n_up = len(self._upper_T(lo))
-        for i in range(n_up):
-            for k in range(i + 1, n_up):
-                switches(lambda v, i=i, k=k: self._upper_T(v)[i] - self._upper_T(v)[k])
-        switches(self._slack)
-        best: tuple[float, float] | None = None
-        for v in cands:
-            if not self._sign_ok(v) or self._slack(v) < -1e-12:
-                continue
-            obj = self._objective_at(v)
-            if best is None or obj < best[0] - 1e-15:
-                best = (obj, v)
-        if best is None:
-            return _failed(self.v0_mps, "infeasible: no (v_T, T) meets every bound")
-        v_t = best[1]
-        T = min(self._upper_T(v_t))
-        jslope = 12.0 * (self.v0_mps - v_t) / T**3
-        return _result(self.v0_mps, jslope, -0.5 * jslope * T, T, True, "analytic")
-
-    def _unconstrained_by_distance(self) -> ProfileResult | None:
-        """Without the distance bound the objective falls as |v0 - v_T| shrinks, so the
-        optimum is the final-speed bound nearest v0; if that fits the distance too, it is
-        the optimum of the constrained problem as well (a shortcut, same answer)."""
-        lo, hi = self.final_speed_bounds_mps
-        v_t = hi if self.v0_mps > hi else lo
-        if not self._sign_ok(v_t):
+        t_min, t_max = self.duration_bounds_s
+        jlo, jhi, j0m, side = _consts(self.jerk_slope_bounds_mps4, self.initial_jerk_bounds_mps3)
+        near = hi if v0 > hi else lo
+        dv = side * (v0 - near)
+        if not dv > 0.0:
             return None
-        dv = abs(self.v0_mps - v_t)
-        jlo = min(abs(b) for b in self.jerk_slope_bounds_mps4)
-        T = min(self.duration_bounds_s[1], (12.0 * dv / jlo) ** (1.0 / 3.0))
-        if T < max(self._lower_T(v_t)) or T * (self.v0_mps + v_t) / 2.0 > self.max_distance_m:
+        T = min(t_max, math.cbrt(12.0 * dv / jlo)) if jlo > 0 else t_max
+        low = max(t_min, math.cbrt(12.0 * dv / jhi))
+        low = max(low, math.sqrt(6.0 * dv / j0m)) if j0m > 0 else math.inf
+        if not (T - low >= -1e-12 and lo <= near <= hi and T < math.inf):
             return None
-        jslope = 12.0 * (self.v0_mps - v_t) / T**3
-        return _result(self.v0_mps, jslope, -0.5 * jslope * T, T, True, "analytic")
+        if not self.max_distance_m >= T * (v0 + near) / 2.0:
+            return None
+        jslope = 12.0 * (v0 - near) / T**3
+        return _result(v0, jslope, -0.5 * jslope * T, T, True, "analytic")
+
+    def batch(self, v0_mps, max_distance_m) -> JerkProblems:
+        """The same bounds for many (v0, distance) pairs, solved at once."""
+        return JerkProblems(
+            np.asarray(v0_mps, dtype=float),
+            np.asarray(max_distance_m, dtype=float),
+            self.final_speed_bounds_mps,
+            self.initial_jerk_bounds_mps3,
+            self.jerk_slope_bounds_mps4,
+            self.duration_bounds_s,
+        )
 
     # -- the paper's four-variable problem, with SciPy -----------------------------------
     def solve(self) -> ProfileResult:
@@ -294,6 +281,255 @@ class JerkProblem:
                 ]
             )
         ]
+
+
+@dataclass(frozen=True)
+class ProfileBatch:
+    """Solved rows of :class:`JerkProblems` (arrays, one entry per row)."""
+
+    v0_mps: np.ndarray
+    success: np.ndarray
+    final_speed_mps: np.ndarray
+    duration_s: np.ndarray
+    """T, s (0 where the row failed)."""
+    jerk_slope_mps4: np.ndarray
+    """j'; J0 = -j' T / 2 and J_T = j' T / 2."""
+
+    @property
+    def distance_m(self) -> np.ndarray:
+        """Eq. (17) at T, m: T (v0 + v_T) / 2."""
+        return self.duration_s * (self.v0_mps + self.final_speed_mps) / 2.0
+
+    def result(self, i: int) -> ProfileResult:
+        v0 = float(self.v0_mps[i])
+        if not self.success[i]:
+            return _failed(v0, "infeasible: no (v_T, T) meets every bound")
+        js, T = float(self.jerk_slope_mps4[i]), float(self.duration_s[i])
+        return _result(v0, js, -0.5 * js * T, T, True, "analytic")
+
+
+@dataclass(frozen=True)
+class JerkProblems:
+    """:class:`JerkProblem` for many (v0, distance) pairs under one set of bounds.
+
+    The reduction to v_T (module docstring) leaves, for each v_T, T at the smallest of its
+    upper bounds (T_max; |j'| >= its lowest, i.e. T <= (12 |v0 - v_T| / j_lo)^(1/3); the
+    distance, T <= 2 D / (v0 + v_T)), feasible while that is at least each lower bound
+    (T_min; |j'| <= j_hi; |J0| = 6 |v0 - v_T| / T^2 <= J0_max). The objective
+    6 |v0 - v_T| / T^2 has no interior minimum on a piece where one bound is active, so
+    the optimum is at a final-speed bound or where two bounds cross. Every crossing has a
+    closed form in |v0 - v_T| or in v0 + v_T, except those of the distance bound with the
+    two jerk bounds and with J0_max, which are the roots of |v0 - v_T| (v0 + v_T)^p = c
+    (p = 3 or 2) on its monotone pieces: found by a safeguarded Newton iteration. All
+    candidates are evaluated at once; a superset of the crossings costs nothing in
+    optimality, since every candidate is checked against every bound.
+    """
+
+    v0_mps: np.ndarray
+    max_distance_m: np.ndarray
+    final_speed_bounds_mps: tuple[float, float]
+    initial_jerk_bounds_mps3: tuple[float, float]
+    jerk_slope_bounds_mps4: tuple[float, float]
+    duration_bounds_s: tuple[float, float]
+
+    def _consts(self) -> tuple[float, float, float, float]:
+        return _consts(self.jerk_slope_bounds_mps4, self.initial_jerk_bounds_mps3)
+
+    def _evaluate(self, v0: np.ndarray, dist: np.ndarray, v_t: np.ndarray, free: bool = False):
+        """(objective, T, feasible) at final speeds ``v_t`` (broadcast against v0, dist);
+        ``free``: feasible only where the distance bound is not the active one. Call under
+        ``np.errstate(all="ignore")``."""
+        jlo, jhi, j0m, side = self._consts()
+        t_min, t_max = self.duration_bounds_s
+        lo, hi = self.final_speed_bounds_mps
+        dv = side * (v0 - v_t)  # |v0 - v_T| where the sign is right, else <= 0
+        T_free = np.minimum(t_max, np.cbrt(12.0 * dv / jlo)) if jlo > 0 else t_max
+        up_dist = 2.0 * dist / (v0 + v_t)
+        T = np.minimum(T_free, np.where(up_dist >= 0.0, up_dist, np.inf))
+        low = np.maximum(t_min, np.cbrt(12.0 * dv / jhi))
+        low = np.maximum(low, np.sqrt(6.0 * dv / j0m)) if j0m > 0 else np.inf
+        ok = (dv > 0.0) & (T - low >= -1e-12) & (v_t >= lo) & (v_t <= hi) & (T < np.inf)
+        if free:
+            ok &= up_dist >= T_free
+        return np.where(ok, 6.0 * dv / (T * T), np.inf), T, ok
+
+    def _crossings(self, v0: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """Every final speed at which two of T's bounds cross, (k, n), NaN where none."""
+        jlo, jhi, j0m, side = self._consts()
+        t_min, t_max = self.duration_bounds_s
+        lo, hi = self.final_speed_bounds_mps
+        # Crossings fixed in |v0 - v_T|: T_max or T_min against a jerk or J0 bound.
+        gaps = [jhi * t_max**3 / 12.0, j0m * t_max**2 / 6.0]
+        # ... and in v0 + v_T: the distance bound against T_max, T_min.
+        sums = [t for t in (t_max, t_min) if 0.0 < t < math.inf]
+        # The distance bound against |j'| <= j_hi, |J0| <= J0_max, |j'| >= j_lo: the roots
+        # of |v0 - v_T| (v0 + v_T)^p = k D^p.
+        powers, ks = [3.0, 2.0], [2.0 * jhi / 3.0, 2.0 * j0m / 3.0]
+        if jlo > 0:
+            gaps += [jlo * t_max**3 / 12.0, jlo * t_min**3 / 12.0, 2.0 * j0m**3 / (3.0 * jlo**2)]
+            powers.append(3.0)
+            ks.append(2.0 * jlo / 3.0)
+        # Only those that can land in [lo, hi] for some row (most bounds put them far out).
+        v_min, v_max = float(v0.min()), float(v0.max())
+        g = np.array(
+            [side * x for x in gaps if math.isfinite(x) and _lands(v_min, v_max, side * x, lo, hi)]
+        )
+        pw = np.array(powers)
+        rows = [
+            np.array([lo, hi])[:, None] + 0.0 * v0,
+            v0 - g[:, None],
+            2.0 * dist / np.array(sums)[:, None] - v0,
+            _poly_roots(v0, pw, np.array(ks)[:, None] * dist ** pw[:, None], lo, hi, side),
+        ]
+        return np.concatenate(rows, axis=0)
+
+    def solve_analytic(self, free: FreeSolution | None = None) -> ProfileBatch:
+        """Every row's optimum. ``free``: :meth:`free_solution` of these v0, if known."""
+        v0, dist = self.v0_mps, self.max_distance_m
+        with np.errstate(all="ignore"):
+            # Without the distance bound the objective grows with |v0 - v_T|: the
+            # final-speed bound nearest v0 is the optimum wherever it is feasible with the
+            # distance bound slack (most rows), since that bound can only raise it elsewhere.
+            near, T, ok_free, need_m = free or self.free_solution()
+            ok = ok_free & (dist >= need_m)
+            v_t = near.copy()
+            dur = np.where(ok, T, 0.0)
+            rest = np.flatnonzero(~ok & self._may_fit(v0, dist))
+            if rest.size:
+                v0r, dr = v0[rest], dist[rest]
+                cands = self._crossings(v0r, np.where(np.isfinite(dr), dr, np.nan))
+                obj_c, T_c, ok_c = self._evaluate(v0r, dr, cands)
+                best = np.argmin(obj_c, axis=0)
+                cols = np.arange(rest.size)
+                ok[rest] = ok_c[best, cols]
+                v_t[rest] = cands[best, cols]
+                dur[rest] = np.where(ok[rest], T_c[best, cols], 0.0)
+            slope = np.where(ok, 12.0 * (v0 - v_t) / dur**3, 0.0)
+        return ProfileBatch(v0, ok, np.where(ok, v_t, v0), dur, slope)
+
+    def _may_fit(self, v0: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        """False where no final speed can meet the bounds (a necessary condition, cheap):
+        T may not exceed the distance bound at its loosest (the lowest v0 + v_T) nor fall
+        below the lower bounds at their loosest (the smallest |v0 - v_T|)."""
+        jlo, jhi, j0m, side = self._consts()
+        lo, hi = self.final_speed_bounds_mps
+        if side == 0.0:
+            return np.zeros(v0.shape, dtype=bool)
+        if side > 0:
+            a_min = np.maximum(v0 - hi, 0.0)
+            slowest = np.full(v0.shape, lo)
+        else:
+            a_min = np.maximum(lo - v0, 0.0)
+            slowest = np.maximum(lo, v0)
+        longest = 2.0 * dist / (v0 + slowest)
+        low = np.maximum(self.duration_bounds_s[0], np.cbrt(12.0 * a_min / jhi))
+        if j0m > 0:
+            low = np.maximum(low, np.sqrt(6.0 * a_min / j0m))
+        return ~(longest < low)  # NaN (no distance bound) may fit
+
+    def free_solution(self) -> FreeSolution:
+        """Each row's optimum without the distance bound (it depends on v0 alone): the
+        final-speed bound nearest v0, its T, whether it meets the other bounds, and the
+        distance it needs, m."""
+        v0 = self.v0_mps
+        lo, hi = self.final_speed_bounds_mps
+        near = np.where(v0 > hi, hi, lo)
+        with np.errstate(all="ignore"):
+            _, T, ok = self._evaluate(v0, np.full(v0.shape, np.inf), near)
+            need = np.where(ok, T * (v0 + near) / 2.0, np.inf)
+        return FreeSolution(near, T, ok, need)
+
+
+@lru_cache(maxsize=64)
+def _consts(
+    slope_bounds: tuple[float, float], initial_bounds: tuple[float, float]
+) -> tuple[float, float, float, float]:
+    """(lowest |j'|, highest |j'|, highest |J0|, side) of a set of bounds. j' = 12 (v0 -
+    v_T) / T^3 takes the sign of its bounds: positive bounds slow the vehicle (side 1, v_T
+    < v0), negative ones speed it up (side -1); bounds across zero allow neither (0)."""
+    jlo = min(abs(b) for b in slope_bounds)
+    jhi = max(abs(b) for b in slope_bounds)
+    j0m = min(abs(b) for b in initial_bounds)
+    s_lo, s_hi = slope_bounds
+    side = 1.0 if s_lo > 0.0 else (-1.0 if s_hi < 0.0 else 0.0)
+    return jlo, jhi, j0m, side
+
+
+def _lands(v_min: float, v_max: float, shift: float, lo: float, hi: float) -> bool:
+    """Does v0 - shift fall in [lo, hi] for some v0 in [v_min, v_max]?"""
+    return v_min - shift <= hi and v_max - shift >= lo
+
+
+class FreeSolution(NamedTuple):
+    """:meth:`JerkProblems.free_solution` (arrays, one entry per row)."""
+
+    final_speed_mps: np.ndarray
+    duration_s: np.ndarray
+    feasible: np.ndarray
+    distance_m: np.ndarray
+
+
+def _poly_roots(
+    v0: np.ndarray, powers: np.ndarray, c: np.ndarray, lo: float, hi: float, side: float
+) -> np.ndarray:
+    """Roots x in [lo, hi] of |v0 - x| (v0 + x)^p = c, for ``powers`` (F,) and ``c``
+    (F, n), on the side of v0 that ``side`` says (1: x < v0, -1: x > v0): one row per
+    family and monotone piece (below and above the turning point v0 (p - 1) / (p + 1) when
+    x < v0; the one piece above v0 otherwise), NaN where a piece has none. All pieces
+    with a sign change iterate together (safeguarded Newton). Call under
+    ``np.errstate(all="ignore")``."""
+    n, f = v0.shape[0], powers.shape[0]
+    if side > 0:
+        turn = v0 * ((powers - 1.0) / (powers + 1.0))[:, None]  # (F, n)
+        xa = np.concatenate([np.full(turn.shape, lo), np.maximum(lo, turn)])
+        xb = np.concatenate([np.minimum(hi, turn), np.tile(np.minimum(hi, v0), (f, 1))])
+        pw = np.repeat(np.concatenate([powers, powers]), n)
+        cc = np.concatenate([c, c])
+    elif side < 0:
+        xa = np.tile(np.maximum(lo, v0), (f, 1))
+        xb = np.full(c.shape, hi)
+        pw = np.repeat(powers, n)
+        cc = c
+    else:
+        return np.full((0, n), np.nan)
+    shape = xa.shape
+    cc, xa, xb = cc.ravel(), xa.ravel(), xb.ravel()
+    vv = np.tile(v0, shape[0])
+    out = np.full(xa.shape, np.nan)
+    fa = side * (vv - xa) * (vv + xa) ** pw - cc
+    fb = side * (vv - xb) * (vv + xb) ** pw - cc
+    live = np.flatnonzero((xb >= xa) & (fa * fb <= 0.0))  # NaN compares False
+    if live.size:
+        xa, xb, pw, cc, vv = xa[live], xb[live], pw[live], cc[live], vv[live]
+        fa, fb = fa[live], fb[live]
+        pos_a = fa > 0.0
+        pm1 = pw - 1.0
+        # Start where the chord crosses zero: close on these smooth pieces.
+        x = np.clip(xa - fa * (xb - xa) / (fb - fa), xa, xb)
+        x = np.where(np.isfinite(x), x, 0.5 * (xa + xb))
+        for _ in range(80):
+            s = vv + x
+            sp1 = s**pm1
+            a = vv - x
+            fx = side * a * sp1 * s - cc
+            right = (fx > 0.0) == pos_a  # the root lies between x and xb
+            xa = np.where(right, x, xa)
+            xb = np.where(right, xb, x)
+            step = x - fx / (side * sp1 * (pw * a - s))
+            step = np.where((step >= xa) & (step <= xb), step, 0.5 * (xa + xb))
+            moved = np.abs(step - x).max()
+            x = step
+            # Newton converges quadratically: after a move this small the next one would be
+            # below double precision, so it is taken without evaluating f again.
+            if moved <= 1e-9 * max(float(np.abs(x).max()), 1.0):
+                s = vv + x
+                sp1 = s**pm1
+                a = vv - x
+                fx = side * a * sp1 * s - cc
+                x = np.clip(x - fx / (side * sp1 * (pw * a - s)), xa, xb)
+                break
+        out[live] = x
+    return out.reshape(shape)
 
 
 @dataclass(frozen=True)
