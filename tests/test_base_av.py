@@ -117,7 +117,9 @@ def test_paired_opposing_traffic_across_strategies(spec, network_dir) -> None:
         keep = (o["edge"] == "E2C") & (o["lane_pos_m"] < 250.0) & (o["time_s"] <= t_end)
         return o[keep].reset_index(drop=True)
 
-    assert len(far(a)) > 1000
+    # Recorded from the end of the warm-up on (the state both episodes start from).
+    assert a["time_s"].min() == b["time_s"].min() == pytest.approx(spec.demand.warmup_s)
+    assert len(far(a)) > 500
     pd.testing.assert_frame_equal(far(a), far(b))
 
 

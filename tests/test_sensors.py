@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -47,18 +45,18 @@ def test_rear_camera_sees_the_follower_within_range(junction) -> None:
     cam = RearCamera(SensorSpec(), junction, np.random.default_rng(0))
     own = leader_at(250.0, junction)
     near = leader_at(150.0, junction)
-    near = replace(near, vid="follower")
+    near = near._replace(vid="follower")
     r = cam.measure(0.0, own, {"leader": own, "follower": near})
     assert r is not None and r.relative_position_m == pytest.approx(-100.0)
     far = leader_at(40.0, junction)
-    far = replace(far, vid="follower")
+    far = far._replace(vid="follower")
     assert cam.measure(0.0, own, {"leader": own, "follower": far}) is None  # 210 m back
     other_lane = VehicleState(
         "follower", "W2C", 0, near.lane_pos_m, near.odometer_m, near.x_m, -5.4, 10.0, 0.0
     )
     assert cam.measure(0.0, own, {"follower": other_lane}) is None
     ahead = leader_at(260.0, junction)
-    ahead = replace(ahead, vid="follower")
+    ahead = ahead._replace(vid="follower")
     assert cam.measure(0.0, own, {"follower": ahead}) is None
 
 

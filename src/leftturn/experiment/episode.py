@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
+import os
+import re
 import shutil
 import tempfile
 import time
@@ -10,7 +14,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from leftturn.config import ScenarioSpec
@@ -20,13 +23,20 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
-from leftturn.provenance import leftturn_version, scenario_hash
+from leftturn.provenance import json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics
-from leftturn.scenario.build import build_scenario
+from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.roads import Roads
-from leftturn.sim.backend import BackendName, Collision, LinkSignal, SumoBackend
+from leftturn.sim.backend import (
+    BackendName,
+    Collision,
+    LinkSignal,
+    SumoBackend,
+    sumo_version,
+    warm_up,
+)
 
 TRAJ_COLUMNS = [
     "time_s",
@@ -108,6 +118,7 @@ class _Recorder:
         opposing_signal: dict[int, str],
     ) -> None:
         cx, cy = self.center_xy
+        hypot = math.hypot
         for vid, s in states.items():
             self.rows.append(
                 (
@@ -125,10 +136,7 @@ class _Recorder:
                 )
             )
         for vid, s in nearby.items():
-            if (
-                vid.startswith(OPPOSING_PREFIX)
-                and np.hypot(s.x_m - cx, s.y_m - cy) <= record_range_m
-            ):
+            if vid.startswith(OPPOSING_PREFIX) and hypot(s.x_m - cx, s.y_m - cy) <= record_range_m:
                 self.opp.append(
                     (
                         t,
@@ -227,6 +235,7 @@ def run_episode(
             junction=junction.roads.junction,
             nearby_range_m=nearby_range_m(spec),
             extra_args=extra,
+            state=warm_state(spec, files, work, backend, network_dir),
         ) as sim:
             result = _loop(spec, sim, agents, truth)
             sumo_release = sim.sumo_version
@@ -254,6 +263,56 @@ def run_episode(
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def warm_up_until_s(spec: ScenarioSpec) -> float:
+    """The end of the warm-up: the step before the leader departs, s (0: none)."""
+    dt = spec.simulation.step_length_s
+    return max(round(spec.demand.warmup_s - dt, 6), 0.0)
+
+
+def warm_state(
+    spec: ScenarioSpec,
+    files: ScenarioFiles,
+    work: Path,
+    backend: BackendName,
+    cache_dir: Path | None,
+) -> Path | None:
+    """SUMO's state at the end of the warm-up (:func:`warm_up_until_s`), shared by every
+    strategy and follower of a seed: none of them has a vehicle on the road before it.
+
+    Nothing the controllers do reaches back into the warm-up, and the state keeps every
+    digit and the random generators, so an episode started from it is, to the last bit, the
+    episode that simulates the warm-up itself (tested). Cached under ``cache_dir`` by the
+    content that determines it (network, routes, SUMO options, SUMO release); None when
+    there is no warm-up."""
+    until = warm_up_until_s(spec)
+    if until <= 0.0:
+        return None
+    cfg = files.sumocfg.read_text()
+    key = json_hash(
+        {
+            "net": hashlib.sha256(files.network.net.read_bytes()).hexdigest(),
+            "routes": hashlib.sha256(files.routes.read_bytes()).hexdigest(),
+            # The options, without the paths that name where the files happen to lie.
+            "config": re.sub(r"<input>.*?</input>", "", cfg, flags=re.S),
+            "until_s": until,
+            "sumo": sumo_version(),
+        }
+    )
+    folder = cache_dir / "states" if cache_dir is not None else work
+    folder.mkdir(parents=True, exist_ok=True)
+    state = folder / f"state-{key}.xml"
+    if not state.is_file():
+        # Written aside and renamed: a concurrent episode of the same seed finds a whole
+        # file or none (both would write the same one).
+        part = folder / f".{state.name}.{os.getpid()}.part"
+        try:
+            warm_up(files.sumocfg, until, part, backend)
+            os.replace(part, state)
+        finally:
+            part.unlink(missing_ok=True)
+    return state
 
 
 def _loop(

@@ -93,12 +93,19 @@ def opposing_paths(opposing: pd.DataFrame, junction: JunctionMap) -> pd.DataFram
     (the front's distance past the opposing stop line, negative before it)."""
     if opposing.empty:
         return opposing.assign(path_lane=[], s_m=[])
-    lanes, s = [], []
-    for edge, lane, pos in opposing[["edge", "lane", "lane_pos_m"]].itertuples(index=False):
-        where = junction.opposing_to_stop_line(edge, int(lane), float(pos))
-        lanes.append(-1 if where is None else where[0])
-        s.append(math.nan if where is None else -where[1])
-    out = opposing.assign(path_lane=lanes, s_m=s)
+    # Where a row lies depends on its (edge, lane) alone, up to its position on the lane:
+    # map the few distinct pairs, then every row at once.
+    pos = opposing["lane_pos_m"].to_numpy(dtype=float)
+    pair = opposing.groupby(["edge", "lane"], sort=False).ngroup().to_numpy()
+    keys = opposing[["edge", "lane"]].drop_duplicates()
+    path_lane = np.full(len(keys), -1)
+    offset = np.full(len(keys), math.nan)
+    for k, (edge, lane) in enumerate(keys.itertuples(index=False)):
+        # distance to the stop line = offset - lane position, on every kind of lane
+        where = junction.opposing_to_stop_line(str(edge), int(lane), 0.0)
+        if where is not None:
+            path_lane[k], offset[k] = where
+    out = opposing.assign(path_lane=path_lane[pair], s_m=pos - offset[pair])
     return out[out["path_lane"] >= 0]
 
 

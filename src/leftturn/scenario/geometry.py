@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -167,6 +168,15 @@ class JunctionMap:
                 return lane
         return None
 
+    @cached_property
+    def _via_lanes(self) -> dict[tuple[str, int], int]:
+        """(internal edge, lane index) of each opposing via lane -> its opposing lane."""
+        out = {}
+        for lane, via in self.opposing_via:
+            edge, _, index = via.rpartition("_")
+            out[(edge, int(index))] = lane
+        return out
+
     def opposing_to_stop_line(
         self, edge: str, lane_index: int, lane_pos_m: float
     ) -> tuple[int, float] | None:
@@ -175,7 +185,7 @@ class JunctionMap:
         other position."""
         if edge == self.roads.opposing_edge:
             return lane_index, self.opposing_approach_m - lane_pos_m
-        lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
+        lane = self._via_lanes.get((edge, lane_index))
         if lane is not None:
             return lane, -lane_pos_m
         if edge == self.roads.opposing_exit_edge:

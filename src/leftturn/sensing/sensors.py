@@ -8,7 +8,9 @@ with a given deviation, drawn from the episode's sensor generator; a deviation o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,9 +54,9 @@ class RearReading:
     """Front of the vehicle behind minus own front, along the road (negative), m."""
 
 
-@dataclass(frozen=True, slots=True)
-class Detection:
-    """One opposing vehicle seen ahead across the intersection."""
+class Detection(NamedTuple):
+    """One opposing vehicle seen ahead across the intersection (a tuple: a frame has a few
+    dozen)."""
 
     lane: int
     """Opposing lane index (SUMO's: 0 = outermost)."""
@@ -137,14 +139,18 @@ class FrontCamera:
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
     ) -> FrontReading:
         found = []
+        locate = self._junction.opposing_to_stop_line
+        x0, y0, reach = own.x_m, own.y_m, self.range_m
+        exact = self._dist.std == 0.0 and self._speed.std == 0.0
         for other in others.values():
-            where = self._junction.opposing_to_stop_line(
-                other.edge, other.lane_index, other.lane_pos_m
-            )
+            where = locate(other.edge, other.lane_index, other.lane_pos_m)
             if where is None:
                 continue
-            rng_m = float(np.hypot(other.x_m - own.x_m, other.y_m - own.y_m))
-            if rng_m > self.range_m:
+            rng_m = math.hypot(other.x_m - x0, other.y_m - y0)
+            if rng_m > reach:
+                continue
+            if exact:  # the paper's perfect camera: nothing to draw
+                found.append(Detection(where[0], rng_m, where[1], other.speed_mps))
                 continue
             err = self._dist(0.0)
             found.append(

@@ -10,7 +10,7 @@ settled error, not the raw one. With a perfect camera the detections pass unchan
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -99,7 +99,7 @@ class DetectionTracker:
                 x = x + gain @ (z - x)
                 p = (np.eye(2) - gain) @ p
             kept.append(_Track(det.lane, x, p, t))
-            out.append(replace(det, to_stop_line_m=float(x[0]), speed_mps=max(0.0, float(x[1]))))
+            out.append(det._replace(to_stop_line_m=float(x[0]), speed_mps=max(0.0, float(x[1]))))
         # A car the camera no longer sees has left its view: its track ends.
         self._tracks = kept
         return FrontReading(t, tuple(out))

@@ -11,10 +11,11 @@ from __future__ import annotations
 import contextlib
 import functools
 import itertools
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, NamedTuple, Protocol
 
 from leftturn.errors import InputError
 from leftturn.scenario.tools import sumo_binary
@@ -29,9 +30,9 @@ SPEED_MODE_UNCHECKED = 32
 LANE_CHANGE_MODE_NONE = 0
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleState:
-    """Ground truth of one vehicle at one step (only ``sim/`` and the recorder see it)."""
+class VehicleState(NamedTuple):
+    """Ground truth of one vehicle at one step (only ``sim/`` and the recorder see it; a
+    tuple: the backend makes one for every vehicle nearby, every step)."""
 
     vid: str
     edge: str
@@ -109,6 +110,38 @@ def sumo_version() -> str:
     return str(libsumo.getVersion()[1]).removeprefix("SUMO ").strip()
 
 
+def _start(cmd: list[str], backend: BackendName) -> tuple[str | None, Any]:
+    """(TraCI label or None, connection) of a SUMO started with ``cmd``."""
+    if backend == "libsumo":
+        import libsumo
+
+        libsumo.start(cmd)
+        return None, libsumo
+    import traci
+
+    label = f"leftturn-{next(_labels)}"
+    # traci reports its connection retries on stdout, which is --json's channel.
+    with contextlib.redirect_stdout(sys.stderr):
+        traci.start(cmd, label=label)
+    return label, traci.getConnection(label)
+
+
+# Every digit and the random number generators: a run continued from the state is the run
+# that saved it, to the last bit (SUMO's default keeps 2 decimals and fresh generators).
+STATE_OPTIONS = ["--save-state.precision", "17", "--save-state.rng"]
+
+
+def warm_up(sumocfg: Path, until_s: float, state: Path, backend: BackendName = "libsumo") -> None:
+    """Simulate ``sumocfg`` up to ``until_s`` with nothing subscribed and nothing
+    controlled, and save SUMO's complete state there to ``state``."""
+    _, conn = _start([sumo_binary("sumo"), "-c", str(sumocfg), *STATE_OPTIONS], backend)
+    try:
+        conn.simulationStep(until_s)
+        conn.simulation.saveState(str(state))
+    finally:
+        conn.close()
+
+
 class SumoBackend:
     """A running SUMO instance.
 
@@ -124,6 +157,8 @@ class SumoBackend:
         Radius of that report, m.
     extra_args
         More SUMO command-line options (outputs, devices).
+    state
+        A state saved by :func:`warm_up` to start from (its time is the start time).
     """
 
     def __init__(
@@ -133,12 +168,15 @@ class SumoBackend:
         nearby_range_m: float,
         backend: BackendName = "libsumo",
         extra_args: list[str] | None = None,
+        state: Path | None = None,
     ) -> None:
         if backend not in BACKENDS:
             raise InputError(f"backend: unknown {backend!r}; allowed: {', '.join(BACKENDS)}")
         import traci.constants as tc
 
         self._tc = tc
+        # The studied vehicles: all of it. Everyone else: what sensors and the recorder read
+        # (their acceleration and odometer are left out, NaN, and cost nothing each step).
         self._vars = [
             tc.VAR_ROAD_ID,
             tc.VAR_LANE_INDEX,
@@ -148,27 +186,17 @@ class SumoBackend:
             tc.VAR_ACCELERATION,
             tc.VAR_DISTANCE,
         ]
+        self._nearby_vars = self._vars[:5]
         cmd = [sumo_binary("sumo"), "-c", str(sumocfg), *(extra_args or [])]
-        self._label: str | None = None
-        if backend == "libsumo":
-            import libsumo
-
-            libsumo.start(cmd)
-            self._conn: Any = libsumo
-        else:
-            import traci
-
-            self._label = f"leftturn-{next(_labels)}"
-            # traci reports its connection retries on stdout, which is --json's channel.
-            with contextlib.redirect_stdout(sys.stderr):
-                traci.start(cmd, label=self._label)
-            self._conn = traci.getConnection(self._label)
+        if state is not None:
+            cmd += ["--load-state", str(state)]
+        self._label, self._conn = _start(cmd, backend)
         self.name: BackendName = backend
         self.sumo_version = str(self._conn.getVersion()[1]).removeprefix("SUMO ").strip()
         """The SUMO release this instance runs (as it reports itself)."""
         self._junction = junction
         self._conn.junction.subscribeContext(
-            junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._vars
+            junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._nearby_vars
         )
         self._tracked: list[str] = []
         self._programs: dict[str, list[str]] = {}
@@ -197,15 +225,15 @@ class SumoBackend:
         tc = self._tc
         x, y = res[tc.VAR_POSITION]
         return VehicleState(
-            vid=vid,
-            edge=res[tc.VAR_ROAD_ID],
-            lane_index=int(res[tc.VAR_LANE_INDEX]),
-            lane_pos_m=float(res[tc.VAR_LANEPOSITION]),
-            x_m=float(x),
-            y_m=float(y),
-            speed_mps=float(res[tc.VAR_SPEED]),
-            accel_mps2=float(res[tc.VAR_ACCELERATION]),
-            odometer_m=float(res[tc.VAR_DISTANCE]),
+            vid,
+            res[tc.VAR_ROAD_ID],
+            int(res[tc.VAR_LANE_INDEX]),
+            float(res[tc.VAR_LANEPOSITION]),
+            float(x),
+            float(y),
+            float(res[tc.VAR_SPEED]),
+            float(res[tc.VAR_ACCELERATION]),
+            float(res[tc.VAR_DISTANCE]),
         )
 
     def tracked(self) -> dict[str, VehicleState]:
@@ -218,9 +246,19 @@ class SumoBackend:
         return out
 
     def nearby(self) -> dict[str, VehicleState]:
-        """States of every vehicle within range of the junction."""
+        """States of every vehicle within range of the junction (acceleration and
+        odometer NaN: see ``tracked``)."""
         res = self._conn.junction.getContextSubscriptionResults(self._junction) or {}
-        return {vid: self._state(vid, r) for vid, r in sorted(res.items())}
+        road, lane, pos, xy, speed = self._nearby_vars
+        nan = math.nan
+        out = {}
+        for vid in sorted(res):
+            r = res[vid]
+            x, y = r[xy]
+            out[vid] = VehicleState(
+                vid, r[road], int(r[lane]), float(r[pos]), x, y, float(r[speed]), nan, nan
+            )
+        return out
 
     # -- acting ---------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
