@@ -447,10 +447,21 @@ def bench(
     volumes: Annotated[str, typer.Option(help="Volumes, veh/h/lane.")] = "600,1000",
     seeds: Annotated[str, typer.Option(help="Seeds.")] = "1-2",
     strategies: Annotated[str, typer.Option(help="Strategies.")] = "base1,base2,situation-aware",
+    parallel: Annotated[
+        int, typer.Option(help="Also time N worker processes and a local Dask cluster.")
+    ] = 0,
+    history: Annotated[
+        Path | None, typer.Option(help="Append this run to a CSV (e.g. benchmarks/history.csv).")
+    ] = None,
+    against: Annotated[
+        Path | None,
+        typer.Option(help="Another leftturn checkout: measure its code too, side by side."),
+    ] = None,
 ) -> None:
-    """Time the stack against bare sumo, libsumo against TraCI, and the CAV's decisions."""
+    """Time the stack against bare sumo, the CAV's decisions, libsumo against TraCI, and
+    peak memory (ratios measured in this one run, on this machine)."""
     from leftturn.config import load_sweep, parse_list, parse_seeds
-    from leftturn.experiment.bench import format_rows, run_bench
+    from leftturn.experiment.bench import append_history, format_rows, measure, measure_elsewhere
 
     spec = load_sweep(
         None,
@@ -462,7 +473,24 @@ def bench(
             "strategies": parse_list("--strategies", strategies),
         },
     )
-    typer.echo(format_rows(run_bench(spec)))
+    if parallel < 0 or parallel > 256:
+        raise InputError(f"--parallel: must be 0 (off) or 2..256 workers (got {parallel})")
+    args = {
+        "volumes": list(spec.volumes_vphpl),
+        "seeds": list(spec.seeds),
+        "strategies": list(spec.strategies),
+        "parallel": parallel,
+    }
+    before, their = (
+        measure_elsewhere(against.resolve(), args) if against is not None else (None, "")
+    )
+    rows = measure(spec.volumes_vphpl, spec.seeds, spec.strategies, parallel=parallel)
+    typer.echo(format_rows(rows, before))
+    if history is not None:
+        append_history(rows, history)
+        if before is not None:
+            append_history(before, history, label="before", version=their)
+        typer.echo(f"history appended to {history}")
 
 
 # Failures of the machine rather than of the code: a full disk, a read-only or forbidden path.

@@ -1,126 +1,312 @@
 """``leftturn bench``: what the whole stack costs, measured as ratios in one run.
 
-1. The sweep machinery (one worker) over a set of episodes, against bare ``sumo`` simulating
-   the very same scenario files for the same simulated time.
-2. libsumo against TraCI on the same episodes.
-3. The controller's decision time (median and 99th percentile) over every step.
+1. A sweep through the whole stack (files, SUMO, sensors, controllers, metrics, store) on
+   one worker, against bare ``sumo`` simulating the very same scenario files for the same
+   simulated time (its own start-up included): the ratio of wall times, and episodes per
+   second per core.
+2. The CAV's decisions: median, 99th percentile (the median over episodes of each
+   episode's p99) and the worst step, at the sweep's highest volume.
+3. libsumo against TraCI on the same episodes.
+4. Peak memory (resident set) of the process running the stack and of the bare ``sumo``
+   runs.
+5. Optionally the same sweep on N worker processes and on a local Dask cluster of N
+   workers: their speed-up over one worker.
+
+Each measurement starts from empty caches (networks, warm-up states) in a private
+temporary folder, so a run measures a first sweep, not a re-run. This module uses only the
+parts of leftturn that every version has (``run_sweep``, ``run_episode``, the scenario
+builder), so ``leftturn bench --against DIR`` can run this very file against another
+checkout's code, in a subprocess, for a before/after table from one run on one machine.
 """
 
 from __future__ import annotations
 
+import contextlib
+import csv
+import datetime as dt
+import json
+import os
+import platform
+import resource
 import subprocess
+import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from leftturn.config import ScenarioSpec, SweepSpec
-from leftturn.experiment.episode import run_episode
-from leftturn.experiment.rng import EpisodeRandom
-from leftturn.experiment.sweep import run_sweep, tasks_of
-from leftturn.scenario.build import build_scenario
-from leftturn.scenario.tools import sumo_binary
-from leftturn.store.sqlite import ResultsStore
-
 
 @dataclass(frozen=True)
 class BenchRow:
-    what: str
-    wall_s: float
-    ratio: float
-    note: str
+    measure: str
+    value: float
+    unit: str
+    ratio: float = float("nan")
+    """Against the row's reference (bare sumo, libsumo, one worker), where it has one."""
+    note: str = ""
 
 
-def run_bench(spec: SweepSpec, backend_seeds: int = 2) -> list[BenchRow]:
+@contextlib.contextmanager
+def _fresh_cache(tmp: Path):
+    """This process's temporary folder (where sweeps cache networks and warm-up states)
+    pointed at an empty one, for the duration."""
+    cache = tmp / "cache"
+    cache.mkdir()
+    saved = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"] = str(cache)
+    tempfile.tempdir = str(cache)
+    try:
+        yield
+    finally:
+        if saved[0] is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = saved[0]
+        tempfile.tempdir = saved[1]
+
+
+def _maxrss_mb(who: int) -> float:
+    # Linux reports kilobytes.
+    return resource.getrusage(who).ru_maxrss / 1024.0
+
+
+def measure(
+    volumes: tuple[float, ...] = (600.0, 1000.0),
+    seeds: tuple[int, ...] = (1, 2),
+    strategies: tuple[str, ...] = ("base1", "base2", "situation-aware"),
+    backend_seeds: int = 2,
+    parallel: int = 0,
+) -> list[BenchRow]:
+    """Every measurement of the module docstring, in this process."""
+    from leftturn.config import ScenarioSpec, SweepSpec
+    from leftturn.experiment.episode import run_episode
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.experiment.sweep import run_sweep, tasks_of
+    from leftturn.scenario.build import build_scenario
+    from leftturn.scenario.tools import sumo_binary
+    from leftturn.store.sqlite import ResultsStore
+
+    spec = SweepSpec(volumes_vphpl=volumes, seeds=seeds, strategies=strategies)
     rows: list[BenchRow] = []
-    with tempfile.TemporaryDirectory(prefix="leftturn-bench-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="leftturn-bench-") as tmp, _fresh_cache(Path(tmp)):
         tmpdir = Path(tmp)
         with ResultsStore(tmpdir / "bench.sqlite") as store:
             t0 = time.perf_counter()
             run_sweep(spec, store, workers=1)
             stack = time.perf_counter() - t0
             episodes = store.episodes()
+        rss_stack = _maxrss_mb(resource.RUSAGE_SELF)
+        n = len(episodes)
         # Bare sumo: the same scenario files, the same simulated span, no Python per step.
         t_bare = 0.0
+        nets = tmpdir / "bare-nets"
         for task in tasks_of(spec):
             ep = episodes[episodes["key"] == task.key].iloc[0]
             scen = ScenarioSpec.model_validate_json(task.scenario_json)
-            d = tmpdir / task.key
+            folder = tmpdir / "bare" / task.key
             files = build_scenario(
-                scen,
-                d,
-                task.seed,
-                EpisodeRandom.from_seed(task.seed).traffic,
-                network_dir=tmpdir / "nets",
+                scen, folder, task.seed, EpisodeRandom.from_seed(task.seed).traffic, nets
             )
+            cmd = [sumo_binary("sumo"), "-c", str(files.sumocfg), "--end", f"{ep['sim_end_s']}"]
             t0 = time.perf_counter()
-            subprocess.run(
-                [sumo_binary("sumo"), "-c", str(files.sumocfg), "--end", f"{ep['sim_end_s']}"],
-                check=True,
-                capture_output=True,
-            )
+            subprocess.run(cmd, check=True, capture_output=True)
             t_bare += time.perf_counter() - t0
-        n = spec.n_episodes()
-        rows.append(BenchRow("bare sumo, same files", t_bare, 1.0, f"{n} episodes"))
+        rows.append(BenchRow("bare sumo, same files", t_bare, "s", 1.0, f"{n} episodes"))
         rows.append(
             BenchRow(
-                "leftturn sweep (1 worker)",
+                "leftturn sweep, 1 worker",
                 stack,
+                "s",
                 stack / t_bare,
-                "whole stack: files, libsumo, sensors, controllers, store",
+                "x bare sumo: files, SUMO, sensors, controllers, metrics, store",
             )
         )
-        # libsumo vs TraCI, same episodes.
-        scen = spec.scenario.with_volume(spec.volumes_vphpl[-1])
-        times = {}
-        decisions: list[float] = []
+        rows.append(BenchRow("episodes per second per core", n / stack, "1/s", note="1 worker"))
+        if parallel > 1:
+            rows += _parallel(spec, tmpdir, stack, parallel)
+        # Decisions, and libsumo against TraCI, on the same episodes at the top volume.
+        scen = spec.scenario.with_volume(max(volumes))
+        times: dict[str, float] = {}
+        p99s: list[float] = []
+        pooled: list[float] = []
         for backend in ("libsumo", "traci"):
             t0 = time.perf_counter()
-            for strategy in spec.strategies:
-                for seed in spec.seeds[:backend_seeds]:
+            for strategy in strategies:
+                for seed in seeds[:backend_seeds]:
                     res = run_episode(
-                        scen,
-                        strategy=strategy,
-                        seed=seed,
-                        backend=backend,
-                        network_dir=tmpdir / "nets",
+                        scen, strategy=strategy, seed=seed, backend=backend, network_dir=nets
                     )
-                    if backend == "libsumo" and strategy == "situation-aware":
-                        decisions.extend(res.decision_times_s)
+                    d = np.asarray(res.decision_times_s)
+                    if backend == "libsumo" and strategy == "situation-aware" and d.size:
+                        pooled.extend(d.tolist())
+                        p99s.append(float(np.quantile(d, 0.99)))
             times[backend] = time.perf_counter() - t0
-        k = len(spec.strategies) * min(backend_seeds, len(spec.seeds))
-        rows.append(BenchRow("episodes on libsumo", times["libsumo"], 1.0, f"{k} episodes"))
+        k = len(strategies) * min(backend_seeds, len(seeds))
+        rows.append(BenchRow("episodes on libsumo", times["libsumo"], "s", 1.0, f"{k} episodes"))
         rows.append(
             BenchRow(
                 "episodes on TraCI",
                 times["traci"],
+                "s",
                 times["traci"] / times["libsumo"],
-                "same episodes",
+                "x libsumo, same episodes",
             )
         )
-        if decisions:
-            d = np.array(decisions)
+        if pooled:
+            d = np.array(pooled)
+            at = f"at {max(volumes):g} veh/h/lane"
+            rows.append(BenchRow("CAV decision, median", float(np.median(d)) * 1e3, "ms", note=at))
             rows.append(
                 BenchRow(
-                    "SA decision, median", float(np.median(d)), float("nan"), f"{d.size} decisions"
+                    "CAV decision, p99",
+                    float(np.median(p99s)) * 1e3,
+                    "ms",
+                    note=f"median over {len(p99s)} episodes of each one's p99",
                 )
             )
             rows.append(
                 BenchRow(
-                    "SA decision, p99",
-                    float(np.quantile(d, 0.99)),
-                    float(np.quantile(d, 0.99) / np.median(d)),
-                    "x median",
+                    "CAV decision, worst",
+                    float(d.max()) * 1e3,
+                    "ms",
+                    note=f"of {d.size} decisions",
                 )
             )
+        rows.append(
+            BenchRow(
+                "peak memory, stack",
+                rss_stack,
+                "MB",
+                rss_stack / max(_maxrss_mb(resource.RUSAGE_CHILDREN), 1e-9),
+                "x bare sumo's (resident set)",
+            )
+        )
+        rows.append(BenchRow("peak memory, bare sumo", _maxrss_mb(resource.RUSAGE_CHILDREN), "MB"))
     return rows
 
 
-def format_rows(rows: list[BenchRow]) -> str:
-    out = [f"{'measure':<28}{'wall s':>12}{'ratio':>10}  note"]
+def _parallel(spec, tmpdir: Path, one_worker_s: float, workers: int) -> list[BenchRow]:
+    """The same sweep on ``workers`` processes and on a local Dask cluster."""
+    from leftturn.experiment.sweep import run_sweep
+    from leftturn.store.sqlite import ResultsStore
+
+    out = []
+    with ResultsStore(tmpdir / "pool.sqlite") as store:
+        t0 = time.perf_counter()
+        run_sweep(spec, store, workers=workers)
+        pool = time.perf_counter() - t0
+    out.append(
+        BenchRow(
+            f"leftturn sweep, {workers} workers",
+            pool,
+            "s",
+            one_worker_s / pool,
+            "speed-up over 1 worker (process pool)",
+        )
+    )
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        with Client(cluster) as client, ResultsStore(tmpdir / "dask.sqlite") as store:
+            client.wait_for_workers(workers)
+            t0 = time.perf_counter()
+            run_sweep(spec, store, scheduler=cluster.scheduler_address)
+            dask_s = time.perf_counter() - t0
+    out.append(
+        BenchRow(
+            f"leftturn sweep, Dask {workers} workers",
+            dask_s,
+            "s",
+            one_worker_s / dask_s,
+            "speed-up over 1 worker (local cluster, started beforehand)",
+        )
+    )
+    return out
+
+
+def format_rows(rows: list[BenchRow], before: list[BenchRow] | None = None) -> str:
+    """A table; with ``before``, its values beside this run's."""
+    old = {r.measure: r for r in before or []}
+    head = f"{'measure':<36}{'value':>11} {'unit':<4}{'ratio':>8}"
+    if before is not None:
+        head += f"{'before':>11}{'ratio':>8}"
+    out = [head + "  note"]
     for r in rows:
-        ratio = "" if np.isnan(r.ratio) else f"{r.ratio:.2f}"
-        out.append(f"{r.what:<28}{r.wall_s:>12.4f}{ratio:>10}  {r.note}")
+        line = f"{r.measure:<36}{r.value:>11.4g} {r.unit:<4}{_ratio(r.ratio):>8}"
+        if before is not None:
+            b = old.get(r.measure)
+            line += f"{b.value:>11.4g}{_ratio(b.ratio):>8}" if b else f"{'-':>11}{'':>8}"
+        out.append(line + f"  {r.note}")
     return "\n".join(out)
+
+
+def _ratio(x: float) -> str:
+    return "" if np.isnan(x) else f"{x:.2f}"
+
+
+def append_history(
+    rows: list[BenchRow], path: Path, label: str = "", version: str | None = None
+) -> None:
+    """Append this run to a CSV (one line per measure): when, which code (``version``:
+    this process's leftturn unless given), which machine."""
+    from leftturn.provenance import leftturn_version
+    from leftturn.sim.backend import sumo_version
+
+    code = version or leftturn_version()
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+    with path.open("a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(
+                ["utc", "leftturn", "sumo", "machine", "cpus", "label"]
+                + ["measure", "value", "unit", "ratio", "note"]
+            )
+        for r in rows:
+            w.writerow(
+                [stamp, code, sumo_version(), platform.node(), os.cpu_count()]
+                + [label, r.measure, f"{r.value:.6g}", r.unit, f"{r.ratio:.4g}", r.note]
+            )
+
+
+def measure_elsewhere(source: Path, args: dict) -> tuple[list[BenchRow], str]:
+    """:func:`measure` run by this very file in a subprocess on the leftturn of another
+    checkout (``source``: its root, holding ``src/leftturn``): its rows and its version."""
+    src = source / "src"
+    if not (src / "leftturn").is_dir():
+        from leftturn.errors import InputError
+
+        raise InputError(f"--against: {source} is not a leftturn checkout (no src/leftturn)")
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    # run_path, not ``python FILE``: that would put this package's folder on sys.path.
+    code = "import runpy, sys; runpy.run_path(sys.argv[1], run_name='__main__')"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, __file__, json.dumps(args)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        from leftturn.errors import InputError
+
+        tail = proc.stderr.strip().splitlines()[-1:] or ["(no message)"]
+        raise InputError(f"--against {source}: the bench failed there: {tail[0]}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    return [BenchRow(**r) for r in out["rows"]], out["version"]
+
+
+if __name__ == "__main__":
+    # Run by measure_elsewhere: measure with whatever leftturn is on the path.
+    kwargs = json.loads(sys.argv[-1])
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in kwargs.items()}
+    from leftturn.provenance import leftturn_version
+
+    rows = measure(**kwargs)
+    print(json.dumps({"version": leftturn_version(), "rows": [asdict(r) for r in rows]}))

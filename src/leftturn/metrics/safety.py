@@ -180,22 +180,29 @@ def forced_yields(
         c = by_lane[area.opposing_lane]
         entry = c.opposing_s_m - c.half_extent_m
         on_lane = paths[paths["path_lane"] == area.opposing_lane]
-        for vid, rows in on_lane.groupby("vid", sort=True):
-            t = rows["time_s"].to_numpy()
-            v = rows["speed_mps"].to_numpy()
-            s = rows["s_m"].to_numpy()
-            if len(t) < 2:
-                continue
-            acc = np.diff(v) / np.maximum(np.diff(t), 1e-9)
-            t1, s1 = t[1:], s[1:]
-            hard = (acc <= -decel_mps2) & (s1 < entry) & (s1 >= entry - range_m)
-            if "signal" in rows.columns:
-                # Braking for its own yellow or red is the signal's doing, not the leader's.
-                hard &= rows["signal"].astype(str).isin(list(GREEN)).to_numpy()[1:]
-            for tk in t1[hard]:
-                if any(a0 - horizon_s <= tk <= a1 for a0, a1 in area.leader):
-                    forced.add(str(vid))
-                    break
+        if len(on_lane) < 2:
+            continue
+        # Each vehicle's rows together, in recorded (time) order; differences only
+        # between consecutive rows of one vehicle.
+        codes, names = pd.factorize(on_lane["vid"], sort=True)
+        order = np.argsort(codes, kind="stable")
+        vid = codes[order]
+        t = on_lane["time_s"].to_numpy()[order]
+        v = on_lane["speed_mps"].to_numpy()[order]
+        s = on_lane["s_m"].to_numpy()[order]
+        same = vid[1:] == vid[:-1]
+        acc = np.diff(v) / np.maximum(np.diff(t), 1e-9)
+        t1, s1 = t[1:], s[1:]
+        hard = same & (acc <= -decel_mps2) & (s1 < entry) & (s1 >= entry - range_m)
+        if "signal" in on_lane.columns:
+            # Braking for its own yellow or red is the signal's doing, not the leader's.
+            green = on_lane["signal"].astype(str).isin(list(GREEN)).to_numpy()[order]
+            hard &= green[1:]
+        tk, who = t1[hard], vid[1:][hard]
+        near = np.zeros(tk.shape, dtype=bool)
+        for a0, a1 in area.leader:
+            near |= (a0 - horizon_s <= tk) & (tk <= a1)
+        forced.update(str(names[k]) for k in np.unique(who[near]))
     return len(forced)
 
 

@@ -15,8 +15,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from scipy.optimize import brentq
-
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
 from leftturn.planning.conflicts import QueueStart, occupation_window, time_to_travel_s
 from leftturn.scenario.geometry import JunctionMap
@@ -168,7 +166,16 @@ def occupation_offsets(
             return 0.0
         if position_m(t_end_s) < target_m:
             return math.inf
-        return brentq(lambda t: position_m(t) - target_m, 0.0, t_end_s, xtol=1e-6)
+        # Bisection: the position never decreases, and 48 halvings of the horizon leave
+        # well under a microsecond.
+        lo, hi = 0.0, t_end_s
+        for _ in range(48):
+            mid = 0.5 * (lo + hi)
+            if position_m(mid) >= target_m:
+                hi = mid
+            else:
+                lo = mid
+        return hi
 
     return {
         c.opposing_lane: Interval(

@@ -19,7 +19,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import minimize
 
 from leftturn.config import CAVSpec
 
@@ -203,6 +202,9 @@ class JerkProblem:
     # -- the paper's four-variable problem, with SciPy -----------------------------------
     def solve(self) -> ProfileResult:
         """SLSQP on x = (j', J0, v_T, T), minimising J_T^2 (|J_T| without its kink)."""
+        # Imported here: SciPy's optimiser takes longer to import than an episode's planning.
+        from scipy.optimize import minimize
+
         v0 = self.v0_mps
 
         def parts(x):

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 
 def stopping_distance_m(v_max_mps: float, reaction_time_s: float, decel_mps2: float) -> float:
@@ -61,6 +60,8 @@ class TravelTimeProblem:
 
     def solve(self) -> TravelTimeResult:
         """SLSQP over the box bounds with dT2 >= 0 and T_stop <= T_max."""
+        from scipy.optimize import minimize  # here: the import costs more than a solve
+
         x0 = np.array([np.mean(self.v_in_bounds_mps), np.mean(self.a_in_bounds_mps2)])
         cons = [
             {

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,8 +19,9 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sim.backend import VehicleState
 
 
-@dataclass(frozen=True, slots=True)
-class OpposingReport:
+class OpposingReport(NamedTuple):
+    """One opposing vehicle in a roadside unit's message (a tuple: a message has dozens)."""
+
     lane: int
     to_stop_line_m: float
     speed_mps: float

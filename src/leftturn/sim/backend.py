@@ -199,21 +199,33 @@ class SumoBackend:
             junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._nearby_vars
         )
         self._tracked: list[str] = []
+        self._conn.simulation.subscribe(
+            [
+                tc.VAR_TIME,
+                tc.VAR_DEPARTED_VEHICLES_IDS,
+                tc.VAR_ARRIVED_VEHICLES_IDS,
+                tc.VAR_COLLIDING_VEHICLES_NUMBER,
+            ]
+        )
+        self._step: dict[int, Any] = {}
         self._programs: dict[str, list[str]] = {}
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
     def step(self) -> None:
         self._conn.simulationStep()
+        # One read of the step's clock, departures, arrivals and collision count.
+        self._step = self._conn.simulation.getSubscriptionResults() or {}
 
     def time_s(self) -> float:
-        return float(self._conn.simulation.getTime())
+        t = self._step.get(self._tc.VAR_TIME)
+        return float(self._conn.simulation.getTime() if t is None else t)
 
     def departed(self) -> list[str]:
-        return list(self._conn.simulation.getDepartedIDList())
+        return list(self._step.get(self._tc.VAR_DEPARTED_VEHICLES_IDS, ()))
 
     def arrived(self) -> list[str]:
-        return list(self._conn.simulation.getArrivedIDList())
+        return list(self._step.get(self._tc.VAR_ARRIVED_VEHICLES_IDS, ()))
 
     # -- reading --------------------------------------------------------------------
     def track(self, vid: str) -> None:
@@ -276,21 +288,35 @@ class SumoBackend:
         phase change and the state after it (read from the running program)."""
         if tls is None:
             return tuple(ALWAYS_PERMISSIVE for _ in links)
-        tl = self._conn.trafficlight
-        state = tl.getRedYellowGreenState(tls)
-        left = tl.getNextSwitch(tls) - self.time_s()
+        tl, tc = self._conn.trafficlight, self._tc
         program = self._programs.get(tls)
         if program is None:
             logic = next(
                 lg for lg in tl.getAllProgramLogics(tls) if lg.programID == tl.getProgram(tls)
             )
             program = self._programs[tls] = [ph.state for ph in logic.phases]
-        after = program[(tl.getPhase(tls) + 1) % len(program)]
+            tl.subscribe(
+                tls, [tc.TL_RED_YELLOW_GREEN_STATE, tc.TL_NEXT_SWITCH, tc.TL_CURRENT_PHASE]
+            )
+        res = tl.getSubscriptionResults(tls)
+        if res:
+            state = res[tc.TL_RED_YELLOW_GREEN_STATE]
+            switch, phase = res[tc.TL_NEXT_SWITCH], res[tc.TL_CURRENT_PHASE]
+        else:  # subscribed this step: the first results come with the next
+            state, switch, phase = (
+                tl.getRedYellowGreenState(tls),
+                tl.getNextSwitch(tls),
+                tl.getPhase(tls),
+            )
+        left = switch - self.time_s()
+        after = program[(phase + 1) % len(program)]
         if len(program) == 1:
             left = float("inf")
         return tuple(LinkSignal(state[i], left, after[i]) for i in links)
 
     def collisions(self) -> list[Collision]:
+        if self._step.get(self._tc.VAR_COLLIDING_VEHICLES_NUMBER, 1) == 0:
+            return []
         return [
             Collision(c.collider, c.victim, c.type, c.lane, float(c.pos))
             for c in self._conn.simulation.getCollisions()
