@@ -26,6 +26,10 @@ test-slow: $(STAMP)
 reproduce: $(STAMP)
 	$(VENV)/bin/leftturn reproduce --out $(OUT)
 
+# The stack's cost as ratios measured in one run, appended to benchmarks/history.csv.
+bench: $(STAMP)
+	$(VENV)/bin/leftturn bench --history benchmarks/history.csv
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests
 

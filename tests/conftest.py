@@ -25,3 +25,42 @@ def junction(spec: ScenarioSpec, network_dir: Path):
     from leftturn.scenario.geometry import read_junction_map
 
     return read_junction_map(ensure_network(spec, network_dir).net, spec)
+
+
+def hand_built_junction():
+    """The Table I junction's map, written out by hand (the values netconvert gives it):
+    pure-logic tests of sensors, gaps and controllers run on it without building a network
+    (``tests/test_geometry.py`` checks the real map against the same numbers)."""
+    from leftturn.scenario.geometry import ConflictPoint, JunctionMap
+    from leftturn.scenario.roads import Roads
+
+    half = 1.3710735157997513
+    return JunctionMap(
+        stop_line_route_m=337.0,
+        center_xy=(0.0, 0.0),
+        turn_path=((-7.6, -1.8), (-3.49, -0.99), (-0.55, 1.45), (1.21, 5.51), (1.8, 11.2)),
+        turn_length_m=18.15,
+        turn_speed_mps=9.01,
+        through_length_m=15.2,
+        conflicts=(
+            ConflictPoint(1, 1, 8.391156511967019, 7.998275862068966, half),
+            ConflictPoint(0, 2, 12.314859442161097, 6.43768472906404, half),
+        ),
+        clear_s_m=6.3,
+        opposing_approach_m=402.0,
+        opposing_via=((0, ":C_4_0"), (1, ":C_4_1")),
+        leader_via=(":C_13_0", ":C_15_0"),
+        follower_via=(":C_11_1",),
+        approach_lane_index=1,
+        minor_speed_mps=7.0,
+        major_speed_mps=13.4,
+        vehicle_length_m=4.8,
+        vehicle_width_m=1.8,
+        roads=Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2, (5, 6)),
+        lane_width_m=3.6,
+    )
+
+
+@pytest.fixture(scope="session")
+def hand_junction():
+    return hand_built_junction()

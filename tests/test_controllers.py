@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import hand_built_junction
 
 from leftturn.config import BaseAVSpec, ScenarioSpec, VehicleSpec
 from leftturn.control.base_av import (
@@ -16,7 +17,11 @@ from leftturn.control.base_av import (
 )
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading
 
-pytestmark = pytest.mark.sumo  # the map comes from a real network
+
+@pytest.fixture(scope="module")
+def junction():
+    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
+    return hand_built_junction()
 
 DT = 0.1
 detections = st.lists(

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import hand_built_junction
 
 from leftturn.config import V2ISpec
 from leftturn.planning import plan_outflow
@@ -20,7 +21,11 @@ from leftturn.planning.gaps import (
 )
 from leftturn.sensing.v2i import OpposingReport, V2IMessage, V2IReceiver
 
-pytestmark = pytest.mark.sumo  # the junction map comes from a real network
+
+@pytest.fixture(scope="module")
+def junction():
+    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
+    return hand_built_junction()
 BUF = (2.7, 1.5)
 
 

@@ -47,3 +47,24 @@ def test_parabolic_path_model(junction) -> None:
     for a, b in zip(junction.conflicts, p.conflicts, strict=True):
         assert b.leader_s_m == pytest.approx(a.leader_s_m * scale)
         assert b.opposing_s_m == a.opposing_s_m  # the opposing side is the network's
+
+
+def test_the_hand_built_map_is_the_network_s(junction) -> None:
+    """The map the pure-logic tests use (tests/conftest.py) is what netconvert's Table I
+    network gives, value for value."""
+    import dataclasses
+
+    from tests.conftest import hand_built_junction
+
+    hand = hand_built_junction()
+    for f in dataclasses.fields(junction):
+        real, mine = getattr(junction, f.name), getattr(hand, f.name)
+        if f.name == "conflicts":
+            for a, b in zip(real, mine, strict=True):
+                assert dataclasses.astuple(a) == pytest.approx(dataclasses.astuple(b))
+        elif isinstance(real, float):
+            assert mine == pytest.approx(real, abs=1e-9), f.name
+        elif f.name == "turn_path":
+            assert np.allclose(real, mine), f.name
+        else:
+            assert mine == real, f.name

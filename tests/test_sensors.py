@@ -6,12 +6,17 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import hand_built_junction
 
 from leftturn.config import SensorSpec
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sim.backend import VehicleState
 
-pytestmark = pytest.mark.sumo  # the map comes from a real network
+
+@pytest.fixture(scope="module")
+def junction():
+    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
+    return hand_built_junction()
 
 
 def vs(vid, edge, lane, pos, odo, x, y, v=10.0, a=0.0) -> VehicleState:

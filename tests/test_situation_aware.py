@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.conftest import hand_built_junction
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
@@ -16,7 +17,11 @@ from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearRe
 from leftturn.sensing.v2i import OpposingReport, V2IMessage
 from leftturn.store.sqlite import ResultsStore
 
-pytestmark = pytest.mark.sumo
+
+@pytest.fixture(scope="module")
+def junction():
+    """The hand-built Table I map, for the pure-logic tests here (the others run SUMO)."""
+    return hand_built_junction()
 
 SEEDS = range(201, 231)  # 30 seeds per (volume, follower), away from the study's 1-30
 VOLUMES = (600.0, 800.0, 1000.0)
@@ -40,6 +45,7 @@ def runs(spec, tmp_path_factory) -> pd.DataFrame:
 
 
 @pytest.mark.slow
+@pytest.mark.sumo
 def test_zero_collisions_and_completion(runs) -> None:
     assert len(runs) == 3 * 2 * 30
     assert (runs["collisions"] == 0).all()
@@ -49,6 +55,7 @@ def test_zero_collisions_and_completion(runs) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("volume", VOLUMES)
+@pytest.mark.sumo
 def test_recogniser_classifies_both_followers(runs, volume) -> None:
     at = runs[runs["volume_vphpl"] == volume]
     aggressive = at[at["follower"] == "aggressive"]["leader_intent_aggressive"]
@@ -58,6 +65,7 @@ def test_recogniser_classifies_both_followers(runs, volume) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.sumo
 def test_zero_safety_violations(runs) -> None:
     """From the recorded truth: no forced yield, PET at or above the margin, everywhere."""
     assert (runs["opposing_forced_yields"] == 0).all()
@@ -65,6 +73,7 @@ def test_zero_safety_violations(runs) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.sumo
 def test_it_hurries_only_behind_a_follower_it_judged_aggressive(runs) -> None:
     """The cruise above the limit is the aggressive follower's: never behind one it
     classified careful (a mechanism, not a study result)."""
@@ -110,6 +119,7 @@ def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.sumo
 def test_noisy_sensors_and_a_lossy_delayed_channel(tmp_path) -> None:
     """10 seeds at 800 veh/h/lane, 0.5 m GPS and rear-camera noise, 1 m / 0.3 m/s front
     camera noise, 0.2 s V2I delay and 10% loss: still safe, and the aggressive follower

@@ -135,21 +135,11 @@ class _Recorder:
                     signals[vid].state,
                 )
             )
+        append, signal_of = self.opp.append, opposing_signal.get
         for vid, s in nearby.items():
             if vid.startswith(OPPOSING_PREFIX) and hypot(s.x_m - cx, s.y_m - cy) <= record_range_m:
-                self.opp.append(
-                    (
-                        t,
-                        vid,
-                        s.edge,
-                        s.lane_index,
-                        s.lane_pos_m,
-                        s.x_m,
-                        s.y_m,
-                        s.speed_mps,
-                        opposing_signal.get(s.lane_index, "g"),
-                    )
-                )
+                # time, then the state's vid, edge, lane, position, x, y, speed: OPP_COLUMNS
+                append((t, *s[:7], signal_of(s.lane_index, "g")))
 
     def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         return (

@@ -169,13 +169,21 @@ class JunctionMap:
         return None
 
     @cached_property
-    def _via_lanes(self) -> dict[tuple[str, int], int]:
-        """(internal edge, lane index) of each opposing via lane -> its opposing lane."""
-        out = {}
-        for lane, via in self.opposing_via:
-            edge, _, index = via.rpartition("_")
-            out[(edge, int(index))] = lane
-        return out
+    def _on_path(self) -> dict[tuple[str, int], tuple[int, int] | None]:
+        """Memo of :meth:`_place`: sensors ask about the same few lanes every step."""
+        return {}
+
+    def _place(self, edge: str, lane_index: int) -> tuple[int, int] | None:
+        """(opposing lane, part of the through path: 0 approach, 1 junction, 2 exit) of a
+        lane, or None off the path."""
+        if edge == self.roads.opposing_edge:
+            return lane_index, 0
+        lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
+        if lane is not None:
+            return lane, 1
+        if edge == self.roads.opposing_exit_edge:
+            return lane_index, 2
+        return None
 
     def opposing_to_stop_line(
         self, edge: str, lane_index: int, lane_pos_m: float
@@ -183,14 +191,19 @@ class JunctionMap:
         """(opposing lane, distance of the front to the opposing stop line, m) for a vehicle
         on the opposing through path (negative once past the stop line); ``None`` for any
         other position."""
-        if edge == self.roads.opposing_edge:
-            return lane_index, self.opposing_approach_m - lane_pos_m
-        lane = self._via_lanes.get((edge, lane_index))
-        if lane is not None:
+        key = (edge, lane_index)
+        memo = self._on_path
+        if key not in memo:
+            memo[key] = self._place(edge, lane_index)
+        place = memo[key]
+        if place is None:
+            return None
+        lane, part = place
+        if part == 0:
+            return lane, self.opposing_approach_m - lane_pos_m
+        if part == 1:
             return lane, -lane_pos_m
-        if edge == self.roads.opposing_exit_edge:
-            return lane_index, -(self.through_length_m + lane_pos_m)
-        return None
+        return lane, -(self.through_length_m + lane_pos_m)
 
 
 def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
