@@ -6,9 +6,8 @@ is a model of a human, so it perceives the vehicle ahead directly (no sensor lay
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-
-import numpy as np
 
 from leftturn.config import AggressiveDriverSpec, NormalDriverSpec
 from leftturn.sensing.perception import LeadPerception
@@ -69,9 +68,7 @@ class AggressiveDriver:
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
         v = obs.speed_mps
-        free = float(
-            np.clip((obs.speed_limit_mps - v) / obs.dt_s, -s.hard_decel_mps2, s.accel_mps2)
-        )
+        free = _clip((obs.speed_limit_mps - v) / obs.dt_s, -s.hard_decel_mps2, s.accel_mps2)
         lead = obs.lead
         if lead is None:
             self.state = "cruise"
@@ -100,8 +97,8 @@ class AggressiveDriver:
         # Closing up to (and then holding) a short time headway. Above queue speeds it does
         # not anticipate the leader's speed (no relative-speed term), which is what makes it
         # late to brake; creeping in a queue it does, like anyone.
-        damping = self.damping_per_s * float(
-            np.clip((2.0 * self.creep_speed_mps - v) / self.creep_speed_mps, 0.0, 1.0)
+        damping = self.damping_per_s * _clip(
+            (2.0 * self.creep_speed_mps - v) / self.creep_speed_mps, 0.0, 1.0
         )
         # A little relative-speed damping at any speed keeps the gap law from overshooting
         # into a hard brake while it merely follows a moving leader that holds its speed;
@@ -114,7 +111,7 @@ class AggressiveDriver:
         if (v < self.creep_speed_mps or self.encounter) and need > 0.0:
             # Creeping up in a queue it brakes as the closing-in needs, smoothly to a stop.
             acc = min(acc, -need)
-        return float(np.clip(acc, -s.hard_decel_mps2, s.accel_mps2))
+        return _clip(acc, -s.hard_decel_mps2, s.accel_mps2)
 
 
 @dataclass
@@ -131,11 +128,17 @@ class NormalDriver:
         if obs.lead is not None:
             dv = v - obs.lead.speed_mps
             s_star = s.standstill_gap_m + max(
-                0.0, v * s.headway_s + v * dv / (2.0 * np.sqrt(s.accel_mps2 * s.comfort_decel_mps2))
+                0.0,
+                v * s.headway_s + v * dv / (2.0 * math.sqrt(s.accel_mps2 * s.comfort_decel_mps2)),
             )
             gap = max(obs.lead.gap_m, 0.1)
             a -= s.accel_mps2 * (s_star / gap) ** 2
-        return float(np.clip(a, -s.emergency_decel_mps2, s.accel_mps2))
+        return _clip(a, -s.emergency_decel_mps2, s.accel_mps2)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``np.clip`` for one float (a scalar call to NumPy costs more than the model)."""
+    return float(min(max(x, lo), hi))
 
 
 def next_speed(v_mps: float, accel_mps2: float, dt_s: float) -> float:

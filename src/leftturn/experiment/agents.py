@@ -6,6 +6,7 @@ states, and its controller only ever sees what the sensors return.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -111,7 +112,7 @@ class SituationAwareAgent:
     def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
         others = {**nearby, **states}
-        dist = float(np.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1]))
+        dist = math.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1])
         obs = CAVObservation(
             ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
             rear=self.rear.measure(t_s, own, others),

@@ -114,8 +114,12 @@ class RearCamera:
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
     ) -> RearReading | None:
         best: float | None = None
+        # Only a vehicle on its own edge or on the approach can be behind it in its lane.
+        edges = (own.edge, self._junction.roads.approach_edge)
         for other in others.values():
-            if other.vid == own.vid or not self._same_lane_behind(own, other):
+            if other.edge not in edges or other.vid == own.vid:
+                continue
+            if not self._same_lane_behind(own, other):
                 continue
             # Both vehicles enter the corridor at the same point: odometers share an origin.
             rel = other.odometer_m - own.odometer_m
