@@ -49,10 +49,11 @@ class BenchRow:
 
 
 @contextlib.contextmanager
-def _fresh_cache(tmp: Path):
+def _fresh_cache(tmp: Path, name: str = "cache"):
     """This process's temporary folder (where sweeps cache networks and warm-up states)
-    pointed at an empty one, for the duration."""
-    cache = tmp / "cache"
+    pointed at an empty one, for the duration (worker processes started meanwhile
+    inherit it)."""
+    cache = tmp / name
     cache.mkdir()
     saved = os.environ.get("TMPDIR"), tempfile.tempdir
     os.environ["TMPDIR"] = str(cache)
@@ -193,7 +194,8 @@ def _parallel(spec, tmpdir: Path, one_worker_s: float, workers: int) -> list[Ben
     from leftturn.store.sqlite import ResultsStore
 
     out = []
-    with ResultsStore(tmpdir / "pool.sqlite") as store:
+    # Each from empty caches too, as the 1-worker sweep it is compared with.
+    with _fresh_cache(tmpdir, "pool-cache"), ResultsStore(tmpdir / "pool.sqlite") as store:
         t0 = time.perf_counter()
         run_sweep(spec, store, workers=workers)
         pool = time.perf_counter() - t0
@@ -208,7 +210,7 @@ def _parallel(spec, tmpdir: Path, one_worker_s: float, workers: int) -> list[Ben
     )
     from distributed import Client, LocalCluster
 
-    with LocalCluster(
+    with _fresh_cache(tmpdir, "dask-cache"), LocalCluster(
         n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
         with Client(cluster) as client, ResultsStore(tmpdir / "dask.sqlite") as store:
