@@ -195,3 +195,37 @@ def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> Non
     with ResultsStore(db, create=False) as store:
         row = store.episodes().iloc[0]
     assert row["status"] == "failed" and "SAFETY FAILURE" in row["error"]
+
+
+def test_bench_refuses_bad_input_at_once(tmp_path: Path) -> None:
+    _one_line_error(run("bench", "--parallel", "1"), "--parallel")
+    _one_line_error(
+        run("bench", "--against", str(tmp_path)), "--against", "not a leftturn checkout"
+    )
+    _one_line_error(run("bench", "--volumes", "0"), "volume")
+
+
+@pytest.mark.sumo
+def test_bench_measures_every_row(tmp_path: Path) -> None:
+    """One episode per strategy: every row is there, with a value (what they are worth is
+    the bench's to say, not a test's)."""
+    from leftturn.experiment.bench import append_history, measure
+
+    rows = measure((1000.0,), (3,), ("base1", "situation-aware"), backend_seeds=1)
+    names = [r.measure for r in rows]
+    for want in (
+        "bare sumo, same files",
+        "leftturn sweep, 1 worker",
+        "episodes per second per core",
+        "episodes on TraCI",
+        "CAV decision, p99",
+        "CAV decision, worst",
+        "peak memory, stack",
+    ):
+        assert want in names
+    assert all(r.value > 0 for r in rows)
+    hist = tmp_path / "bench" / "history.csv"
+    append_history(rows, hist)
+    append_history(rows, hist, label="before", version="0.0.0")
+    lines = hist.read_text().splitlines()
+    assert len(lines) == 1 + 2 * len(rows) and lines[0].startswith("utc,leftturn,sumo")

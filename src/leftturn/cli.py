@@ -473,7 +473,7 @@ def bench(
             "strategies": parse_list("--strategies", strategies),
         },
     )
-    if parallel < 0 or parallel > 256:
+    if parallel < 0 or parallel == 1 or parallel > 256:
         raise InputError(f"--parallel: must be 0 (off) or 2..256 workers (got {parallel})")
     args = {
         "volumes": list(spec.volumes_vphpl),
