@@ -68,7 +68,7 @@ def _occupations(
     def cross(i: int, bound: float) -> float:
         # Between samples i-1 and i, where s passes ``bound``.
         s0, s1 = s_m[i - 1], s_m[i]
-        f = 0.0 if s1 == s0 else float(np.clip((bound - s0) / (s1 - s0), 0.0, 1.0))
+        f = 0.0 if s1 == s0 else float(min(max((bound - s0) / (s1 - s0), 0.0), 1.0))
         return float(t_s[i - 1] + f * (t_s[i] - t_s[i - 1]))
 
     out: list[tuple[float, float]] = []
@@ -128,15 +128,20 @@ def area_occupations(
         lead = _occupations(t_lead, s_lead, c.leader_s_m - h, c.leader_s_m + h + length)
         opp: dict[str, list[tuple[float, float]]] = {}
         on_lane = paths[paths["path_lane"] == c.opposing_lane]
-        for vid, rows in on_lane.groupby("vid", sort=True):
-            occ = _occupations(
-                rows["time_s"].to_numpy(),
-                rows["s_m"].to_numpy(),
-                c.opposing_s_m - h,
-                c.opposing_s_m + h + length,
-            )
+        lo, hi = c.opposing_s_m - h, c.opposing_s_m + h + length
+        # Each vehicle's rows together in recorded order, and only the vehicles that were
+        # ever on the area (most of those recorded never reach it while recorded).
+        codes, names = pd.factorize(on_lane["vid"], sort=True)
+        order = np.argsort(codes, kind="stable")
+        code = codes[order]
+        t = on_lane["time_s"].to_numpy()[order]
+        s_m = on_lane["s_m"].to_numpy()[order]
+        first = np.searchsorted(code, np.arange(len(names)), side="left")
+        last = np.searchsorted(code, np.arange(len(names)), side="right")
+        for k in np.unique(code[(s_m >= lo) & (s_m <= hi)]):
+            occ = _occupations(t[first[k] : last[k]], s_m[first[k] : last[k]], lo, hi)
             if occ:
-                opp[str(vid)] = occ
+                opp[str(names[k])] = occ
         out.append(AreaOccupation(c.opposing_lane, lead, opp))
     return out
 
