@@ -260,6 +260,15 @@ class NormalDriverSpec(_Spec):
     emergency_decel_mps2: float = Field(7.5, gt=0.0, le=12.0)
 
 
+class SpectrumDriverSpec(_Spec):
+    """A follower between the careful and the aggressive driver (the ``spectrum`` follower
+    model): 0 is ``[normal]``, 1 is ``[aggressive]``."""
+
+    level: float = Field(1.0, ge=0.0, le=1.0)
+    """Aggressiveness in [0, 1]: headway, launch acceleration and how late it brakes move
+    linearly from the careful driver's to the aggressive driver's."""
+
+
 class BaseAVSpec(_Spec):
     """The two baseline AVs (Section IV): front-camera gap acceptance at the stop line."""
 
@@ -405,6 +414,7 @@ class ScenarioSpec(_Spec):
     sensors: SensorSpec = SensorSpec()
     aggressive: AggressiveDriverSpec = AggressiveDriverSpec()
     normal: NormalDriverSpec = NormalDriverSpec()
+    spectrum: SpectrumDriverSpec = SpectrumDriverSpec()
     base_av: BaseAVSpec = BaseAVSpec()
     intent: IntentSpec = IntentSpec()
     v2i: V2ISpec = V2ISpec()

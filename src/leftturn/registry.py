@@ -136,6 +136,7 @@ followers: Registry[Callable[[Any], Any]] = Registry(
     {
         "aggressive": "leftturn.experiment.agents:aggressive_driver",
         "normal": "leftturn.experiment.agents:normal_driver",
+        "spectrum": "leftturn.experiment.agents:spectrum_driver",
         "sumo": "leftturn.experiment.agents:sumo_driver",
     },
 )

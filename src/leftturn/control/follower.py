@@ -136,6 +136,62 @@ class NormalDriver:
         return _clip(a, -s.emergency_decel_mps2, s.accel_mps2)
 
 
+@dataclass
+class SpectrumDriver:
+    """A driver of aggressiveness ``level`` in [0, 1] between :class:`NormalDriver` (0)
+    and :class:`AggressiveDriver` (1).
+
+    Both models run with parameters taken ``level`` of the way from the careful driver's
+    to the aggressive driver's (time headway, standstill gap, launch acceleration, and how
+    late it brakes: the aggressive model's trigger deceleration starts from the careful
+    driver's comfortable deceleration), and the acceleration is theirs weighted by
+    ``1 - level`` and ``level``. At 0 and 1 it is exactly the careful or the aggressive
+    driver; in between, headway and launch grow shorter and stronger, and braking later and
+    harder, with the level.
+    """
+
+    normal: NormalDriverSpec
+    aggressive: AggressiveDriverSpec
+    level: float
+    _careful: NormalDriver = field(init=False)
+    _bold: AggressiveDriver = field(init=False)
+
+    def __post_init__(self) -> None:
+        lam = self.level
+        n, a = self.normal, self.aggressive
+
+        def mix(x: float, y: float) -> float:
+            return (1.0 - lam) * x + lam * y
+
+        headway = mix(n.headway_s, a.headway_s)
+        gap = mix(n.standstill_gap_m, a.standstill_gap_m)
+        launch = mix(n.accel_mps2, a.accel_mps2)
+        self._careful = NormalDriver(
+            n.model_copy(
+                update={"headway_s": headway, "standstill_gap_m": gap, "accel_mps2": launch}
+            )
+        )
+        self._bold = AggressiveDriver(
+            a.model_copy(
+                update={
+                    "headway_s": headway,
+                    "standstill_gap_m": gap,
+                    "accel_mps2": launch,
+                    "trigger_decel_mps2": mix(n.comfort_decel_mps2, a.trigger_decel_mps2),
+                }
+            )
+        )
+
+    def accel(self, obs: DriverObservation) -> float:
+        if self.level <= 0.0:
+            return self._careful.accel(obs)
+        if self.level >= 1.0:
+            return self._bold.accel(obs)
+        # Both models see every step (the aggressive one keeps its braking state).
+        bold = self._bold.accel(obs)
+        return (1.0 - self.level) * self._careful.accel(obs) + self.level * bold
+
+
 def _clip(x: float, lo: float, hi: float) -> float:
     """``np.clip`` for one float (a scalar call to NumPy costs more than the model)."""
     return float(min(max(x, lo), hi))

@@ -16,7 +16,13 @@ import numpy as np
 
 from leftturn.config import ScenarioSpec
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2, stop_line_rule
-from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
+from leftturn.control.follower import (
+    AggressiveDriver,
+    DriverObservation,
+    NormalDriver,
+    SpectrumDriver,
+    next_speed,
+)
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.registry import Strategy, followers, strategies
@@ -232,6 +238,10 @@ def aggressive_driver(spec: ScenarioSpec) -> DriverModel:
 
 def normal_driver(spec: ScenarioSpec) -> DriverModel:
     return NormalDriver(spec.normal)
+
+
+def spectrum_driver(spec: ScenarioSpec) -> DriverModel:
+    return SpectrumDriver(spec.normal, spec.aggressive, spec.spectrum.level)
 
 
 def sumo_driver(spec: ScenarioSpec) -> None:
