@@ -57,8 +57,16 @@ def test_batch_equals_each_row_alone(bounds, v0, dist) -> None:
     problem = inflow_problem(1.0, 1.0, bounds)
     batch = problem.batch(v0[:n], dist[:n]).solve_analytic()
     for i in range(n):
-        alone = inflow_problem(v0[i], dist[i], bounds).solve_analytic()
+        one = inflow_problem(v0[i], dist[i], bounds)
+        alone = one.solve_analytic()
         assert bool(batch.success[i]) == alone.success
+        if one._free_scalar() is not None:
+            # The float path for one row is the array path's arithmetic, to the last bit.
+            row = batch.result(i)
+            assert (row.duration_s, row.jerk_slope_mps4) == (
+                alone.duration_s,
+                alone.jerk_slope_mps4,
+            )
         if alone.success:
             assert batch.final_speed_mps[i] == pytest.approx(alone.final_speed_mps, abs=1e-12)
             assert batch.duration_s[i] == pytest.approx(alone.duration_s, rel=1e-12)

@@ -126,9 +126,9 @@ class SituationAwareCAV:
     )
     _planned_class: bool | None = field(default=None, init=False)
     _aim_cruise_mps: float | None = field(default=None, init=False)
-    _grid_cache: dict = field(default_factory=dict, init=False)
     """The cruise speed of the last plan chosen (or tried): where the next re-plan looks
     closely."""
+    _grid_cache: dict = field(default_factory=dict, init=False)
     _occ_memo: dict[tuple, tuple[object, dict[int, list[Interval]]]] = field(
         default_factory=dict, init=False
     )
@@ -203,10 +203,10 @@ class SituationAwareCAV:
         # What every re-plan reuses is solved now, before the first decision is timed: the
         # cruise grids' distance-free inflows and the check that every inflow end speed
         # has an outflow.
-        for bounds in (self._bounds, self._hurry_bounds):
-            for hurry in (False, True):
-                _, both = self._grids(self._cruise_bounds(hurry))
-                warm_plan_grid(both, bounds)
+        # _make_plan pairs the hurry bounds with the hurried cruise grid, and only them.
+        for bounds, hurry in ((self._bounds, False), (self._hurry_bounds, True)):
+            _, both = self._grids(self._cruise_bounds(hurry))
+            warm_plan_grid(both, bounds)
 
     # -- A: intent ------------------------------------------------------------------------
     def _update_intent(self, obs: CAVObservation) -> None:

@@ -133,11 +133,13 @@ def measure(
         p99s: list[float] = []
         pooled: list[float] = []
         for backend in ("libsumo", "traci"):
+            # Each backend from empty caches: both build their network and warm-up states.
+            own = tmpdir / f"{backend}-nets"
             t0 = time.perf_counter()
             for strategy in strategies:
                 for seed in seeds[:backend_seeds]:
                     res = run_episode(
-                        scen, strategy=strategy, seed=seed, backend=backend, network_dir=nets
+                        scen, strategy=strategy, seed=seed, backend=backend, network_dir=own
                     )
                     d = np.asarray(res.decision_times_s)
                     if backend == "libsumo" and strategy == "situation-aware" and d.size:

@@ -11,7 +11,7 @@ an opposing vehicle, with ``margin_s`` to spare on both sides.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -186,6 +186,18 @@ def occupation_offsets(
     }
 
 
+def _forbidden(
+    occupations: dict[int, list[Interval]],
+    offsets: dict[int, Interval],
+    margin_s: float,
+    blocked: tuple[Interval, ...],
+) -> Iterator[Interval]:
+    yield from blocked
+    for lane, (own_start, own_end) in offsets.items():
+        for s, e in occupations.get(lane, ()):
+            yield Interval(s - own_end - margin_s, e - own_start + margin_s)
+
+
 def forbidden_arrivals(
     occupations: dict[int, list[Interval]],
     offsets: dict[int, Interval],
@@ -194,14 +206,7 @@ def forbidden_arrivals(
 ) -> list[Interval]:
     """Stop-line arrival times at which some own occupation meets an opposing one, plus
     ``blocked`` ones (the signal's red, :func:`signal_blocks`), sorted by start."""
-    bad = list(blocked)
-    for lane, (own_start, own_end) in offsets.items():
-        bad.extend(
-            Interval(s - own_end - margin_s, e - own_start + margin_s)
-            for s, e in occupations.get(lane, ())
-        )
-    bad.sort()
-    return bad
+    return sorted(_forbidden(occupations, offsets, margin_s, blocked))
 
 
 def earliest_gap_s(
@@ -230,15 +235,12 @@ def is_gap(
     margin_s: float,
     blocked: tuple[Interval, ...] = (),
 ) -> bool:
-    """Is a stop-line arrival at ``arrival_s`` outside every :func:`forbidden_arrivals`?"""
-    for start, end in blocked:
-        if start <= arrival_s < end:
-            return False
-    for lane, (own_start, own_end) in offsets.items():
-        for s, e in occupations.get(lane, ()):
-            if s - own_end - margin_s <= arrival_s < e - own_start + margin_s:
-                return False
-    return True
+    """Is a stop-line arrival at ``arrival_s`` outside every :func:`forbidden_arrivals`?
+    (They need no sorting for that.)"""
+    return not any(
+        start <= arrival_s < end
+        for start, end in _forbidden(occupations, offsets, margin_s, blocked)
+    )
 
 
 def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: float):

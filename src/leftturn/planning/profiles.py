@@ -156,9 +156,6 @@ class JerkProblem:
         dv = self.v0_mps - v_t
         return (dv > 0 and lo > 0) or (dv < 0 and hi < 0)
 
-    def _slack(self, v_t: float) -> float:
-        return min(self._upper_T(v_t)) - max(self._lower_T(v_t))
-
     def solve_analytic(self) -> ProfileResult:
         """The optimum over v_T, in closed form (:class:`JerkProblems` with one row; where
         the distance bound is slack, the same arithmetic without arrays)."""
