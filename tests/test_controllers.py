@@ -23,6 +23,7 @@ def junction():
     """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
     return hand_built_junction()
 
+
 DT = 0.1
 detections = st.lists(
     st.builds(

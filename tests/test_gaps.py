@@ -26,6 +26,8 @@ from leftturn.sensing.v2i import OpposingReport, V2IMessage, V2IReceiver
 def junction():
     """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
     return hand_built_junction()
+
+
 BUF = (2.7, 1.5)
 
 

@@ -23,6 +23,7 @@ def junction():
     """The hand-built Table I map, for the pure-logic tests here (the others run SUMO)."""
     return hand_built_junction()
 
+
 SEEDS = range(201, 231)  # 30 seeds per (volume, follower), away from the study's 1-30
 VOLUMES = (600.0, 800.0, 1000.0)
 

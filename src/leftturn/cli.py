@@ -269,6 +269,58 @@ def reproduce(
     typer.echo(f"report: {page.resolve()}")
 
 
+@app.command("study")
+def study(
+    name: Annotated[str, typer.Argument(help="spectrum, impairments, ... (see --help).")],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("studies"),
+    seeds: Annotated[
+        int | None, typer.Option(help="Seeds per cell, 1..N (the study's small default).")
+    ] = None,
+    volumes: Annotated[str | None, typer.Option(help="e.g. 600,1000 (default 800).")] = None,
+    workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
+    new_db: Annotated[bool, NewDbOpt] = False,
+) -> None:
+    """A study beyond the paper, run and reported: its sweeps into OUT/NAME.sqlite
+    (resumable), its page at OUT/NAME/index.html."""
+    from leftturn.config import parse_list
+    from leftturn.experiment.sweep import describe
+    from leftturn.registry import named_studies
+    from leftturn.report.named import build_named_page
+    from leftturn.store.sqlite import ResultsStore
+
+    named_studies.check(name, "study")
+    spec = named_studies.get(name)
+    n = spec.seeds if seeds is None else seeds
+    if not 1 <= n <= 100_000:
+        raise InputError(f"--seeds: must be in 1..100000 (got {n})")
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers: must be at least 1 (got {workers})")
+    vols = (
+        spec.volumes_vphpl
+        if volumes is None
+        else tuple(_number("--volumes", x) for x in parse_list("--volumes", volumes))
+    )
+    from leftturn.config import SATURATION_VPHPL
+
+    for v in vols:
+        if not 0.0 < v <= SATURATION_VPHPL:
+            raise InputError(f"--volumes: {v:g} is outside (0, {SATURATION_VPHPL:g}]")
+    parts = spec.parts(tuple(range(1, n + 1)), vols)
+    _out_dir("--out", out)
+    db = out / f"{name}.sqlite"
+    _fresh_db(db, new_db)
+    done = []
+    with ResultsStore(db) as store:
+        for part in parts:
+            rep = _sweep_with_progress(part.sweep, store, workers, None)
+            typer.echo(f"{part.title}: {describe(rep)}")
+            mine = store.episodes()
+            done.append((part, mine[mine["key"].isin(set(rep.keys))]))
+    page = build_named_page(spec, done, out / name)
+    typer.echo(f"results database: {db.resolve()}")
+    typer.echo(f"report: {page.resolve()}")
+
+
 @app.command("sweep")
 def sweep(
     spec: Annotated[Path | None, typer.Argument(help="Sweep TOML (default: the paper's).")] = None,
@@ -277,14 +329,26 @@ def sweep(
     seeds: Annotated[str | None, typer.Option(help="e.g. 1-5 or 1,2,7")] = None,
     strategies: Annotated[str | None, typer.Option(help="e.g. base1,situation-aware")] = None,
     followers: Annotated[str | None, typer.Option(help="e.g. aggressive,normal")] = None,
+    aggressiveness: Annotated[
+        str | None,
+        typer.Option(help="Levels of the spectrum follower in [0, 1], e.g. 0,0.5,1."),
+    ] = None,
+    v2i_delay: Annotated[str | None, typer.Option(help="V2I delays, s, e.g. 0,0.5,1.")] = None,
+    v2i_loss: Annotated[
+        str | None, typer.Option(help="Shares of V2I messages lost, e.g. 0,0.3.")
+    ] = None,
+    sensor_noise: Annotated[
+        str | None,
+        typer.Option(help="Sensor noise as multiples of the realistic preset, e.g. 0,1,2."),
+    ] = None,
     workers: Annotated[
         int | None, typer.Option(help="Worker processes (default: all cores).")
     ] = None,
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
     new_db: Annotated[bool, NewDbOpt] = False,
 ) -> None:
-    """Run volumes x seeds x strategies x followers into a results database (resumable;
-    sweeps running at once on one database share its episodes)."""
+    """Run volumes x dimensions x seeds x strategies x followers into a results database
+    (resumable; sweeps running at once on one database share its episodes)."""
     from leftturn.config import load_sweep, parse_list, parse_seeds
     from leftturn.experiment.sweep import describe
     from leftturn.store.sqlite import ResultsStore
@@ -296,6 +360,12 @@ def sweep(
         "seeds": None if seeds is None else parse_seeds(seeds),
         "strategies": None if strategies is None else parse_list("--strategies", strategies),
         "followers": None if followers is None else parse_list("--followers", followers),
+        **_dimension_flags(
+            aggressiveness_levels=aggressiveness,
+            v2i_delays_s=v2i_delay,
+            v2i_losses=v2i_loss,
+            sensor_noise_scales=sensor_noise,
+        ),
     }
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
@@ -338,6 +408,22 @@ def _sweep_with_progress(spec, store, workers: int | None, scheduler: str | None
             scheduler=scheduler,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
+
+
+def _dimension_flags(**given: str | None) -> dict[str, tuple | None]:
+    """Sweep dimensions from their flags: comma-separated values, by the dimension's
+    kind."""
+    from leftturn.config import parse_list
+    from leftturn.registry import sweep_dimensions
+
+    out: dict[str, tuple | None] = {}
+    for name, text in given.items():
+        if text is None:
+            continue
+        dim = sweep_dimensions.get(name)
+        items = parse_list(dim.flag, text)
+        out[name] = tuple(_number(dim.flag, x) for x in items) if dim.kind is float else items
+    return out
 
 
 def _number(flag: str, text: str) -> float:

@@ -12,6 +12,7 @@ import hashlib
 import json
 import tomllib
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -344,6 +345,10 @@ class CAVSpec(_Spec):
     default. The brisk variant (7 s: the CAV keeps its speed longer and slows more briskly,
     within every jerk bound; ``studies/variant-brisk-inflow.toml``) is the earlier reading of
     "can vary based on the traffic conditions"."""
+    hurry_by: Literal["class", "level"] = "class"
+    """What sets how far above the limit it may cruise: the class (the paper: the whole
+    ``peak_margin_mps`` behind an aggressive follower, none otherwise) or the estimated
+    aggressiveness level (that share of the margin, in quarters)."""
     plan_beyond_coverage: bool = True
     """Plan on the gaps the roadside unit reports even where a car not yet seen could
     still arrive; re-planning and the camera check cover it."""
@@ -399,6 +404,19 @@ class IntentSpec(_Spec):
     queue, with the headway of a standing queue, every driver would read aggressive."""
     estimator: Literal["kalman", "raw"] = "kalman"
     kalman_jerk_psd: float = Field(4.0, gt=0.0, le=1000.0)
+    level_accel_careful_mps2: float = Field(1.5, gt=0.0, le=6.0)
+    """The launch acceleration the CAV takes a careful driver (level 0) to show, m/s^2."""
+    level_accel_aggressive_mps2: float = Field(2.5, gt=0.0, le=6.0)
+    """The same for an aggressive driver (level 1): the level estimate is where the
+    follower's observed launch (``level_accel_quantile`` of its estimated accelerations
+    while moving) lies between the two (docs/interpretation.md)."""
+    level_accel_quantile: float = Field(0.9, gt=0.0, le=1.0)
+
+    @model_validator(mode="after")
+    def _level_ends(self) -> IntentSpec:
+        if self.level_accel_careful_mps2 >= self.level_accel_aggressive_mps2:
+            raise ValueError("level_accel_careful_mps2 must be below level_accel_aggressive_mps2")
+        return self
 
 
 class ScenarioSpec(_Spec):
@@ -455,6 +473,24 @@ class ScenarioSpec(_Spec):
                 f"(got {self.demand.entry_speed_mps} > {self.network.major_speed_mps})"
             )
         return self
+
+    def with_dimensions(self, point: dict[str, Any]) -> ScenarioSpec:
+        """A copy with the values of sweep dimensions set (validated, each naming its
+        dimension when refused)."""
+        if not point:
+            return self
+        from leftturn.registry import sweep_dimensions
+
+        data = self.model_dump()
+        for name, value in point.items():
+            dim = sweep_dimensions.get(name)
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if dim.kind is float and not number:
+                raise InputError(f"{name}: {value!r} is not a number")
+            if dim.kind is str and not isinstance(value, str):
+                raise InputError(f"{name}: {value!r} is not a name")
+            dim.apply(data, float(value) if dim.kind is float else value)
+        return validate_scenario(data, source=", ".join(point))
 
     def with_volume(self, volume_vphpl: float) -> ScenarioSpec:
         """Return a copy with another opposing volume (validated)."""
@@ -589,15 +625,121 @@ def with_noise(spec: ScenarioSpec, preset: str) -> ScenarioSpec:
     return validate_scenario(data, source=f"noise preset {preset!r}")
 
 
+@dataclass(frozen=True)
+class SweepDimension:
+    """One more axis a sweep can run over (``leftturn.registry.sweep_dimensions``): a list
+    of values in the sweep TOML under the dimension's name, or its command-line flag. Each
+    value is set into the scenario, so each is its own episode (and study)."""
+
+    flag: str
+    """The ``sweep`` flag that gives the values (``--aggressiveness``)."""
+    column: str
+    """The export column that carries an episode's value."""
+    apply: Callable[[dict[str, Any], Any], None]
+    """Sets one value into a scenario's ``model_dump()``."""
+    read: Callable[[ScenarioSpec], Any] | None = None
+    """An episode's value from its scenario, for ``column`` (None: another part writes
+    the column, e.g. the follower's own level)."""
+    kind: type = float
+    follower: str | None = None
+    """The follower model the dimension is a parameter of (the sweep then runs it)."""
+    help: str = ""
+
+
+def _setter(section: str, key: str) -> Callable[[dict[str, Any], Any], None]:
+    def apply(data: dict[str, Any], value: Any) -> None:
+        data[section][key] = value
+
+    return apply
+
+
+def _set_noise(data: dict[str, Any], scale: Any) -> None:
+    for key, std in NOISE_PRESETS["realistic"]["sensors"].items():
+        data["sensors"][key] = float(scale) * std
+
+
+def _noise_of(spec: ScenarioSpec) -> float:
+    """The sensors' noise as a multiple of the realistic preset's (the largest ratio)."""
+    s = spec.sensors
+    return max(getattr(s, k) / std for k, std in NOISE_PRESETS["realistic"]["sensors"].items())
+
+
+AGGRESSIVENESS = SweepDimension(
+    "--aggressiveness",
+    "follower_aggressiveness",
+    _setter("spectrum", "level"),
+    follower="spectrum",
+    help="the spectrum follower's level in [0, 1], e.g. 0,0.5,1",
+)
+V2I_DELAY = SweepDimension(
+    "--v2i-delay",
+    "v2i_delay_s",
+    _setter("v2i", "delay_s"),
+    read=lambda spec: spec.v2i.delay_s,
+    help="V2I message delay, s, e.g. 0,0.5,1",
+)
+V2I_LOSS = SweepDimension(
+    "--v2i-loss",
+    "v2i_loss",
+    _setter("v2i", "loss"),
+    read=lambda spec: spec.v2i.loss,
+    help="share of V2I messages lost, e.g. 0,0.3,0.6",
+)
+SENSOR_NOISE = SweepDimension(
+    "--sensor-noise",
+    "sensor_noise_scale",
+    _set_noise,
+    read=_noise_of,
+    help="every sensor's noise as a multiple of the realistic preset's, e.g. 0,1,2",
+)
+
+
 class SweepSpec(_Spec):
-    """Volumes x seeds x strategies x follower types over one scenario; the paper's study
-    by default. One seed gives every strategy the same opposing traffic (paired)."""
+    """Volumes x dimensions x seeds x strategies x follower types over one scenario; the
+    paper's study by default. One seed gives every strategy the same opposing traffic
+    (paired)."""
 
     volumes_vphpl: tuple[float, ...] = (600.0, 800.0, 1000.0)
     seeds: tuple[int, ...] = tuple(range(1, 31))
     strategies: tuple[str, ...] = ("base1", "base2", "situation-aware")
     followers: tuple[str, ...] = ("aggressive",)
     scenario: ScenarioSpec = ScenarioSpec()
+    dimensions: dict[str, tuple[float | str, ...]] = Field(default_factory=dict)
+    """More axes by name (``leftturn.registry.sweep_dimensions``): ``{"aggressiveness_levels":
+    (0.0, 0.5, 1.0)}``. In TOML, each is a top-level list under its name."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _gather_dimensions(cls, data: Any) -> Any:
+        """Top-level lists named after a dimension go into ``dimensions``; a dimension of
+        a follower model runs that model (unless followers says otherwise: refused)."""
+        if not isinstance(data, dict):
+            return data
+        from leftturn.registry import sweep_dimensions
+
+        data = dict(data)
+        dims = dict(data.get("dimensions") or {})
+        for name in sweep_dimensions.names():
+            if name in data:
+                dims[name] = data.pop(name)
+        for name in dims:
+            if name not in sweep_dimensions:
+                raise ValueError(
+                    f"dimensions: unknown {name!r}; allowed: {', '.join(sweep_dimensions.names())}"
+                )
+            model = sweep_dimensions.get(name).follower
+            if model is None:
+                continue
+            given = tuple(data.get("followers") or ())
+            if not given or given == ("aggressive",):
+                data["followers"] = (model,)
+            elif set(given) != {model}:
+                raise ValueError(
+                    f"{name}: is a parameter of the {model!r} follower; followers must be "
+                    f"({model!r},) (got {', '.join(given)})"
+                )
+        data["dimensions"] = {k: tuple(v) for k, v in dims.items()}
+        return data
 
     @model_validator(mode="after")
     def _names(self) -> SweepSpec:
@@ -620,11 +762,27 @@ class SweepSpec(_Spec):
             if not 0.0 < v <= SATURATION_VPHPL:
                 raise ValueError(f"volumes_vphpl: {v} is outside (0, {SATURATION_VPHPL:g}]")
             self.scenario.with_volume(v)  # the volume must fit the rest of the scenario
+        for name, values in self.dimensions.items():
+            if not values:
+                raise ValueError(f"{name}: must name at least one value")
+            for value in values:
+                self.scenario.with_dimensions({name: value})  # each value must fit
         return self
+
+    def dimension_points(self) -> list[dict[str, Any]]:
+        """Every combination of the dimensions' values (one empty one without any)."""
+        points: list[dict[str, Any]] = [{}]
+        for name, values in self.dimensions.items():
+            points = [{**p, name: v} for p in points for v in values]
+        return points
 
     def n_episodes(self) -> int:
         return (
-            len(self.volumes_vphpl) * len(self.seeds) * len(self.strategies) * len(self.followers)
+            len(self.volumes_vphpl)
+            * len(self.dimension_points())
+            * len(self.seeds)
+            * len(self.strategies)
+            * len(self.followers)
         )
 
 
@@ -679,7 +837,9 @@ def load_sweep(
     if path is not None and isinstance(data.get("scenario"), dict):
         data["scenario"] = resolve_net_file(data["scenario"], path.parent, source)
     data.update({k: v for k, v in overrides.items() if v is not None})
-    for field in SWEEP_LISTS:
+    from leftturn.registry import sweep_dimensions
+
+    for field in (*SWEEP_LISTS, *sweep_dimensions.names()):
         if field not in data:
             continue
         values = data[field]
@@ -699,6 +859,8 @@ def load_sweep(
         return SweepSpec.model_validate(data)
     except ValidationError as err:
         raise InputError(_format_validation_error(err, source)) from None
+    except InputError as err:
+        raise InputError(f"{source}: {err}") from None
 
 
 def _unique(values: list[Any] | tuple[Any, ...]) -> list[Any]:

@@ -148,3 +148,25 @@ episode_metrics: Registry[Callable[[Any], dict[str, Any]]] = Registry(
 )
 """Extra per-episode metrics: ``fn(episode) -> {name: value}``, merged into the summary
 (``episode``: :class:`~leftturn.experiment.episode.EpisodeData`)."""
+
+sweep_dimensions: Registry[Any] = Registry(
+    "sweep dimension",
+    "leftturn.sweep_dimensions",
+    {
+        "aggressiveness_levels": "leftturn.config:AGGRESSIVENESS",
+        "v2i_delays_s": "leftturn.config:V2I_DELAY",
+        "v2i_losses": "leftturn.config:V2I_LOSS",
+        "sensor_noise_scales": "leftturn.config:SENSOR_NOISE",
+    },
+)
+"""More axes of a sweep (:class:`~leftturn.config.SweepDimension`), by their TOML name."""
+
+named_studies: Registry[Any] = Registry(
+    "study",
+    "leftturn.studies",
+    {
+        "spectrum": "leftturn.experiment.studies:SPECTRUM",
+        "impairments": "leftturn.experiment.studies:IMPAIRMENTS",
+    },
+)
+"""The studies of ``leftturn study NAME`` (:class:`~leftturn.experiment.studies.NamedStudy`)."""

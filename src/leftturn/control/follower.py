@@ -53,6 +53,8 @@ class AggressiveDriver:
     """
 
     spec: AggressiveDriverSpec
+    aggressiveness = 1.0
+    """Its level on the spectrum (:class:`SpectrumDriver`): the aggressive end."""
     gap_gain_per_s2: float = 0.5
     damping_per_s: float = 1.0
     creep_speed_mps: float = 4.0
@@ -119,6 +121,8 @@ class NormalDriver:
     """Intelligent Driver Model (Treiber et al. 2000) with a 2 s headway."""
 
     spec: NormalDriverSpec
+    aggressiveness = 0.0
+    """Its level on the spectrum (:class:`SpectrumDriver`): the careful end."""
 
     def accel(self, obs: DriverObservation) -> float:
         s = self.spec
@@ -181,6 +185,10 @@ class SpectrumDriver:
                 }
             )
         )
+
+    @property
+    def aggressiveness(self) -> float:
+        return self.level
 
     def accel(self, obs: DriverObservation) -> float:
         if self.level <= 0.0:

@@ -34,6 +34,7 @@ from leftturn.config import (
 )
 from leftturn.intent.bayes import Recogniser
 from leftturn.intent.estimation import KalmanEstimator, RawEstimator
+from leftturn.intent.level import LevelEstimator
 from leftturn.planning.approach import (
     ApproachPlan,
     ProfileBounds,
@@ -106,6 +107,9 @@ class SituationAwareCAV:
     queue: QueueStart | None = None
     """How it predicts standing opposing vehicles (a queue pulling away)."""
     recogniser: Recogniser = field(init=False)
+    level: LevelEstimator = field(init=False)
+    """Its estimate of the follower's aggressiveness level (``intent.level``)."""
+    level_at_entry: float | None = field(default=None, init=False)
     plan: ApproachPlan | None = field(default=None, init=False)
     mode: str = field(default="approach", init=False)
     crossed_s: float | None = field(default=None, init=False)
@@ -124,7 +128,7 @@ class SituationAwareCAV:
     _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
         default_factory=dict, init=False
     )
-    _planned_class: bool | None = field(default=None, init=False)
+    _planned_class: bool | float | None = field(default=None, init=False)
     _aim_cruise_mps: float | None = field(default=None, init=False)
     """The cruise speed of the last plan chosen (or tried): where the next re-plan looks
     closely."""
@@ -167,6 +171,7 @@ class SituationAwareCAV:
         self._blocked: tuple = ()  # arrival times the signal forbids (set each step)
         self._queue_now = self.queue  # the queue prediction under this step's signal
         self.recogniser = Recogniser(self.intent)
+        self.level = LevelEstimator(self.intent)
         self._estimator = (
             KalmanEstimator(
                 jerk_psd=self.intent.kalman_jerk_psd,
@@ -204,9 +209,10 @@ class SituationAwareCAV:
         # cruise grids' distance-free inflows and the check that every inflow end speed
         # has an outflow.
         # _make_plan pairs the hurry bounds with the hurried cruise grid, and only them.
-        for bounds, hurry in ((self._bounds, False), (self._hurry_bounds, True)):
-            _, both = self._grids(self._cruise_bounds(hurry))
-            warm_plan_grid(both, bounds)
+        shares = (0.0, 0.25, 0.5, 0.75, 1.0) if self.spec.hurry_by == "level" else (0.0, 1.0)
+        for share in shares:
+            _, both = self._grids(self._cruise_bounds(share))
+            warm_plan_grid(both, self._profile_bounds(share))
 
     # -- A: intent ------------------------------------------------------------------------
     def _update_intent(self, obs: CAVObservation) -> None:
@@ -216,6 +222,8 @@ class SituationAwareCAV:
         moving = est.speed_mps is not None and est.speed_mps >= self.intent.min_speed_mps
         if moving and (est.accel_mps2 is not None or est.headway_s is not None):
             self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
+        if moving and est.accel_mps2 is not None:
+            self.level.update(est.accel_mps2)
 
     # -- B: prediction --------------------------------------------------------------------
     def _memo(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
@@ -287,15 +295,28 @@ class SituationAwareCAV:
         return cached
 
     # -- C + D: the plan ------------------------------------------------------------------
-    def _cruise_bounds(self, hurry: bool | None = None) -> tuple[float, float]:
+    def _hurry_share(self) -> float:
+        """How much of ``peak_margin_mps`` it may use now: by the class (all or nothing,
+        the paper) or by the estimated level, in quarters (a few cruise grids, each solved
+        once)."""
+        if self.spec.hurry_by == "level":
+            lvl = self.level.level
+            return 0.0 if lvl is None else round(lvl * 4.0) / 4.0
+        return 1.0 if self.recogniser.aggressive is True else 0.0
+
+    def _cruise_bounds(self, share: float | None = None) -> tuple[float, float]:
         limit = self.junction.major_speed_mps
-        if hurry is None:
-            hurry = self.recogniser.aggressive is True
-        return self.spec.min_cruise_mps, limit + (self.spec.peak_margin_mps if hurry else 0.0)
+        if share is None:
+            share = self._hurry_share()
+        return self.spec.min_cruise_mps, limit + share * self.spec.peak_margin_mps
+
+    def _profile_bounds(self, share: float) -> ProfileBounds:
+        return self._hurry_bounds if share >= 0.5 else self._bounds
 
     def _make_plan(self, t: float, v: float, d: float, occ) -> ApproachPlan | None:
-        bounds = self._hurry_bounds if self.recogniser.aggressive is True else self._bounds
-        coarse, both = self._grids(self._cruise_bounds())
+        share = self._hurry_share()
+        bounds = self._profile_bounds(share)
+        coarse, both = self._grids(self._cruise_bounds(share))
         # Re-plan incrementally: the gap last aimed at is most likely the one to aim at
         # again, so the fine grid's cruise speeds close around the last choice are solved
         # in the same pass (the refinement toward the aim then rarely needs its own).
@@ -378,7 +399,7 @@ class SituationAwareCAV:
         # the decision to enter is taken.
         commit = self._within_check(v, d)
         occ = self._v2i_occupations(obs.v2i, commit=commit)
-        cls = self.recogniser.aggressive
+        cls = self.recogniser.aggressive if self.spec.hurry_by == "class" else self._hurry_share()
         good = self._plan_still_good(occ)
         replan = (
             not good or cls != self._planned_class or t - self._last_plan_s >= self.spec.replan_s
@@ -452,6 +473,7 @@ class SituationAwareCAV:
         self.crossed_s = t
         self.aggressive_at_entry = self.recogniser.aggressive
         self.posterior_at_entry = self.recogniser.posterior
+        self.level_at_entry = self.level.level
         if self.outflow is not None and self._pull_s is not None:
             self.crossed_s = self._pull_s  # the outflow started when it pulled away
         elif self.plan is not None:
@@ -475,6 +497,7 @@ class SituationAwareCAV:
             "intent_aggressive": self.aggressive_at_entry,
             "intent_posterior": self.posterior_at_entry,
             "intent_latched": self.recogniser.latched,
+            "intent_level": math.nan if self.level_at_entry is None else self.level_at_entry,
             "plans": self.plans_made,
             "camera_aborts": self.camera_aborts,
             "held_in_junction": self.held_in_junction,

@@ -189,7 +189,9 @@ class FollowerAgent:
         return next_speed(own.speed_mps, self.driver.accel(obs), self.dt_s)
 
     def summary(self, prefix: str) -> dict[str, Any]:
-        return {}
+        # Its true level on the spectrum (0 careful, 1 aggressive); NaN for a model that
+        # has none.
+        return {f"{prefix}_aggressiveness": float(getattr(self.driver, "aggressiveness", math.nan))}
 
 
 @dataclass(frozen=True)

@@ -212,9 +212,12 @@ def _parallel(spec, tmpdir: Path, one_worker_s: float, workers: int) -> list[Ben
     )
     from distributed import Client, LocalCluster
 
-    with _fresh_cache(tmpdir, "dask-cache"), LocalCluster(
-        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
+    with (
+        _fresh_cache(tmpdir, "dask-cache"),
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+    ):
         with Client(cluster) as client, ResultsStore(tmpdir / "dask.sqlite") as store:
             client.wait_for_workers(workers)
             t0 = time.perf_counter()

@@ -24,7 +24,7 @@ from leftturn.metrics import episode as m
 from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
 from leftturn.provenance import json_hash, leftturn_version, scenario_hash
-from leftturn.registry import episode_metrics
+from leftturn.registry import episode_metrics, sweep_dimensions
 from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
@@ -427,6 +427,14 @@ def _summarise(
     }
     for vid, agent in agents.items():
         summary.update(agent.summary(prefix="leader" if vid == LEADER_ID else "follower"))
+    # Every sweep dimension's value, as a column of every episode (the follower's level
+    # comes from the follower itself).
+    for name in sweep_dimensions.names():
+        dim = sweep_dimensions.get(name)
+        if dim.read is not None:
+            summary[dim.column] = dim.read(spec)
+        else:
+            summary.setdefault(dim.column, math.nan)
     phases = m.leader_phases_s(
         lead,
         truth.stop_line_route_m,

@@ -66,12 +66,14 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
     versions = code_versions()
     out = []
     for volume in spec.volumes_vphpl:
-        scen = spec.scenario.with_volume(volume).model_dump_json()
-        for strategy in spec.strategies:
-            for follower in spec.followers:
-                for seed in spec.seeds:
-                    key = episode_key(scen, strategy, follower, seed, versions)
-                    out.append(Task(key, scen, strategy, follower, volume, seed, *versions))
+        at = spec.scenario.with_volume(volume)
+        for point in spec.dimension_points():
+            scen = at.with_dimensions(point).model_dump_json()
+            for strategy in spec.strategies:
+                for follower in spec.followers:
+                    for seed in spec.seeds:
+                        key = episode_key(scen, strategy, follower, seed, versions)
+                        out.append(Task(key, scen, strategy, follower, volume, seed, *versions))
     return out
 
 

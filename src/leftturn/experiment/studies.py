@@ -1,0 +1,128 @@
+"""Named studies beyond the paper (Sec. VI's future work): ``leftturn study NAME``.
+
+A named study is one or more sweeps, each over one dimension (``x``), and the metrics its
+report page shows against it. The definitions are values: a study is looked up by name in
+``leftturn.registry.named_studies``, so a package can add its own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from leftturn.config import CAVSpec, ScenarioSpec, SweepSpec
+
+
+@dataclass(frozen=True)
+class StudyPart:
+    """One sweep of a study and the column its x axis reads."""
+
+    title: str
+    sweep: SweepSpec
+    x: str
+    """The export column of the sweep's dimension."""
+    x_label: str
+
+
+@dataclass(frozen=True)
+class NamedStudy:
+    name: str
+    title: str
+    about: str
+    """What the study asks, for its page."""
+    parts: Callable[[tuple[int, ...], tuple[float, ...]], list[StudyPart]]
+    """(seeds, volumes) -> the sweeps."""
+    seeds: int
+    """Seeds per cell of the small default run."""
+    volumes_vphpl: tuple[float, ...] = (800.0,)
+    metrics: tuple[tuple[str, str], ...] = ()
+    """(column, label) of each metric the page plots against x."""
+
+
+BASE_METRICS = (
+    ("follower_any_abrupt_brake", "share of episodes the follower brakes abruptly"),
+    ("leader_travel_time_s", "leader travel time (s)"),
+    ("follower_travel_time_s", "follower travel time (s)"),
+    ("leader_waiting_time_s", "leader waiting time (s)"),
+)
+
+LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _spectrum(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+    # The CAV hurries by its estimate of the level, not only by the class.
+    scen = ScenarioSpec(cav=CAVSpec(hurry_by="level"))
+    sweep = SweepSpec(
+        volumes_vphpl=volumes,
+        seeds=seeds,
+        scenario=scen,
+        dimensions={"aggressiveness_levels": LEVELS},
+    )
+    return [
+        StudyPart(
+            "Follower aggressiveness", sweep, "follower_aggressiveness", "aggressiveness level"
+        )
+    ]
+
+
+SPECTRUM = NamedStudy(
+    "spectrum",
+    "A spectrum of aggressiveness",
+    "The follower's aggressiveness runs from 0 (the careful IDM driver) to 1 (the paper's "
+    "aggressive driver). The CAV estimates the level from the follower's launch "
+    "(leader_intent_level, at the moment it commits to its turn) and may cruise above the "
+    "limit by that share of its margin. How well does the estimate track the true level, "
+    "and how do braking and travel time change along the spectrum, for each strategy?",
+    _spectrum,
+    seeds=10,
+    metrics=(
+        *BASE_METRICS,
+        ("follower_max_decel_mps2", "follower's hardest deceleration (m/s^2)"),
+    ),
+)
+
+
+IMPAIRMENT_VALUES = {
+    "sensor_noise_scales": (0.0, 1.0, 2.0, 3.0),
+    "v2i_delays_s": (0.0, 0.5, 1.0, 2.0),
+    "v2i_losses": (0.0, 0.3, 0.6, 0.9),
+}
+_IMPAIRMENT_AXES = {
+    "sensor_noise_scales": ("Sensor noise", "sensor_noise_scale", "noise (x realistic preset)"),
+    "v2i_delays_s": ("V2I delay", "v2i_delay_s", "V2I delay (s)"),
+    "v2i_losses": ("V2I loss", "v2i_loss", "share of V2I messages lost"),
+}
+
+
+def _impairments(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+    parts = []
+    for name, values in IMPAIRMENT_VALUES.items():
+        title, column, label = _IMPAIRMENT_AXES[name]
+        sweep = SweepSpec(
+            volumes_vphpl=volumes,
+            seeds=seeds,
+            strategies=("situation-aware",),
+            # Both classes, so that classification accuracy means something.
+            followers=("aggressive", "normal"),
+            dimensions={name: values},
+        )
+        parts.append(StudyPart(title, sweep, column, label))
+    return parts
+
+
+IMPAIRMENTS = NamedStudy(
+    "impairments",
+    "Impairment studies: sensor noise, V2I delay, V2I loss",
+    "How much sensing and communication impairment does the situation-aware CAV tolerate? "
+    "Each impairment is swept alone, behind an aggressive and behind a careful follower: "
+    "classification accuracy (the class at the turn against the follower's true class), "
+    "safety from the recorded truth, and travel times. The safe operating region is the "
+    "range of each impairment over which every episode kept the safety envelope.",
+    _impairments,
+    seeds=8,
+    metrics=(
+        ("intent_correct", "classification accuracy (share)"),
+        ("safe", "share of episodes within the safety envelope"),
+        *BASE_METRICS,
+    ),
+)

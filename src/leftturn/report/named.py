@@ -1,0 +1,230 @@
+"""The report page of a named study (``leftturn study NAME``): each metric against the
+study's dimension, per strategy, with 95% intervals over seeds; safety from the recorded
+truth; and each study's own figures (the level estimate against the true level, the safe
+operating region of each impairment)."""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from leftturn.report.study import COLORS, _plt
+
+
+def derived_columns(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The columns the pages compute: ``safe`` (1 when the episode kept the safety
+    envelope) and ``intent_correct`` (the CAV's class at the turn against the follower's
+    true class: level >= 0.5 is aggressive; NaN where either is missing)."""
+    out = episodes.copy()
+    out["safe"] = out["safety_ok"].astype(float) if "safety_ok" in out else np.nan
+    if "leader_intent_aggressive" in out and "follower_aggressiveness" in out:
+        said = pd.to_numeric(out["leader_intent_aggressive"], errors="coerce")
+        truth = pd.to_numeric(out["follower_aggressiveness"], errors="coerce") >= 0.5
+        correct = (said == truth.astype(float)).astype(float)
+        correct[said.isna() | out["follower_aggressiveness"].isna()] = np.nan
+        out["intent_correct"] = correct
+    return out
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
+    """(mean, lower, upper, n) with a 95% interval over the finite values: Wilson's for a
+    share (every value 0 or 1), else mean +- 1.96 standard errors."""
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return math.nan, math.nan, math.nan, 0
+    m = float(v.mean())
+    if np.all((v == 0.0) | (v == 1.0)):
+        z, n = 1.96, v.size
+        centre = (m + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * math.sqrt(m * (1 - m) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+        return m, centre - half, centre + half, int(n)
+    half = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else math.nan
+    return m, m - half, m + half, int(v.size)
+
+
+def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFrame:
+    """One row per (strategy, follower, x): n, and mean with its 95% interval of each
+    metric."""
+    rows = []
+    for (strategy, follower, xv), g in episodes.groupby(["strategy", "follower", x]):
+        row: dict[str, Any] = {"strategy": strategy, "follower": follower, x: xv, "n": len(g)}
+        for col in metrics:
+            if col not in g:
+                continue
+            m, lo, hi, _ = mean_ci(pd.to_numeric(g[col], errors="coerce").to_numpy(float))
+            row[col] = m
+            row[f"{col}_lo"], row[f"{col}_hi"] = lo, hi
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def fig_metrics(cells: pd.DataFrame, x: str, x_label: str, metrics, title: str, path: Path):
+    plt = _plt()
+    shown = [(c, label) for c, label in metrics if c in cells]
+    cols = 2
+    rows = max(1, math.ceil(len(shown) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(10, 3.4 * rows), squeeze=False)
+    for ax, (col, label) in zip(axes.flat, shown, strict=False):
+        for (strategy, follower), g in cells.groupby(["strategy", "follower"]):
+            g = g.sort_values(x)
+            name = strategy if cells["follower"].nunique() == 1 else f"{strategy} / {follower}"
+            line = "-" if follower != "normal" else "--"
+            ax.errorbar(
+                g[x],
+                g[col],
+                yerr=[g[col] - g[f"{col}_lo"], g[f"{col}_hi"] - g[col]],
+                label=name,
+                color=COLORS.get(strategy),
+                ls=line,
+                marker="o",
+                capsize=3,
+            )
+        ax.set_xlabel(x_label)
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(shown) :]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def level_tracking(episodes: pd.DataFrame) -> tuple[float, float, int]:
+    """(Spearman rank correlation, its p-value, n) of the CAV's level estimate at the
+    turn against the follower's true level."""
+    from scipy import stats
+
+    sa = episodes[episodes["strategy"] == "situation-aware"]
+    both = sa[["follower_aggressiveness", "leader_intent_level"]].apply(
+        pd.to_numeric, errors="coerce"
+    )
+    both = both.dropna()
+    if len(both) < 3 or both["follower_aggressiveness"].nunique() < 2:
+        return math.nan, math.nan, len(both)
+    r = stats.spearmanr(both["follower_aggressiveness"], both["leader_intent_level"])
+    return float(r.statistic), float(r.pvalue), len(both)
+
+
+def fig_level(episodes: pd.DataFrame, path: Path) -> Path:
+    plt = _plt()
+    sa = episodes[episodes["strategy"] == "situation-aware"]
+    fig, ax = plt.subplots(figsize=(5, 4.4))
+    rng = np.random.default_rng(0)  # jitter only, for the eye
+    true = sa["follower_aggressiveness"].to_numpy(float)
+    ax.scatter(true + rng.uniform(-0.02, 0.02, true.size), sa["leader_intent_level"], s=14,
+               color=COLORS["situation-aware"], alpha=0.7, label="episodes")  # fmt: skip
+    ax.plot([0, 1], [0, 1], color="black", lw=0.8, label="estimate = truth")
+    ax.set_xlabel("true aggressiveness level")
+    ax.set_ylabel("CAV's estimate at the turn (leader_intent_level)")
+    rho, _, n = level_tracking(episodes)
+    ax.set_title(f"Level estimate: Spearman {rho:.2f} over {n} episodes", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
+    """Per x value: episodes, failed (safety or time limit), collisions, forced yields,
+    smallest PET and the share within the safety envelope."""
+    rows = []
+    for xv, g in episodes.groupby(x):
+        rows.append(
+            {
+                x: xv,
+                "episodes": len(g),
+                "not ok": int((g["status"] != "ok").sum()),
+                "collisions": int(pd.to_numeric(g["collisions"], errors="coerce").sum()),
+                "forced yields": int(
+                    pd.to_numeric(g["opposing_forced_yields"], errors="coerce").sum()
+                ),
+                "min PET (s)": float(pd.to_numeric(g["leader_min_pet_s"], errors="coerce").min()),
+                "safe share": float(g["safe"].mean()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def safe_region(safety: pd.DataFrame, x: str) -> str:
+    """The values of x, from the smallest up, over which every episode was safe."""
+    ok = []
+    pairs = safety.sort_values(x)[[x, "safe share"]].itertuples(index=False, name=None)
+    for value, share in pairs:
+        if share < 1.0:
+            break
+        ok.append(value)
+    if not ok:
+        return "none of the values swept"
+    if len(ok) == len(safety):
+        return f"every value swept (up to {ok[-1]:g})"
+    return f"up to {ok[-1]:g} (the next value swept broke the envelope)"
+
+
+def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Path) -> Path:
+    """Write ``index.html``, its figures and ``cells.csv`` for ``study`` (a
+    :class:`~leftturn.experiment.studies.NamedStudy`); ``parts``: each part with its
+    episodes."""
+    out.mkdir(parents=True, exist_ok=True)
+    e = html.escape
+    sections = []
+    frames = []
+    total = failed = collisions = 0
+    for k, (part, episodes) in enumerate(parts):
+        episodes = derived_columns(episodes)
+        total += len(episodes)
+        failed += int((episodes["status"] != "ok").sum())
+        collisions += int(pd.to_numeric(episodes["collisions"], errors="coerce").sum())
+        metrics = [c for c, _ in study.metrics]
+        cells = cell_table(episodes, part.x, metrics)
+        frames.append(cells.assign(part=part.title))
+        fig = fig_metrics(
+            cells, part.x, part.x_label, study.metrics, part.title, out / f"part{k}_metrics.png"
+        )
+        safety = safety_rows(episodes, part.x)
+        body = [f"<h2>{e(part.title)}</h2>"]
+        if part.x == "follower_aggressiveness" and "leader_intent_level" in episodes:
+            rho, p, n = level_tracking(episodes)
+            lvl = fig_level(episodes, out / f"part{k}_level.png")
+            body.append(
+                f"<p>The CAV's level estimate against the true level: Spearman rank "
+                f"correlation <b>{rho:.2f}</b> (p = {p:.2g}, {n} episodes).</p>"
+                f'<img src="{e(lvl.name)}" alt="level estimate" style="max-width:60%">'
+            )
+        body.append(f'<img src="{e(fig.name)}" alt="{e(part.title)}" style="max-width:100%">')
+        body.append(f"<h3>Safety (recorded truth)</h3>{safety.to_html(index=False)}")
+        body.append(f"<p>Safe operating region: <b>{e(safe_region(safety, part.x))}</b>.</p>")
+        shown = ["strategy", "follower", part.x, "n", *[c for c in metrics if c in cells]]
+        body.append(f"<h3>Means per cell</h3>{cells[shown].round(3).to_html(index=False)}")
+        sections.append("".join(body))
+    pd.concat(frames, ignore_index=True).to_csv(out / "cells.csv", index=False)
+    verdict = (
+        f"<p style='color:#b00'><b>{failed} of {total} episodes did not finish cleanly; "
+        f"{collisions} collisions.</b></p>"
+        if failed or collisions
+        else f"<p>All {total} episodes finished within the safety envelope; no collisions.</p>"
+    )
+    page = out / "index.html"
+    page.write_text(
+        f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>leftturn study: {e(study.name)}</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
+table{{border-collapse:collapse;font-size:12px}}td,th{{border:1px solid #ccc;padding:3px 5px}}
+th{{background:#eee}}</style></head><body>
+<h1>{e(study.title)}</h1><p>{e(study.about)}</p>
+<p>Intervals: 95%, over seeds (Wilson's for shares, mean &plusmn; 1.96 standard errors
+otherwise); one seed is one opposing traffic for every cell.</p>
+{verdict}
+{"".join(sections)}
+</body></html>
+"""
+    )
+    return page
