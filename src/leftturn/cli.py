@@ -341,6 +341,10 @@ def sweep(
         str | None,
         typer.Option(help="Sensor noise as multiples of the realistic preset, e.g. 0,1,2."),
     ] = None,
+    cav_share: Annotated[
+        str | None,
+        typer.Option(help="Shares of connected, cooperative opposing vehicles, e.g. 0,0.5,1."),
+    ] = None,
     workers: Annotated[
         int | None, typer.Option(help="Worker processes (default: all cores).")
     ] = None,
@@ -365,6 +369,7 @@ def sweep(
             v2i_delays_s=v2i_delay,
             v2i_losses=v2i_loss,
             sensor_noise_scales=sensor_noise,
+            cav_shares=cav_share,
         ),
     }
     if workers is not None and workers < 1:

@@ -387,6 +387,29 @@ class V2ISpec(_Spec):
     """Probability that one message is lost."""
 
 
+class CooperationSpec(_Spec):
+    """Connected vehicles in the opposing stream (beyond the paper, Sec. VI). Asked over
+    V2V by the left-turning CAV, a connected opposing vehicle that would otherwise enter a
+    conflict area while the CAV needs it slows down, within comfort limits, so that it
+    enters only after the CAV has left (docs/interpretation.md)."""
+
+    cav_share: float = Field(0.0, ge=0.0, le=1.0)
+    """Share of the opposing vehicles that are connected (each drawn from the seed, so a
+    vehicle connected at one share is connected at every larger one)."""
+    v2v_range_m: float = Field(300.0, gt=0.0, le=2000.0)
+    comfort_decel_mps2: float = Field(1.0, gt=0.0, le=3.0)
+    """The most a cooperating vehicle slows at (kept below the forced-yield threshold)."""
+    min_speed_mps: float = Field(6.0, gt=0.0, le=20.0)
+    """It slows down to no less than this (it never stops for the CAV). Above
+    ``safety.queue_speed_mps``: slower, the CAV would read it as a queue about to launch
+    and see no gap behind it (a cooperator crawling to the area closes the gap it was
+    asked to open)."""
+    max_delay_s: float = Field(10.0, gt=0.0, le=60.0)
+    """The most one vehicle lets itself be delayed, over the whole episode, s."""
+    margin_s: float = Field(1.5, ge=0.0, le=10.0)
+    """It enters the conflict area at least this long after the CAV's requested window."""
+
+
 class IntentSpec(_Spec):
     """Bayes classification of the follower (Section III-A, interpretation.md)."""
 
@@ -436,6 +459,7 @@ class ScenarioSpec(_Spec):
     base_av: BaseAVSpec = BaseAVSpec()
     intent: IntentSpec = IntentSpec()
     v2i: V2ISpec = V2ISpec()
+    cooperation: CooperationSpec = CooperationSpec()
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
 
@@ -454,6 +478,12 @@ class ScenarioSpec(_Spec):
 
     @model_validator(mode="after")
     def _entry_within_limit(self) -> ScenarioSpec:
+        if self.cooperation.min_speed_mps <= self.safety.queue_speed_mps:
+            raise ValueError(
+                "cooperation.min_speed_mps must exceed safety.queue_speed_mps (got "
+                f"{self.cooperation.min_speed_mps} <= {self.safety.queue_speed_mps}): a "
+                "cooperating vehicle slower than that reads as a queue about to launch"
+            )
         if (self.network.net_file is None) == (self.signal.mode == "network"):
             raise ValueError(
                 'signal.mode "network" goes with network.net_file, and a net_file with it '
@@ -684,6 +714,13 @@ V2I_LOSS = SweepDimension(
     _setter("v2i", "loss"),
     read=lambda spec: spec.v2i.loss,
     help="share of V2I messages lost, e.g. 0,0.3,0.6",
+)
+CAV_SHARE = SweepDimension(
+    "--cav-share",
+    "opposing_cav_share",
+    _setter("cooperation", "cav_share"),
+    read=lambda spec: spec.cooperation.cav_share,
+    help="share of connected, cooperative opposing vehicles, e.g. 0,0.5,1",
 )
 SENSOR_NOISE = SweepDimension(
     "--sensor-noise",

@@ -157,6 +157,7 @@ sweep_dimensions: Registry[Any] = Registry(
         "v2i_delays_s": "leftturn.config:V2I_DELAY",
         "v2i_losses": "leftturn.config:V2I_LOSS",
         "sensor_noise_scales": "leftturn.config:SENSOR_NOISE",
+        "cav_shares": "leftturn.config:CAV_SHARE",
     },
 )
 """More axes of a sweep (:class:`~leftturn.config.SweepDimension`), by their TOML name."""
@@ -167,6 +168,7 @@ named_studies: Registry[Any] = Registry(
     {
         "spectrum": "leftturn.experiment.studies:SPECTRUM",
         "impairments": "leftturn.experiment.studies:IMPAIRMENTS",
+        "cooperative": "leftturn.experiment.studies:COOPERATIVE",
     },
 )
 """The studies of ``leftturn study NAME`` (:class:`~leftturn.experiment.studies.NamedStudy`)."""

@@ -62,6 +62,7 @@ from leftturn.planning.profiles import ProfileResult
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
+from leftturn.sensing.v2v import LaneWindow
 from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 _NEAR_CRUISE_MPS = 0.2
@@ -125,6 +126,13 @@ class SituationAwareCAV:
     solve_times_s: list[float] = field(default_factory=list, init=False)
     _last_plan_s: float = field(default=-math.inf, init=False)
     _pull_s: float | None = field(default=None, init=False)
+    _pull_lead_m: float = field(default=0.0, init=False)
+    request_gaps: bool = False
+    """Ask connected opposing vehicles (V2V) to keep out of the conflict areas while it
+    needs them (``[cooperation]``, beyond the paper)."""
+    windows: tuple[LaneWindow, ...] = field(default=(), init=False)
+    """What it asks for after its latest decision."""
+    _wanted: tuple[float, float, ProfileResult] | None = field(default=None, init=False)
     _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
         default_factory=dict, init=False
     )
@@ -165,6 +173,7 @@ class SituationAwareCAV:
             camera_uncertainty=camera_uncertainty(safety, spec.sensors, camera_std),
             own_position_std_m=own_position_std_m,
             queue=queue_start(spec, junction),
+            request_gaps=spec.cooperation.cav_share > 0.0,
         )
 
     def __post_init__(self) -> None:
@@ -331,6 +340,8 @@ class SituationAwareCAV:
             return None
         first = int(fits[np.argmin(grid.arrival_s[fits])])
         offsets = self._offsets(grid.plan(first).outflow)
+        # Its fastest crossing: what it asks connected opposing vehicles for, with no gap.
+        self._wanted = (t, float(grid.arrival_s[first]), grid.plan(first).outflow)
         target = earliest_gap_s(
             occ,
             offsets,
@@ -373,6 +384,57 @@ class SituationAwareCAV:
 
     # -- the step -------------------------------------------------------------------------
     def act(self, obs: CAVObservation) -> float:
+        cmd = self._decide(obs)
+        if self.request_gaps:
+            d = self.junction.stop_line_route_m - obs.ego.route_pos_m
+            self.windows = self._needed_windows(obs.ego.t_s, obs.ego.speed_mps, d)
+        return cmd
+
+    # -- beyond the paper: asking connected opposing vehicles for a gap -------------------
+    def _needed_windows(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
+        """When it needs each conflict area: on the outflow it is turning on, on its plan,
+        or, with no gap it can reach, on the earliest crossing it could make (pulling
+        away from the stop line, or its fastest approach). Empty once it has left them
+        all."""
+        if self.mode == "turn" and self.crossed_s is not None and self.outflow is not None:
+            lead = self._pull_lead_m if self._pull_s is not None else 0.0
+            start, offsets = self.crossed_s, self._offsets(self.outflow, lead)
+        elif self.mode == "pulling" and self.outflow is not None and self._pull_s is not None:
+            start, offsets = self._pull_s, self._offsets(self.outflow, self._pull_lead_m)
+        elif self.plan is not None:
+            start, offsets = self.plan.arrival_s, self._offsets(self.plan.outflow)
+        else:
+            # No gap it can reach: it asks for its soonest crossing, anew each step. The
+            # request slides with the clock, so the vehicles that agree slow down early and
+            # for long enough that its own (constant-speed) prediction and its camera see
+            # the gap open; each vehicle's total delay is capped (``max_delay_s``), so a
+            # request that cannot be met (an unconnected vehicle in the other lane) costs
+            # a bounded delay and then lapses.
+            return self._fresh_ask(t, v, d)
+        out = tuple(
+            LaneWindow(lane, start + iv.start_s, start + iv.end_s)
+            for lane, iv in sorted(offsets.items())
+            if start + iv.end_s > t
+        )
+        return out
+
+    def _fresh_ask(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
+        if d <= self.spec.stop_margin_m + 1.0 and v <= 0.5:
+            pull = outflow_for(round(v, 6), self._bounds)
+            if not pull.success:
+                return ()
+            # From standing at the line: the soonest it could go is a second from now.
+            start, offsets = t + 1.0, self._offsets(pull, lead_m=max(d, 0.0))
+        elif self._wanted is not None and t - self._wanted[0] <= self.spec.replan_s + 1e-9:
+            start, offsets = self._wanted[1], self._offsets(self._wanted[2])
+        else:
+            return ()
+        return tuple(
+            LaneWindow(lane, start + iv.start_s, start + iv.end_s)
+            for lane, iv in sorted(offsets.items())
+        )
+
+    def _decide(self, obs: CAVObservation) -> float:
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
@@ -462,6 +524,7 @@ class SituationAwareCAV:
                     self.mode = "pulling"
                     self.outflow = pull
                     self._pull_s = t
+                    self._pull_lead_m = d
                     return self._limit(v, pull.speed(dt), dt)
             return self._limit(v, 0.0, dt)
         allowed = math.sqrt(2.0 * self.vehicle.comfort_decel_mps2 * max(room, 0.0))

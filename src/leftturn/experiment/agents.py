@@ -14,8 +14,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from leftturn.config import ScenarioSpec
+from leftturn.config import CooperationSpec, ScenarioSpec
 from leftturn.control.base_av import AVObservation, BaseAV1, BaseAV2, stop_line_rule
+from leftturn.control.cooperative import latest_entry_s, yielding_speed_mps
 from leftturn.control.follower import (
     AggressiveDriver,
     DriverObservation,
@@ -33,6 +34,7 @@ from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
+from leftturn.sensing.v2v import GapRequest
 from leftturn.sim.backend import LinkSignal, VehicleState
 
 
@@ -136,6 +138,12 @@ class SituationAwareAgent:
         out[f"{prefix}_v2i_lost"] = self.radio.lost
         return out
 
+    def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None:
+        """Its gap request after this step's decision, sent from where it is; None when it
+        needs no conflict area (or does not ask)."""
+        windows = getattr(self.controller, "windows", ())
+        return GapRequest(t_s, own.x_m, own.y_m, windows) if windows else None
+
     def intent_history(self) -> list[tuple[float, float]]:
         recogniser = getattr(self.controller, "recogniser", None)
         return list(recogniser.history) if recogniser is not None else []
@@ -192,6 +200,127 @@ class FollowerAgent:
         # Its true level on the spectrum (0 careful, 1 aggressive); NaN for a model that
         # has none.
         return {f"{prefix}_aggressiveness": float(getattr(self.driver, "aggressiveness", math.nan))}
+
+
+@dataclass
+class OpposingFleet:
+    """The connected vehicles of the opposing stream (``[cooperation]``). Each step, every
+    connected vehicle on the opposing through path that hears the CAV's gap request, and
+    would otherwise be in a requested conflict area during its window, slows (at most
+    ``comfort_decel_mps2``, never below ``min_speed_mps``, by at most ``max_delay_s``) so
+    that it enters only ``margin_s`` after the window; if it cannot, it drives on and the
+    CAV waits for it. A vehicle that agreed never speeds up until it is released: once it
+    is in the area, or its time has come and the CAV no longer needs the area.
+
+    Each vehicle knows its own position and speed; whether it is connected is one draw
+    per vehicle from the episode's seed."""
+
+    spec: CooperationSpec
+    junction: JunctionMap
+    draw: Callable[[str], float]
+    buffer_in_m: float
+    dt_s: float
+    _connected: dict[str, bool] = field(default_factory=dict, init=False)
+    _not_before: dict[str, float] = field(default_factory=dict, init=False)
+    _free_entry: dict[str, float] = field(default_factory=dict, init=False)
+    """When each vehicle would have entered, at the speed it had when it first agreed."""
+    cooperated: set[str] = field(default_factory=set, init=False)
+    """Vehicles that slowed for the CAV at least once."""
+    requests: int = field(default=0, init=False)
+    yielded_s: float = field(default=0.0, init=False)
+    """The delay the cooperating vehicles agreed to, summed, s (each vehicle's latest
+    entry time it accepted against its entry at the speed it had when it agreed)."""
+
+    def is_connected(self, vid: str) -> bool:
+        hit = self._connected.get(vid)
+        if hit is None:
+            hit = self._connected[vid] = self.draw(vid) < self.spec.cav_share
+        return hit
+
+    def act(
+        self, t_s: float, nearby: dict[str, VehicleState], request: GapRequest | None
+    ) -> tuple[dict[str, float], list[str]]:
+        """(speed commands, vehicles released back to their own driving) for this step."""
+        c = self.spec
+        commands: dict[str, float] = {}
+        releases: list[str] = []
+        if request is not None:
+            self.requests += 1
+        windows = {w.lane: w for w in request.windows} if request is not None else {}
+        entry = {
+            p.opposing_lane: p.opposing_s_m - p.half_extent_m - self.buffer_in_m
+            for p in self.junction.conflicts
+        }
+        locate = self.junction.opposing_to_stop_line
+        length = self.junction.vehicle_length_m
+        for vid in [v for v in self._not_before if v not in nearby]:
+            del self._not_before[vid]  # out of range: long past the junction
+        for vid, s in nearby.items():
+            where = locate(s.edge, s.lane_index, s.lane_pos_m)
+            if where is None or where[0] not in entry or not self.is_connected(vid):
+                continue
+            lane, to_stop_m = where
+            to_entry = to_stop_m + entry[lane]
+            v = s.speed_mps
+            w = windows.get(lane)
+            hears = (
+                request is not None
+                and math.hypot(s.x_m - request.x_m, s.y_m - request.y_m) <= c.v2v_range_m
+            )
+            wanted = None
+            if w is not None and hears and to_entry > 0.0 and v > 0.5:
+                enter = t_s + to_entry / v
+                leave = t_s + (to_entry + length + 2.0 * self.buffer_in_m) / v
+                if enter < w.end_s + c.margin_s and leave > w.start_s - c.margin_s:
+                    wanted = w.end_s + c.margin_s
+                    latest = latest_entry_s(t_s, v, to_entry, c.comfort_decel_mps2, c.min_speed_mps)
+                    free = self._free_entry.get(vid, enter)
+                    if latest < wanted or wanted - free > c.max_delay_s:
+                        wanted = None  # it cannot (any more): it drives on, the CAV waits
+            if wanted is not None:
+                before = self._not_before.get(vid)
+                if before is None:
+                    self._free_entry.setdefault(vid, t_s + to_entry / v)
+                    self.yielded_s += wanted - t_s - to_entry / v
+                elif wanted > before:
+                    self.yielded_s += wanted - before
+                self._not_before[vid] = max(before or wanted, wanted)
+                self.cooperated.add(vid)
+            elif vid in self._not_before:
+                if to_entry <= 0.0 or t_s >= self._not_before[vid]:
+                    del self._not_before[vid]
+                    releases.append(vid)
+                    continue
+            else:
+                continue
+            u = yielding_speed_mps(
+                t_s, v, to_entry, self._not_before[vid], c.comfort_decel_mps2, c.min_speed_mps
+            )
+            commands[vid] = min(v, max(v - c.comfort_decel_mps2 * self.dt_s, u))
+        return commands, releases
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "opposing_connected_seen": sum(self._connected.values()),
+            "opposing_cooperated": len(self.cooperated),
+            "v2v_requests": self.requests,
+            "opposing_yield_delay_s": self.yielded_s,
+        }
+
+
+def make_fleet(
+    spec: ScenarioSpec, rnd: EpisodeRandom, junction: JunctionMap
+) -> OpposingFleet | None:
+    """The connected opposing vehicles of an episode; None when there are none."""
+    if spec.cooperation.cav_share <= 0.0:
+        return None
+    return OpposingFleet(
+        spec.cooperation,
+        junction,
+        rnd.connected_draw,
+        spec.conflict.buffers_m(spec.vehicle.width_m)[0],
+        spec.simulation.step_length_s,
+    )
 
 
 @dataclass(frozen=True)

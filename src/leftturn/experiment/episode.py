@@ -18,7 +18,7 @@ import pandas as pd
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.experiment.agents import Agent, check_names, make_agents
+from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_agents, make_fleet
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import episode as m
 from leftturn.metrics import safety
@@ -198,6 +198,7 @@ def run_episode(
             else read_junction_map(files.network.net, spec, path_model="network")
         )
         agents = make_agents(spec, strategy, follower, rnd, junction)
+        fleet = make_fleet(spec, rnd, junction)
         ssm_file = work / "ssm.xml"
         extra = [
             "--device.ssm.explicit",
@@ -227,7 +228,7 @@ def run_episode(
             extra_args=extra,
             state=warm_state(spec, files, work, backend, network_dir),
         ) as sim:
-            result = _loop(spec, sim, agents, truth)
+            result = _loop(spec, sim, agents, truth, fleet)
             sumo_release = sim.sumo_version
         ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
         opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
@@ -310,6 +311,7 @@ def _loop(
     sim: SumoBackend,
     agents: dict[str, Agent],
     truth: JunctionMap,
+    fleet: OpposingFleet | None = None,
 ) -> EpisodeResult:
     rec = _Recorder(truth.center_xy)
     dt = spec.simulation.step_length_s
@@ -352,6 +354,15 @@ def _loop(
                 cmd = agent.act(t, states, nearby, signals[vid])
                 if cmd is not None:
                     sim.set_speed(vid, cmd)
+        if fleet is not None:
+            lead = agents.get(LEADER_ID)
+            ask = getattr(lead, "v2v_request", None)
+            request = ask(t, states[LEADER_ID]) if ask and LEADER_ID in states else None
+            commands, releases = fleet.act(t, nearby, request)
+            for vid, speed in commands.items():
+                sim.set_speed(vid, speed)
+            for vid in releases:
+                sim.release(vid)
         if reached >= set(targets):
             completed = True
             break
@@ -359,6 +370,16 @@ def _loop(
             break
     traj, opp = rec.frames()
     summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, truth)
+    summary.update(
+        fleet.summary()
+        if fleet is not None
+        else {
+            "opposing_connected_seen": 0,
+            "opposing_cooperated": 0,
+            "v2v_requests": 0,
+            "opposing_yield_delay_s": 0.0,
+        }
+    )
     intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
     lead_agent = agents.get(LEADER_ID)
     if lead_agent is not None and hasattr(lead_agent, "intent_history"):
@@ -424,6 +445,7 @@ def _summarise(
         "completed": completed,
         "sim_end_s": t_stop,
         "opposing_seen": int(opp["vid"].nunique()) if not opp.empty else 0,
+        "opposing_delay_s": m.opposing_delay_s(opp, truth.major_speed_mps, dt),
     }
     for vid, agent in agents.items():
         summary.update(agent.summary(prefix="leader" if vid == LEADER_ID else "follower"))

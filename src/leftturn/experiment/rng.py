@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,13 +20,25 @@ class EpisodeRandom:
     traffic: np.random.Generator
     sensors: np.random.Generator
     v2i: np.random.Generator
+    cooperation: np.random.SeedSequence
+    """Which opposing vehicles are connected: one draw per vehicle name
+    (:meth:`connected_draw`), so the draw does not depend on the order vehicles are seen."""
 
     @classmethod
     def from_seed(cls, seed: int) -> EpisodeRandom:
-        traffic, sensors, v2i = np.random.SeedSequence(seed).spawn(3)
+        # spawn(4) gives the first three children spawn(3) gave: older streams unchanged.
+        traffic, sensors, v2i, cooperation = np.random.SeedSequence(seed).spawn(4)
         return cls(
             seed=seed,
             traffic=np.random.default_rng(traffic),
             sensors=np.random.default_rng(sensors),
             v2i=np.random.default_rng(v2i),
+            cooperation=cooperation,
         )
+
+    def connected_draw(self, vid: str) -> float:
+        """A uniform draw in [0, 1) for vehicle ``vid``: it is connected when the draw is
+        below the share."""
+        key = int.from_bytes(hashlib.sha256(vid.encode()).digest()[:8], "little")
+        child = np.random.SeedSequence(self.cooperation.entropy, spawn_key=(3, key))
+        return float(np.random.default_rng(child).random())

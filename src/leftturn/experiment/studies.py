@@ -82,10 +82,46 @@ SPECTRUM = NamedStudy(
 )
 
 
+SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _cooperative(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+    sweep = SweepSpec(
+        volumes_vphpl=volumes,
+        seeds=seeds,
+        # The base AVs ask nobody: the share changes nothing for them.
+        strategies=("situation-aware",),
+        dimensions={"cav_shares": SHARES},
+    )
+    return [StudyPart("Cooperative opposing CAVs", sweep, "opposing_cav_share", "connected share")]
+
+
+COOPERATIVE = NamedStudy(
+    "cooperative",
+    "Cooperative opposing CAVs",
+    "A share of the opposing stream is connected. When the left-turning CAV needs a conflict "
+    "area it asks over V2V; a connected vehicle that would be in the area meanwhile slows, at "
+    "no more than 1 m/s^2 and never below 6 m/s, by at most 10 s in all, so that it enters "
+    "1.5 s after the CAV has left. The CAV still takes only gaps its own prediction and "
+    "camera confirm. How much less does it wait, and what does it cost the opposing stream?",
+    _cooperative,
+    seeds=10,
+    volumes_vphpl=(1000.0,),
+    metrics=(
+        ("leader_waiting_time_s", "leader waiting time (s)"),
+        ("leader_travel_time_s", "leader travel time (s)"),
+        ("follower_any_abrupt_brake", "share of episodes the follower brakes abruptly"),
+        ("opposing_yield_delay_s", "delay the opposing vehicles agreed to, total (s)"),
+        ("opposing_delay_s", "time lost per opposing vehicle recorded (s)"),
+        ("opposing_cooperated", "opposing vehicles that slowed for the CAV"),
+    ),
+)
+
+
 IMPAIRMENT_VALUES = {
-    "sensor_noise_scales": (0.0, 1.0, 2.0, 3.0),
-    "v2i_delays_s": (0.0, 0.5, 1.0, 2.0),
-    "v2i_losses": (0.0, 0.3, 0.6, 0.9),
+    "sensor_noise_scales": (0.0, 1.0, 2.0, 4.0, 8.0),
+    "v2i_delays_s": (0.0, 0.5, 1.0, 2.0, 4.0),
+    "v2i_losses": (0.0, 0.5, 0.8, 0.95),
 }
 _IMPAIRMENT_AXES = {
     "sensor_noise_scales": ("Sensor noise", "sensor_noise_scale", "noise (x realistic preset)"),

@@ -80,6 +80,16 @@ def waiting_time_s(speed_mps: np.ndarray, step_s: float, threshold_mps: float = 
     return float((np.asarray(speed_mps) < threshold_mps).sum() * step_s)
 
 
+def opposing_delay_s(opp: pd.DataFrame, free_speed_mps: float, step_s: float) -> float:
+    """The time the opposing vehicles recorded lost against driving at ``free_speed_mps``,
+    per vehicle, s: the sum over their recorded steps of ``step_s (1 - v / free)`` (no
+    credit for driving faster), over the vehicles seen."""
+    if opp.empty:
+        return 0.0
+    lost = np.clip(1.0 - opp["speed_mps"].to_numpy(float) / free_speed_mps, 0.0, 1.0)
+    return float(lost.sum() * step_s / opp["vid"].nunique())
+
+
 def first_time_at_s(traj: pd.DataFrame, position_m: float) -> float:
     """When the front first reaches ``position_m`` along its route, interpolated, s
     (NaN if it never does)."""

@@ -77,7 +77,11 @@ def fig_metrics(cells: pd.DataFrame, x: str, x_label: str, metrics, title: str, 
             ax.errorbar(
                 g[x],
                 g[col],
-                yerr=[g[col] - g[f"{col}_lo"], g[f"{col}_hi"] - g[col]],
+                # Rounding can put an interval's end a hair inside its mean.
+                yerr=[
+                    (g[col] - g[f"{col}_lo"]).clip(lower=0.0).fillna(0.0),
+                    (g[f"{col}_hi"] - g[col]).clip(lower=0.0).fillna(0.0),
+                ],
                 label=name,
                 color=COLORS.get(strategy),
                 ls=line,

@@ -93,6 +93,10 @@ class Backend(Protocol):
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
     def take_control(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
+    def release(self, vid: str) -> None:
+        """Hand a vehicle's speed back to SUMO's own driver."""
+        self._conn.vehicle.setSpeed(vid, -1.0)
+
     def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]: ...
     def collisions(self) -> list[Collision]: ...
     def close(self) -> None: ...
@@ -282,6 +286,10 @@ class SumoBackend:
 
     def set_speed(self, vid: str, speed_mps: float) -> None:
         self._conn.vehicle.setSpeed(vid, max(0.0, float(speed_mps)))
+
+    def release(self, vid: str) -> None:
+        """Hand a vehicle's speed back to SUMO's own driver."""
+        self._conn.vehicle.setSpeed(vid, -1.0)
 
     def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]:
         """The signal state of each link index of ``tls`` now, with the time to the next
