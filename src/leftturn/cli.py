@@ -345,6 +345,7 @@ def sweep(
         str | None,
         typer.Option(help="Shares of connected, cooperative opposing vehicles, e.g. 0,0.5,1."),
     ] = None,
+    weather: Annotated[str | None, typer.Option(help="Weather presets, e.g. dry,wet,snow.")] = None,
     workers: Annotated[
         int | None, typer.Option(help="Worker processes (default: all cores).")
     ] = None,
@@ -370,6 +371,7 @@ def sweep(
             v2i_losses=v2i_loss,
             sensor_noise_scales=sensor_noise,
             cav_shares=cav_share,
+            weathers=weather,
         ),
     }
     if workers is not None and workers < 1:

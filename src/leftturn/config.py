@@ -387,6 +387,16 @@ class V2ISpec(_Spec):
     """Probability that one message is lost."""
 
 
+class WeatherSpec(_Spec):
+    """The road and the air (beyond the paper): ``dry`` is the paper's, ``wet`` and
+    ``snow`` lower the friction (every deceleration and acceleration, SUMO's vehicle
+    parameters included, is capped at friction x g), shorten the cameras' ranges, add to
+    their noise, and make human drivers slower and keep longer headways
+    (:data:`WEATHER_PRESETS`, docs/interpretation.md)."""
+
+    preset: Literal["dry", "wet", "snow"] = "dry"
+
+
 class CooperationSpec(_Spec):
     """Connected vehicles in the opposing stream (beyond the paper, Sec. VI). Asked over
     V2V by the left-turning CAV, a connected opposing vehicle that would otherwise enter a
@@ -460,6 +470,7 @@ class ScenarioSpec(_Spec):
     intent: IntentSpec = IntentSpec()
     v2i: V2ISpec = V2ISpec()
     cooperation: CooperationSpec = CooperationSpec()
+    weather: WeatherSpec = WeatherSpec()
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
 
@@ -503,6 +514,29 @@ class ScenarioSpec(_Spec):
                 f"(got {self.demand.entry_speed_mps} > {self.network.major_speed_mps})"
             )
         return self
+
+    def under_weather(self) -> ScenarioSpec:
+        """The spec as the weather makes it (:data:`WEATHER_PRESETS`): what an episode
+        runs. ``dry`` changes nothing; the spec itself keeps the values as given."""
+        preset = WEATHER_PRESETS[self.weather.preset]
+        if not preset:
+            return self
+        data = self.model_dump()
+        cap = preset["friction"] * GRAVITY_MPS2
+        # Every deceleration and acceleration a vehicle or driver can have: no tyre
+        # transmits more than friction x g (the metrics' thresholds are definitions and
+        # stay).
+        for section, key in LIMITED_BY_FRICTION:
+            data[section][key] = min(data[section][key], cap)
+        for key in ("rear_camera_range_m", "front_camera_range_m"):
+            data["sensors"][key] *= preset["range_factor"]
+        for key, add in preset["added_noise"].items():
+            data["sensors"][key] += add
+        for key in ("speed_factor_mean", "speed_factor_min", "speed_factor_max"):
+            data["demand"][key] *= preset["speed_factor"]
+        for section in ("aggressive", "normal"):
+            data[section]["headway_s"] *= preset["headway_factor"]
+        return validate_scenario(data, source=f"weather {self.weather.preset!r}")
 
     def with_dimensions(self, point: dict[str, Any]) -> ScenarioSpec:
         """A copy with the values of sweep dimensions set (validated, each naming its
@@ -626,6 +660,60 @@ def _toml_scalar(value: Any) -> str:
     return json.dumps(str(value))
 
 
+GRAVITY_MPS2 = 9.81
+
+LIMITED_BY_FRICTION = (
+    ("vehicle", "max_accel_mps2"),
+    ("vehicle", "comfort_decel_mps2"),
+    ("vehicle", "emergency_decel_mps2"),
+    ("vehicle", "yellow_stop_decel_mps2"),
+    ("aggressive", "accel_mps2"),
+    ("aggressive", "trigger_decel_mps2"),
+    ("aggressive", "hard_decel_mps2"),
+    ("aggressive", "emergency_decel_mps2"),
+    ("normal", "accel_mps2"),
+    ("normal", "comfort_decel_mps2"),
+    ("normal", "emergency_decel_mps2"),
+    ("base_av", "decel_mps2"),
+    ("cav", "accel_mps2"),
+    ("cav", "check_decel_mps2"),
+)
+"""(section, field) of every acceleration and deceleration the weather caps."""
+
+WEATHER_PRESETS: dict[str, dict[str, Any]] = {
+    # The paper's conditions: nothing changes (every limit is below 0.8 g already).
+    "dry": {},
+    # Friction of wet asphalt about 0.5 (dry 0.8-0.9), cameras see 80% as far through
+    # spray and rain with more error, drivers 5% slower with 20% longer headways.
+    "wet": {
+        "friction": 0.5,
+        "range_factor": 0.8,
+        "added_noise": {
+            "rear_camera_std_m": 0.3,
+            "front_camera_distance_std_m": 0.5,
+            "front_camera_speed_std_mps": 0.2,
+        },
+        "speed_factor": 0.95,
+        "headway_factor": 1.2,
+    },
+    # Packed snow about 0.3: decelerations capped at 2.9 m/s^2; cameras see half as far
+    # with three times the added error, GPS worse, drivers 20% slower with 50% longer
+    # headways.
+    "snow": {
+        "friction": 0.3,
+        "range_factor": 0.5,
+        "added_noise": {
+            "gps_std_m": 0.3,
+            "rear_camera_std_m": 1.0,
+            "front_camera_distance_std_m": 1.5,
+            "front_camera_speed_std_mps": 0.5,
+        },
+        "speed_factor": 0.8,
+        "headway_factor": 1.5,
+    },
+}
+
+
 NOISE_PRESETS: dict[str, dict[str, dict[str, float]]] = {
     # The paper's perfect sensors and channel.
     "perfect": {},
@@ -721,6 +809,14 @@ CAV_SHARE = SweepDimension(
     _setter("cooperation", "cav_share"),
     read=lambda spec: spec.cooperation.cav_share,
     help="share of connected, cooperative opposing vehicles, e.g. 0,0.5,1",
+)
+WEATHER = SweepDimension(
+    "--weather",
+    "weather",
+    _setter("weather", "preset"),
+    read=lambda spec: spec.weather.preset,
+    kind=str,
+    help="weather presets, e.g. dry,wet,snow",
 )
 SENSOR_NOISE = SweepDimension(
     "--sensor-noise",

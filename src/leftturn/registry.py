@@ -158,6 +158,7 @@ sweep_dimensions: Registry[Any] = Registry(
         "v2i_losses": "leftturn.config:V2I_LOSS",
         "sensor_noise_scales": "leftturn.config:SENSOR_NOISE",
         "cav_shares": "leftturn.config:CAV_SHARE",
+        "weathers": "leftturn.config:WEATHER",
     },
 )
 """More axes of a sweep (:class:`~leftturn.config.SweepDimension`), by their TOML name."""
@@ -169,6 +170,7 @@ named_studies: Registry[Any] = Registry(
         "spectrum": "leftturn.experiment.studies:SPECTRUM",
         "impairments": "leftturn.experiment.studies:IMPAIRMENTS",
         "cooperative": "leftturn.experiment.studies:COOPERATIVE",
+        "weather": "leftturn.experiment.studies:WEATHER",
     },
 )
 """The studies of ``leftturn study NAME`` (:class:`~leftturn.experiment.studies.NamedStudy`)."""

@@ -181,6 +181,8 @@ def run_episode(
         raise InputError(f"seed: must be in 0..{2**31 - 1} (got {seed})")
     check_names(strategy, follower)
     rnd = EpisodeRandom.from_seed(seed)
+    # The episode runs the spec as its weather makes it; its identity stays the spec given.
+    given, spec = spec, spec.under_weather()
     tmp = None
     if out_dir is None:
         tmp = Path(tempfile.mkdtemp(prefix="leftturn-"))
@@ -245,7 +247,7 @@ def run_episode(
             wall_time_s=time.perf_counter() - wall0,
             leftturn_version=leftturn_version(),
             sumo_version=sumo_release,
-            scenario_hash=scenario_hash(spec.model_dump_json()),
+            scenario_hash=scenario_hash(given.model_dump_json()),
         )
         if out_dir is not None:
             _write_outputs(result, out_dir)

@@ -118,6 +118,32 @@ COOPERATIVE = NamedStudy(
 )
 
 
+def _weather(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+    sweep = SweepSpec(
+        volumes_vphpl=volumes, seeds=seeds, dimensions={"weathers": ("dry", "wet", "snow")}
+    )
+    return [StudyPart("Weather", sweep, "weather", "weather preset")]
+
+
+WEATHER = NamedStudy(
+    "weather",
+    "Weather: dry, wet, snow",
+    "Friction caps every acceleration and deceleration (SUMO's vehicle parameters too) at "
+    "friction x g: 0.8 g dry, 0.5 g wet, 0.3 g snow; the cameras see 80% / 50% as far with "
+    "more noise; human drivers are 5% / 20% slower and keep 20% / 50% longer headways. Does "
+    "the safety envelope hold, and what is left of the CAV's advantage? In snow no vehicle "
+    "can brake at the 3 m/s^2 that counts as abrupt: read the follower's hardest "
+    "deceleration there.",
+    _weather,
+    seeds=10,
+    metrics=(
+        *BASE_METRICS,
+        ("follower_max_decel_mps2", "follower's hardest deceleration (m/s^2)"),
+        ("leader_min_pet_s", "smallest post-encroachment time (s)"),
+    ),
+)
+
+
 IMPAIRMENT_VALUES = {
     "sensor_noise_scales": (0.0, 1.0, 2.0, 4.0, 8.0),
     "v2i_delays_s": (0.0, 0.5, 1.0, 2.0, 4.0),

@@ -51,7 +51,9 @@ def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFra
     """One row per (strategy, follower, x): n, and mean with its 95% interval of each
     metric."""
     rows = []
-    for (strategy, follower, xv), g in episodes.groupby(["strategy", "follower", x]):
+    for (strategy, follower, xv), g in episodes.groupby(
+        ["strategy", "follower", x], observed=True, sort=True
+    ):
         row: dict[str, Any] = {"strategy": strategy, "follower": follower, x: xv, "n": len(g)}
         for col in metrics:
             if col not in g:
@@ -63,19 +65,35 @@ def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFra
     return pd.DataFrame(rows)
 
 
-def fig_metrics(cells: pd.DataFrame, x: str, x_label: str, metrics, title: str, path: Path):
+def fig_metrics(
+    cells: pd.DataFrame,
+    x: str,
+    x_label: str,
+    metrics,
+    title: str,
+    path: Path,
+    order: list[str] | None = None,
+):
+    """Each metric against ``x``, one line per strategy (and follower); ``order``: the
+    positions of named values of x."""
     plt = _plt()
+    cells = cells.copy()
+    if order is not None:
+        cells["_pos"] = [order.index(v) for v in cells[x]]
+        x_plot = "_pos"
+    else:
+        x_plot = x
     shown = [(c, label) for c, label in metrics if c in cells]
     cols = 2
     rows = max(1, math.ceil(len(shown) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(10, 3.4 * rows), squeeze=False)
     for ax, (col, label) in zip(axes.flat, shown, strict=False):
         for (strategy, follower), g in cells.groupby(["strategy", "follower"]):
-            g = g.sort_values(x)
+            g = g.sort_values(x_plot)
             name = strategy if cells["follower"].nunique() == 1 else f"{strategy} / {follower}"
             line = "-" if follower != "normal" else "--"
             ax.errorbar(
-                g[x],
+                g[x_plot],
                 g[col],
                 # Rounding can put an interval's end a hair inside its mean.
                 yerr=[
@@ -88,6 +106,8 @@ def fig_metrics(cells: pd.DataFrame, x: str, x_label: str, metrics, title: str, 
                 marker="o",
                 capsize=3,
             )
+        if order is not None:
+            ax.set_xticks(range(len(order)), order)
         ax.set_xlabel(x_label)
         ax.set_ylabel(label, fontsize=8)
         ax.grid(alpha=0.3)
@@ -141,7 +161,7 @@ def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
     """Per x value: episodes, failed (safety or time limit), collisions, forced yields,
     smallest PET and the share within the safety envelope."""
     rows = []
-    for xv, g in episodes.groupby(x):
+    for xv, g in episodes.groupby(x, observed=True, sort=True):
         rows.append(
             {
                 x: xv,
@@ -159,7 +179,12 @@ def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
 
 
 def safe_region(safety: pd.DataFrame, x: str) -> str:
-    """The values of x, from the smallest up, over which every episode was safe."""
+    """The values of x, from the smallest up, over which every episode was safe (for
+    named values, such as weather presets: those in which every episode was)."""
+    if not pd.api.types.is_numeric_dtype(safety[x]):
+        pairs = zip(safety[x], safety["safe share"], strict=True)
+        safe = [str(v) for v, share in pairs if share >= 1.0]
+        return "safe in: " + (", ".join(safe) if safe else "none")
     ok = []
     pairs = safety.sort_values(x)[[x, "safe share"]].itertuples(index=False, name=None)
     for value, share in pairs:
@@ -184,6 +209,12 @@ def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Pat
     total = failed = collisions = 0
     for k, (part, episodes) in enumerate(parts):
         episodes = derived_columns(episodes)
+        values = next(iter(part.sweep.dimensions.values()), ())
+        order = None
+        if values and isinstance(values[0], str):
+            # Named values (weather presets) in the order the study gives them.
+            order = list(values)
+            episodes[part.x] = pd.Categorical(episodes[part.x], categories=order)
         total += len(episodes)
         failed += int((episodes["status"] != "ok").sum())
         collisions += int(pd.to_numeric(episodes["collisions"], errors="coerce").sum())
@@ -191,7 +222,13 @@ def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Pat
         cells = cell_table(episodes, part.x, metrics)
         frames.append(cells.assign(part=part.title))
         fig = fig_metrics(
-            cells, part.x, part.x_label, study.metrics, part.title, out / f"part{k}_metrics.png"
+            cells,
+            part.x,
+            part.x_label,
+            study.metrics,
+            part.title,
+            out / f"part{k}_metrics.png",
+            order,
         )
         safety = safety_rows(episodes, part.x)
         body = [f"<h2>{e(part.title)}</h2>"]
