@@ -15,6 +15,9 @@ import pandas as pd
 
 from leftturn.report.study import COLORS, _plt
 
+ACCURATE = 0.9
+"""The classification accuracy an operating region asks for."""
+
 
 def derived_columns(episodes: pd.DataFrame) -> pd.DataFrame:
     """The columns the pages compute: ``safe`` (1 when the episode kept the safety
@@ -178,9 +181,10 @@ def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def safe_region(safety: pd.DataFrame, x: str) -> str:
+def safe_region(safety: pd.DataFrame, x: str, broken: str = "broke the envelope") -> str:
     """The values of x, from the smallest up, over which every episode was safe (for
-    named values, such as weather presets: those in which every episode was)."""
+    named values, such as weather presets: those in which every episode was). ``safety``
+    has x and ``safe share``; ``broken`` says what the first value past the region did."""
     if not pd.api.types.is_numeric_dtype(safety[x]):
         pairs = zip(safety[x], safety["safe share"], strict=True)
         safe = [str(v) for v, share in pairs if share >= 1.0]
@@ -243,6 +247,18 @@ def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Pat
         body.append(f'<img src="{e(fig.name)}" alt="{e(part.title)}" style="max-width:100%">')
         body.append(f"<h3>Safety (recorded truth)</h3>{safety.to_html(index=False)}")
         body.append(f"<p>Safe operating region: <b>{e(safe_region(safety, part.x))}</b>.</p>")
+        if "intent_correct" in episodes and episodes["intent_correct"].notna().any():
+            acc = (
+                episodes.groupby(part.x, observed=True)["intent_correct"]
+                .mean()
+                .rename("safe share")  # read by safe_region as the share that must be 1
+                .reset_index()
+            )
+            acc["safe share"] = (acc["safe share"] >= ACCURATE).astype(float)
+            body.append(
+                f"<p>Where it also classifies at least {ACCURATE:.0%} of followers right: "
+                f"<b>{e(safe_region(acc, part.x, 'classified fewer'))}</b>.</p>"
+            )
         shown = ["strategy", "follower", part.x, "n", *[c for c in metrics if c in cells]]
         body.append(f"<h3>Means per cell</h3>{cells[shown].round(3).to_html(index=False)}")
         sections.append("".join(body))
