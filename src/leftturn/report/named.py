@@ -199,7 +199,7 @@ def safe_region(safety: pd.DataFrame, x: str, broken: str = "broke the envelope"
         return "none of the values swept"
     if len(ok) == len(safety):
         return f"every value swept (up to {ok[-1]:g})"
-    return f"up to {ok[-1]:g} (the next value swept broke the envelope)"
+    return f"up to {ok[-1]:g} (the next value swept {broken})"
 
 
 def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Path) -> Path:
