@@ -51,13 +51,19 @@ def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
 
 
 def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFrame:
-    """One row per (strategy, follower, x): n, and mean with its 95% interval of each
-    metric."""
+    """One row per (strategy, follower, volume, x): n, and mean with its 95% interval of
+    each metric (volumes are never pooled)."""
     rows = []
-    for (strategy, follower, xv), g in episodes.groupby(
-        ["strategy", "follower", x], observed=True, sort=True
+    for (strategy, follower, volume, xv), g in episodes.groupby(
+        ["strategy", "follower", "volume_vphpl", x], observed=True, sort=True
     ):
-        row: dict[str, Any] = {"strategy": strategy, "follower": follower, x: xv, "n": len(g)}
+        row: dict[str, Any] = {
+            "strategy": strategy,
+            "follower": follower,
+            "volume_vphpl": volume,
+            x: xv,
+            "n": len(g),
+        }
         for col in metrics:
             if col not in g:
                 continue
@@ -91,10 +97,17 @@ def fig_metrics(
     rows = max(1, math.ceil(len(shown) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(10, 3.4 * rows), squeeze=False)
     for ax, (col, label) in zip(axes.flat, shown, strict=False):
-        for (strategy, follower), g in cells.groupby(["strategy", "follower"]):
+        volumes = sorted(cells["volume_vphpl"].unique())
+        styles = ["-", "--", ":", "-."]
+        for (strategy, follower, volume), g in cells.groupby(
+            ["strategy", "follower", "volume_vphpl"]
+        ):
             g = g.sort_values(x_plot)
             name = strategy if cells["follower"].nunique() == 1 else f"{strategy} / {follower}"
-            line = "-" if follower != "normal" else "--"
+            if len(volumes) > 1:
+                name += f" @ {volume:g}"
+            k = volumes.index(volume) + (2 if follower == "normal" else 0)
+            line = styles[k % len(styles)]
             ax.errorbar(
                 g[x_plot],
                 g[col],
@@ -259,7 +272,14 @@ def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Pat
                 f"<p>Where it also classifies at least {ACCURATE:.0%} of followers right: "
                 f"<b>{e(safe_region(acc, part.x, 'classified fewer'))}</b>.</p>"
             )
-        shown = ["strategy", "follower", part.x, "n", *[c for c in metrics if c in cells]]
+        shown = [
+            "strategy",
+            "follower",
+            "volume_vphpl",
+            part.x,
+            "n",
+            *[c for c in metrics if c in cells],
+        ]
         body.append(f"<h3>Means per cell</h3>{cells[shown].round(3).to_html(index=False)}")
         sections.append("".join(body))
     pd.concat(frames, ignore_index=True).to_csv(out / "cells.csv", index=False)
