@@ -276,12 +276,21 @@ def study(
     seeds: Annotated[
         int | None, typer.Option(help="Seeds per cell, 1..N (the study's small default).")
     ] = None,
-    volumes: Annotated[str | None, typer.Option(help="e.g. 600,1000 (default 800).")] = None,
+    volumes: Annotated[
+        str | None, typer.Option(help="e.g. 600,1000 (default: the study's).")
+    ] = None,
+    spec_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--spec", help="Scenario TOML (or a built-in: protected-permissive) to study."
+        ),
+    ] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
     new_db: Annotated[bool, NewDbOpt] = False,
 ) -> None:
     """A study beyond the paper, run and reported: its sweeps into OUT/NAME.sqlite
-    (resumable), its page at OUT/NAME/index.html."""
+    (resumable), its page at OUT/NAME/index.html. On the Table I intersection unless
+    --spec names another."""
     from leftturn.config import parse_list
     from leftturn.experiment.sweep import describe
     from leftturn.registry import named_studies
@@ -305,7 +314,7 @@ def study(
     for v in vols:
         if not 0.0 < v <= SATURATION_VPHPL:
             raise InputError(f"--volumes: {v:g} is outside (0, {SATURATION_VPHPL:g}]")
-    parts = spec.parts(tuple(range(1, n + 1)), vols)
+    parts = spec.parts(tuple(range(1, n + 1)), vols, _spec(spec_file, None))
     _out_dir("--out", out)
     db = out / f"{name}.sqlite"
     _fresh_db(db, new_db)
@@ -316,7 +325,8 @@ def study(
             typer.echo(f"{part.title}: {describe(rep)}")
             mine = store.episodes()
             done.append((part, mine[mine["key"].isin(set(rep.keys))]))
-    page = build_named_page(spec, done, out / name)
+    label = "the paper's Table I intersection" if spec_file is None else str(spec_file)
+    page = build_named_page(spec, done, out / name, label)
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")
 

@@ -115,6 +115,18 @@ def measure(
             subprocess.run(cmd, check=True, capture_output=True)
             t_bare += time.perf_counter() - t0
         rows.append(BenchRow("bare sumo, same files", t_bare, "s", 1.0, f"{n} episodes"))
+        floor = _floor(spec, episodes, tmpdir)
+        if floor is not None:
+            rows.append(
+                BenchRow(
+                    "SUMO floor of the stack",
+                    floor,
+                    "s",
+                    floor / t_bare,
+                    "x bare sumo: the stack's SUMO side alone (networks, shared warm-ups, "
+                    "subscriptions, SSM, the reads), no sensors, controllers or metrics",
+                )
+            )
         rows.append(
             BenchRow(
                 "leftturn sweep, 1 worker",
@@ -188,6 +200,63 @@ def measure(
         )
         rows.append(BenchRow("peak memory, bare sumo", _maxrss_mb(resource.RUSAGE_CHILDREN), "MB"))
     return rows
+
+
+def _floor(spec, episodes, tmpdir: Path) -> float | None:
+    """Wall time of the stack's SUMO side alone over the sweep's episodes: each network
+    built and each seed's warm-up saved once (as the sweep does), every episode stepped
+    to where it ended with the stack's subscriptions, SSM device and per-step reads, and
+    nothing else. None on a checkout without warm-up states (``--against`` old code)."""
+    try:
+        from leftturn.experiment.episode import nearby_range_m, warm_state
+    except ImportError:
+        return None
+    from leftturn.config import ScenarioSpec
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.experiment.sweep import tasks_of
+    from leftturn.scenario.build import build_scenario
+    from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
+    from leftturn.scenario.geometry import read_junction_map
+    from leftturn.sim.backend import SumoBackend
+
+    nets = tmpdir / "floor-nets"
+    total = 0.0
+    for task in tasks_of(spec):
+        ep = episodes[episodes["key"] == task.key].iloc[0]
+        scen = ScenarioSpec.model_validate_json(task.scenario_json)
+        folder = tmpdir / "floor" / task.key
+        t0 = time.perf_counter()
+        files = build_scenario(
+            scen, folder, task.seed, EpisodeRandom.from_seed(task.seed).traffic, nets
+        )
+        roads = read_junction_map(files.network.net, scen).roads
+        ssm = folder / "ssm.xml"
+        extra = [
+            "--device.ssm.explicit", f"{LEADER_ID},{FOLLOWER_ID}",
+            "--device.ssm.measures", "TTC DRAC",
+            "--device.ssm.thresholds", "1000 0",
+            "--device.ssm.range", "100",
+            "--device.ssm.file", str(ssm),
+        ]  # fmt: skip
+        links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
+        state = warm_state(scen, files, folder, "libsumo", nets)
+        with SumoBackend(
+            files.sumocfg, roads.junction, nearby_range_m(scen), extra_args=extra, state=state
+        ) as sim:
+            end = float(ep["sim_end_s"])
+            while True:
+                sim.step()
+                for vid in sim.departed():
+                    if vid in (LEADER_ID, FOLLOWER_ID):
+                        sim.track(vid)
+                sim.tracked()
+                sim.nearby()
+                sim.signal(roads.tls, links)
+                sim.collisions()
+                if sim.time_s() >= end - 1e-9:
+                    break
+        total += time.perf_counter() - t0
+    return total
 
 
 def _parallel(spec, tmpdir: Path, one_worker_s: float, workers: int) -> list[BenchRow]:

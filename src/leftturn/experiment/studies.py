@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from leftturn.config import CAVSpec, ScenarioSpec, SweepSpec
+from leftturn.config import ScenarioSpec, SweepSpec
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,8 @@ class NamedStudy:
     title: str
     about: str
     """What the study asks, for its page."""
-    parts: Callable[[tuple[int, ...], tuple[float, ...]], list[StudyPart]]
-    """(seeds, volumes) -> the sweeps."""
+    parts: Callable[[tuple[int, ...], tuple[float, ...], ScenarioSpec], list[StudyPart]]
+    """(seeds, volumes, the base scenario) -> the sweeps."""
     seeds: int
     """Seeds per cell of the small default run."""
     volumes_vphpl: tuple[float, ...] = (800.0,)
@@ -49,9 +49,11 @@ BASE_METRICS = (
 LEVELS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def _spectrum(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+def _spectrum(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
     # The CAV hurries by its estimate of the level, not only by the class.
-    scen = ScenarioSpec(cav=CAVSpec(hurry_by="level"))
+    scen = base.model_copy(update={"cav": base.cav.model_copy(update={"hurry_by": "level"})})
     sweep = SweepSpec(
         volumes_vphpl=volumes,
         seeds=seeds,
@@ -85,10 +87,13 @@ SPECTRUM = NamedStudy(
 SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def _cooperative(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+def _cooperative(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
     sweep = SweepSpec(
         volumes_vphpl=volumes,
         seeds=seeds,
+        scenario=base,
         # The base AVs ask nobody: the share changes nothing for them.
         strategies=("situation-aware",),
         dimensions={"cav_shares": SHARES},
@@ -118,9 +123,14 @@ COOPERATIVE = NamedStudy(
 )
 
 
-def _weather(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+def _weather(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
     sweep = SweepSpec(
-        volumes_vphpl=volumes, seeds=seeds, dimensions={"weathers": ("dry", "wet", "snow")}
+        volumes_vphpl=volumes,
+        seeds=seeds,
+        scenario=base,
+        dimensions={"weathers": ("dry", "wet", "snow")},
     )
     return [StudyPart("Weather", sweep, "weather", "weather preset")]
 
@@ -156,13 +166,16 @@ _IMPAIRMENT_AXES = {
 }
 
 
-def _impairments(seeds: tuple[int, ...], volumes: tuple[float, ...]) -> list[StudyPart]:
+def _impairments(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
     parts = []
     for name, values in IMPAIRMENT_VALUES.items():
         title, column, label = _IMPAIRMENT_AXES[name]
         sweep = SweepSpec(
             volumes_vphpl=volumes,
             seeds=seeds,
+            scenario=base,
             strategies=("situation-aware",),
             # Both classes, so that classification accuracy means something.
             followers=("aggressive", "normal"),

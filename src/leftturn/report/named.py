@@ -215,7 +215,12 @@ def safe_region(safety: pd.DataFrame, x: str, broken: str = "broke the envelope"
     return f"up to {ok[-1]:g} (the next value swept {broken})"
 
 
-def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Path) -> Path:
+def build_named_page(
+    study: Any,
+    parts: list[tuple[Any, pd.DataFrame]],
+    out: Path,
+    scenario: str = "the paper's Table I intersection",
+) -> Path:
     """Write ``index.html``, its figures and ``cells.csv`` for ``study`` (a
     :class:`~leftturn.experiment.studies.NamedStudy`); ``parts``: each part with its
     episodes."""
@@ -297,6 +302,7 @@ def build_named_page(study: Any, parts: list[tuple[Any, pd.DataFrame]], out: Pat
 table{{border-collapse:collapse;font-size:12px}}td,th{{border:1px solid #ccc;padding:3px 5px}}
 th{{background:#eee}}</style></head><body>
 <h1>{e(study.title)}</h1><p>{e(study.about)}</p>
+<p>Scenario: {e(scenario)}.</p>
 <p>Intervals: 95%, over seeds (Wilson's for shares, mean &plusmn; 1.96 standard errors
 otherwise); one seed is one opposing traffic for every cell.</p>
 {verdict}
