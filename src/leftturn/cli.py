@@ -274,8 +274,9 @@ def study(
     name: Annotated[str, typer.Argument(help="spectrum, impairments, ... (see --help).")],
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("studies"),
     seeds: Annotated[
-        int | None, typer.Option(help="Seeds per cell, 1..N (the study's small default).")
+        int | None, typer.Option(help="Seeds per cell, N of them (the study's small default).")
     ] = None,
+    first_seed: Annotated[int, typer.Option(help="The first seed (then the next N-1).")] = 1,
     volumes: Annotated[
         str | None, typer.Option(help="e.g. 600,1000 (default: the study's).")
     ] = None,
@@ -302,6 +303,10 @@ def study(
     n = spec.seeds if seeds is None else seeds
     if not 1 <= n <= 100_000:
         raise InputError(f"--seeds: must be in 1..100000 (got {n})")
+    from leftturn.config import MAX_SEED
+
+    if not 0 <= first_seed <= MAX_SEED - n + 1:
+        raise InputError(f"--first-seed: must be in 0..{MAX_SEED - n + 1} (got {first_seed})")
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
     vols = (
@@ -314,7 +319,7 @@ def study(
     for v in vols:
         if not 0.0 < v <= SATURATION_VPHPL:
             raise InputError(f"--volumes: {v:g} is outside (0, {SATURATION_VPHPL:g}]")
-    parts = spec.parts(tuple(range(1, n + 1)), vols, _spec(spec_file, None))
+    parts = spec.parts(tuple(range(first_seed, first_seed + n)), vols, _spec(spec_file, None))
     _out_dir("--out", out)
     db = out / f"{name}.sqlite"
     _fresh_db(db, new_db)
