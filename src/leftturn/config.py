@@ -789,35 +789,30 @@ AGGRESSIVENESS = SweepDimension(
     follower="spectrum",
     help="the spectrum follower's level in [0, 1], e.g. 0,0.5,1",
 )
-V2I_DELAY = SweepDimension(
-    "--v2i-delay",
-    "v2i_delay_s",
-    _setter("v2i", "delay_s"),
-    read=lambda spec: spec.v2i.delay_s,
-    help="V2I message delay, s, e.g. 0,0.5,1",
-)
-V2I_LOSS = SweepDimension(
-    "--v2i-loss",
-    "v2i_loss",
-    _setter("v2i", "loss"),
-    read=lambda spec: spec.v2i.loss,
-    help="share of V2I messages lost, e.g. 0,0.3,0.6",
-)
-CAV_SHARE = SweepDimension(
+
+
+def _field(flag: str, column: str, section: str, key: str, help: str, kind: type = float):
+    """A dimension that is one scenario field, its value the episode's column."""
+    return SweepDimension(
+        flag,
+        column,
+        _setter(section, key),
+        read=lambda spec: getattr(getattr(spec, section), key),
+        kind=kind,
+        help=help,
+    )
+
+
+V2I_DELAY = _field("--v2i-delay", "v2i_delay_s", "v2i", "delay_s", "V2I delay, s: 0,0.5,1")
+V2I_LOSS = _field("--v2i-loss", "v2i_loss", "v2i", "loss", "V2I messages lost: 0,0.3,0.6")
+CAV_SHARE = _field(
     "--cav-share",
     "opposing_cav_share",
-    _setter("cooperation", "cav_share"),
-    read=lambda spec: spec.cooperation.cav_share,
-    help="share of connected, cooperative opposing vehicles, e.g. 0,0.5,1",
+    "cooperation",
+    "cav_share",
+    "share of connected, cooperative opposing vehicles: 0,0.5,1",
 )
-WEATHER = SweepDimension(
-    "--weather",
-    "weather",
-    _setter("weather", "preset"),
-    read=lambda spec: spec.weather.preset,
-    kind=str,
-    help="weather presets, e.g. dry,wet,snow",
-)
+WEATHER = _field("--weather", "weather", "weather", "preset", "presets: dry,wet,snow", str)
 SENSOR_NOISE = SweepDimension(
     "--sensor-noise",
     "sensor_noise_scale",

@@ -87,18 +87,29 @@ SPECTRUM = NamedStudy(
 SHARES = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
-def _cooperative(
-    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
-) -> list[StudyPart]:
-    sweep = SweepSpec(
-        volumes_vphpl=volumes,
-        seeds=seeds,
-        scenario=base,
-        # The base AVs ask nobody: the share changes nothing for them.
-        strategies=("situation-aware",),
-        dimensions={"cav_shares": SHARES},
-    )
-    return [StudyPart("Cooperative opposing CAVs", sweep, "opposing_cav_share", "connected share")]
+def _one_axis(title: str, name: str, values: tuple, x: str, x_label: str, **sweep):
+    """A study of one part: ``name`` over ``values`` (``sweep``: more SweepSpec fields)."""
+
+    def parts(
+        seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+    ) -> list[StudyPart]:
+        spec = SweepSpec(
+            volumes_vphpl=volumes, seeds=seeds, scenario=base, dimensions={name: values}, **sweep
+        )
+        return [StudyPart(title, spec, x, x_label)]
+
+    return parts
+
+
+# The base AVs ask nobody: the share changes nothing for them.
+_cooperative = _one_axis(
+    "Cooperative opposing CAVs",
+    "cav_shares",
+    SHARES,
+    "opposing_cav_share",
+    "connected share",
+    strategies=("situation-aware",),
+)
 
 
 COOPERATIVE = NamedStudy(
@@ -123,16 +134,7 @@ COOPERATIVE = NamedStudy(
 )
 
 
-def _weather(
-    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
-) -> list[StudyPart]:
-    sweep = SweepSpec(
-        volumes_vphpl=volumes,
-        seeds=seeds,
-        scenario=base,
-        dimensions={"weathers": ("dry", "wet", "snow")},
-    )
-    return [StudyPart("Weather", sweep, "weather", "weather preset")]
+_weather = _one_axis("Weather", "weathers", ("dry", "wet", "snow"), "weather", "weather preset")
 
 
 WEATHER = NamedStudy(
@@ -172,16 +174,17 @@ def _impairments(
     parts = []
     for name, values in IMPAIRMENT_VALUES.items():
         title, column, label = _IMPAIRMENT_AXES[name]
-        sweep = SweepSpec(
-            volumes_vphpl=volumes,
-            seeds=seeds,
-            scenario=base,
+        # Both classes, so that classification accuracy means something.
+        axis = _one_axis(
+            title,
+            name,
+            values,
+            column,
+            label,
             strategies=("situation-aware",),
-            # Both classes, so that classification accuracy means something.
             followers=("aggressive", "normal"),
-            dimensions={name: values},
         )
-        parts.append(StudyPart(title, sweep, column, label))
+        parts += axis(seeds, volumes, base)
     return parts
 
 
