@@ -266,3 +266,17 @@ def test_friction_caps_every_limit_and_the_sensors_degrade(preset) -> None:
     # The thresholds that define the metrics are not physics: they stay.
     assert w.metrics == spec.metrics
     assert w.weather.preset == preset
+
+
+def test_no_release_while_the_cav_still_needs_the_lane(hand_junction) -> None:
+    fleet = _fleet(hand_junction)
+    car = _opposing("opp1_7", 80.0, 12.0)
+    first = GapRequest(0.0, -10.0, -1.8, (LaneWindow(1, 6.0, 9.0),))
+    fleet.act(0.0, {car.vid: car}, first)
+    promised = fleet._not_before[car.vid]
+    # Its promised time has passed, but the CAV now needs the lane until later: it holds
+    # (no faster than it goes), it is not handed back to SUMO to speed up.
+    slow = car._replace(speed_mps=7.0, lane_pos_m=402.0 - 40.0)
+    later = GapRequest(promised, -10.0, -1.8, (LaneWindow(1, promised + 5.0, promised + 8.0),))
+    cmds, rel = fleet.act(promised + 0.1, {car.vid: slow}, later)
+    assert rel == [] and cmds[car.vid] <= 7.0

@@ -210,7 +210,8 @@ class OpposingFleet:
     ``comfort_decel_mps2``, never below ``min_speed_mps``, by at most ``max_delay_s``) so
     that it enters only ``margin_s`` after the window; if it cannot, it drives on and the
     CAV waits for it. A vehicle that agreed never speeds up until it is released: once it
-    is in the area, or its time has come and the CAV no longer needs the area.
+    is in the area, or its time has come and the CAV no longer needs its lane's area (held
+    until then at no more than the speed it slowed to).
 
     Each vehicle knows its own position and speed; whether it is connected is one draw
     per vehicle from the episode's seed."""
@@ -287,7 +288,10 @@ class OpposingFleet:
                 self._not_before[vid] = max(before or wanted, wanted)
                 self.cooperated.add(vid)
             elif vid in self._not_before:
-                if to_entry <= 0.0 or t_s >= self._not_before[vid]:
+                # Released, it would speed up again: not while the CAV still needs its
+                # lane's area (the CAV predicted it at the speed it slowed to).
+                needed = w is not None and hears and t_s < w.end_s + c.margin_s
+                if to_entry <= 0.0 or (t_s >= self._not_before[vid] and not needed):
                     del self._not_before[vid]
                     releases.append(vid)
                     continue
