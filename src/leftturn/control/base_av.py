@@ -213,9 +213,16 @@ class StopLineRule:
             # Pulling away into the turn is not the approach policy's business.
             approach_speed_mps = max(approach_speed_mps, min(v + s.turn_accel_mps2 * dt, v_turn))
         cmd = min(approach_speed_mps, allowed)
-        if not go and cmd < v - self.emergency_decel_mps2 * dt:
-            # It cannot stop before the stop line any more: it has to go on (counted: a
-            # well-tuned approach never gets here).
+        if (
+            not go
+            and cmd < v - self.emergency_decel_mps2 * dt
+            and v * v / (2.0 * self.emergency_decel_mps2) > max(d, 0.0)
+        ):
+            # It cannot stop before the stop line any more, even braking as hard as it can:
+            # it has to go on (counted: a well-tuned approach never gets here). Short of
+            # its margin but still able to stop before the line itself, it brakes instead
+            # (on a low-friction road the hardest braking may be a step short of the
+            # command, at a walking pace).
             self.forced_commits += 1
             self.committed = True
             self.entry_gap_s = gap

@@ -34,7 +34,7 @@ from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
-from leftturn.sensing.v2v import GapRequest
+from leftturn.sensing.v2v import GapRequest, LaneWindow
 from leftturn.sim.backend import LinkSignal, VehicleState
 
 
@@ -204,14 +204,17 @@ class FollowerAgent:
 
 @dataclass
 class OpposingFleet:
-    """The connected vehicles of the opposing stream (``[cooperation]``). Each step, every
-    connected vehicle on the opposing through path that hears the CAV's gap request, and
-    would otherwise be in a requested conflict area during its window, slows (at most
-    ``comfort_decel_mps2``, never below ``min_speed_mps``, by at most ``max_delay_s``) so
-    that it enters only ``margin_s`` after the window; if it cannot, it drives on and the
-    CAV waits for it. A vehicle that agreed never speeds up until it is released: once it
-    is in the area, or its time has come and the CAV no longer needs its lane's area (held
-    until then at no more than the speed it slowed to).
+    """The connected vehicles of the opposing stream (``[cooperation]``). Each step the
+    CAV's gap request is met, or not, as a whole (:meth:`_agreements`): if every vehicle
+    that would otherwise be in a requested conflict area during its window can keep out
+    of it (connected, in radio range, able to slow at most ``comfort_decel_mps2``, never
+    below ``min_speed_mps``, and delayed by at most ``max_delay_s`` in all), or is held
+    back behind one that does, those vehicles slow so that they enter only ``margin_s``
+    after the window; otherwise nobody does, and the CAV waits as it would. A vehicle
+    that agreed never speeds up until it is released: once it is in the area, or its
+    time has come and the CAV no longer needs its lane's area (held until then at no more
+    than the speed it slowed to), or once something else (a red light, its leader) has
+    slowed it below the queue speed.
 
     Each vehicle knows its own position and speed; whether it is connected is one draw
     per vehicle from the episode's seed."""
@@ -221,6 +224,9 @@ class OpposingFleet:
     draw: Callable[[str], float]
     buffer_in_m: float
     dt_s: float
+    queue_speed_mps: float = 5.0
+    """Below this the CAV predicts a vehicle as a queue that may launch at any moment
+    (``safety.queue_speed_mps``)."""
     _connected: dict[str, bool] = field(default_factory=dict, init=False)
     _not_before: dict[str, float] = field(default_factory=dict, init=False)
     _free_entry: dict[str, float] = field(default_factory=dict, init=False)
@@ -243,8 +249,6 @@ class OpposingFleet:
     ) -> tuple[dict[str, float], list[str]]:
         """(speed commands, vehicles released back to their own driving) for this step."""
         c = self.spec
-        commands: dict[str, float] = {}
-        releases: list[str] = []
         if request is not None:
             self.requests += 1
         windows = {w.lane: w for w in request.windows} if request is not None else {}
@@ -253,55 +257,101 @@ class OpposingFleet:
             for p in self.junction.conflicts
         }
         locate = self.junction.opposing_to_stop_line
-        length = self.junction.vehicle_length_m
         for vid in [v for v in self._not_before if v not in nearby]:
             del self._not_before[vid]  # out of range: long past the junction
+        # Every vehicle on the opposing through path, by lane, nearest first.
+        lanes: dict[int, list[tuple[float, str, VehicleState]]] = {}
         for vid, s in nearby.items():
             where = locate(s.edge, s.lane_index, s.lane_pos_m)
-            if where is None or where[0] not in entry or not self.is_connected(vid):
-                continue
-            lane, to_stop_m = where
-            to_entry = to_stop_m + entry[lane]
-            v = s.speed_mps
-            w = windows.get(lane)
-            hears = (
-                request is not None
-                and math.hypot(s.x_m - request.x_m, s.y_m - request.y_m) <= c.v2v_range_m
-            )
-            wanted = None
-            if w is not None and hears and to_entry > 0.0 and v > 0.5:
-                enter = t_s + to_entry / v
-                leave = t_s + (to_entry + length + 2.0 * self.buffer_in_m) / v
-                if enter < w.end_s + c.margin_s and leave > w.start_s - c.margin_s:
-                    wanted = w.end_s + c.margin_s
-                    latest = latest_entry_s(t_s, v, to_entry, c.comfort_decel_mps2, c.min_speed_mps)
-                    free = self._free_entry.get(vid, enter)
-                    if latest < wanted or wanted - free > c.max_delay_s:
-                        wanted = None  # it cannot (any more): it drives on, the CAV waits
-            if wanted is not None:
+            if where is not None and where[0] in entry:
+                lanes.setdefault(where[0], []).append((where[1] + entry[where[0]], vid, s))
+        for cars in lanes.values():
+            cars.sort()
+        if request is not None:
+            agreed = self._agreements(t_s, request, windows, lanes)
+            for vid, (not_before, free) in (agreed or {}).items():
                 before = self._not_before.get(vid)
-                if before is None:
-                    self._free_entry.setdefault(vid, t_s + to_entry / v)
-                    self.yielded_s += wanted - t_s - to_entry / v
-                elif wanted > before:
-                    self.yielded_s += wanted - before
-                self._not_before[vid] = max(before or wanted, wanted)
+                self._free_entry.setdefault(vid, free)
+                self.yielded_s += not_before - (free if before is None else before)
+                self._not_before[vid] = not_before  # later than before: see _agreements
                 self.cooperated.add(vid)
-            elif vid in self._not_before:
-                # Released, it would speed up again: not while the CAV still needs its
-                # lane's area (the CAV predicted it at the speed it slowed to).
-                needed = w is not None and hears and t_s < w.end_s + c.margin_s
-                if to_entry <= 0.0 or (t_s >= self._not_before[vid] and not needed):
+        commands: dict[str, float] = {}
+        releases: list[str] = []
+        for lane, cars in lanes.items():
+            w = windows.get(lane)
+            for to_entry, vid, s in cars:
+                if vid not in self._not_before:
+                    continue
+                v = s.speed_mps
+                needed = w is not None and self._hears(request, s) and t_s < w.end_s + c.margin_s
+                # Stopped or crawling (a red light, its leader), the CAV reads it as a
+                # queue that may launch at any moment: its prediction already covers it
+                # speeding up, and holding it there would block its lane for good.
+                crawling = v < self.queue_speed_mps
+                if to_entry <= 0.0 or crawling or (t_s >= self._not_before[vid] and not needed):
                     del self._not_before[vid]
                     releases.append(vid)
                     continue
-            else:
-                continue
-            u = yielding_speed_mps(
-                t_s, v, to_entry, self._not_before[vid], c.comfort_decel_mps2, c.min_speed_mps
-            )
-            commands[vid] = min(v, max(v - c.comfort_decel_mps2 * self.dt_s, u))
+                # Released, it would speed up again: not while the CAV still needs its
+                # lane's area (the CAV predicted it at the speed it slowed to).
+                u = yielding_speed_mps(
+                    t_s, v, to_entry, self._not_before[vid], c.comfort_decel_mps2, c.min_speed_mps
+                )
+                commands[vid] = min(v, max(v - c.comfort_decel_mps2 * self.dt_s, u))
         return commands, releases
+
+    def _hears(self, request: GapRequest | None, s: VehicleState) -> bool:
+        return request is not None and (
+            math.hypot(s.x_m - request.x_m, s.y_m - request.y_m) <= self.spec.v2v_range_m
+        )
+
+    def _agreements(
+        self,
+        t_s: float,
+        request: GapRequest,
+        windows: dict[int, LaneWindow],
+        lanes: dict[int, list[tuple[float, str, VehicleState]]],
+    ) -> dict[str, tuple[float, float]] | None:
+        """Who slows for the request, and to when: {vehicle: (enter no earlier than, when
+        it would have entered)}; None when the request cannot be met.
+
+        It is met only if, in every requested lane, each vehicle that would be in the
+        area during its window (widened by ``margin_s``) can keep out of it, or is held
+        back behind one that does (opposing vehicles keep their lanes). Otherwise nobody
+        slows for it: a vehicle slowing for a gap that cannot open only closes others."""
+        c = self.spec
+        length = self.junction.vehicle_length_m
+        out: dict[str, tuple[float, float]] = {}
+        for lane, w in windows.items():
+            until = w.end_s + c.margin_s
+            held = False
+            for to_entry, vid, s in lanes.get(lane, ()):
+                v = max(s.speed_mps, 0.1)
+                leave = t_s + (to_entry + length + 2.0 * self.buffer_in_m) / v
+                if leave <= w.start_s - c.margin_s:
+                    continue  # through before the window
+                enter = t_s + max(to_entry, 0.0) / v
+                if enter >= until:
+                    break  # after it, and so is everyone behind (no overtaking)
+                if held:
+                    continue  # behind one that keeps out: it cannot pass it
+                if self._not_before.get(vid, -math.inf) >= until:
+                    held = True  # it has agreed already
+                    continue
+                can = (
+                    to_entry > 0.0
+                    and s.speed_mps >= self.queue_speed_mps
+                    and self.is_connected(vid)
+                    and self._hears(request, s)
+                    and latest_entry_s(t_s, v, to_entry, c.comfort_decel_mps2, c.min_speed_mps)
+                    >= until
+                    and until - self._free_entry.get(vid, enter) <= c.max_delay_s
+                )
+                if not can:
+                    return None
+                out[vid] = (until, enter)
+                held = True
+        return out
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -324,6 +374,7 @@ def make_fleet(
         rnd.connected_draw,
         spec.conflict.buffers_m(spec.vehicle.width_m)[0],
         spec.simulation.step_length_s,
+        spec.safety.queue_speed_mps,
     )
 
 
