@@ -280,3 +280,14 @@ def test_no_release_while_the_cav_still_needs_the_lane(hand_junction) -> None:
     later = GapRequest(promised, -10.0, -1.8, (LaneWindow(1, promised + 5.0, promised + 8.0),))
     cmds, rel = fleet.act(promised + 0.1, {car.vid: slow}, later)
     assert rel == [] and cmds[car.vid] <= 7.0
+
+
+def test_intervals_of_the_named_pages() -> None:
+    from leftturn.report.named import mean_ci
+
+    m, lo, hi, n = mean_ci(np.array([0.0, 1.0, 1.0, 1.0, np.nan]))
+    assert (m, n) == (0.75, 4) and 0.0 < lo < m < hi < 1.0  # Wilson: inside [0, 1]
+    skewed = np.array([0.1] * 45 + [60.0] * 5)
+    m, lo, hi, _ = mean_ci(skewed)
+    assert lo >= 0.1 and lo < m < hi  # a bootstrap never leaves the values' range
+    assert mean_ci(skewed) == mean_ci(skewed)  # seeded: the same page every time

@@ -34,20 +34,26 @@ def derived_columns(episodes: pd.DataFrame) -> pd.DataFrame:
     return out
 
 
-def mean_ci(values: np.ndarray) -> tuple[float, float, float, int]:
+def mean_ci(values: np.ndarray, resamples: int = 2000) -> tuple[float, float, float, int]:
     """(mean, lower, upper, n) with a 95% interval over the finite values: Wilson's for a
-    share (every value 0 or 1), else mean +- 1.96 standard errors."""
+    share (every value 0 or 1), else the percentile bootstrap of the mean (waiting times
+    are skewed: a normal interval would reach below zero)."""
     v = values[np.isfinite(values)]
     if v.size == 0:
         return math.nan, math.nan, math.nan, 0
     m = float(v.mean())
+    n = v.size
     if np.all((v == 0.0) | (v == 1.0)):
-        z, n = 1.96, v.size
+        z = 1.96
         centre = (m + z * z / (2 * n)) / (1 + z * z / n)
         half = z * math.sqrt(m * (1 - m) / n + z * z / (4 * n * n)) / (1 + z * z / n)
         return m, centre - half, centre + half, int(n)
-    half = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else math.nan
-    return m, m - half, m + half, int(v.size)
+    if n < 2:
+        return m, math.nan, math.nan, int(n)
+    rng = np.random.default_rng(0)  # the page is the same every time it is built
+    means = v[rng.integers(0, n, size=(resamples, n))].mean(axis=1)
+    lo, hi = np.quantile(means, [0.025, 0.975])
+    return m, float(lo), float(hi), int(n)
 
 
 def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFrame:
@@ -303,7 +309,7 @@ table{{border-collapse:collapse;font-size:12px}}td,th{{border:1px solid #ccc;pad
 th{{background:#eee}}</style></head><body>
 <h1>{e(study.title)}</h1><p>{e(study.about)}</p>
 <p>Scenario: {e(scenario)}.</p>
-<p>Intervals: 95%, over seeds (Wilson's for shares, mean &plusmn; 1.96 standard errors
+<p>Intervals: 95%, over seeds (Wilson's for shares, the percentile bootstrap of the mean
 otherwise); one seed is one opposing traffic for every cell.</p>
 {verdict}
 {"".join(sections)}
