@@ -37,6 +37,9 @@ class NamedStudy:
     volumes_vphpl: tuple[float, ...] = (800.0,)
     metrics: tuple[tuple[str, str], ...] = ()
     """(column, label) of each metric the page plots against x."""
+    regions: bool = False
+    """The page names the safe operating region of x (and where the CAV also classifies
+    the follower right)."""
 
 
 BASE_METRICS = (
@@ -148,6 +151,7 @@ WEATHER = NamedStudy(
     "deceleration there.",
     _weather,
     seeds=10,
+    regions=True,
     metrics=(
         *BASE_METRICS,
         ("follower_max_decel_mps2", "follower's hardest deceleration (m/s^2)"),
@@ -198,6 +202,7 @@ IMPAIRMENTS = NamedStudy(
     "range of each impairment over which every episode kept the safety envelope.",
     _impairments,
     seeds=8,
+    regions=True,
     metrics=(
         ("intent_correct", "classification accuracy (share)"),
         ("safe", "share of episodes within the safety envelope"),

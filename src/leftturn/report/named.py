@@ -270,8 +270,14 @@ def build_named_page(
             )
         body.append(f'<img src="{e(fig.name)}" alt="{e(part.title)}" style="max-width:100%">')
         body.append(f"<h3>Safety (recorded truth)</h3>{safety.to_html(index=False)}")
-        body.append(f"<p>Safe operating region: <b>{e(safe_region(safety, part.x))}</b>.</p>")
-        if "intent_correct" in episodes and episodes["intent_correct"].notna().any():
+        if getattr(study, "regions", False):
+            body.append(f"<p>Safe operating region: <b>{e(safe_region(safety, part.x))}</b>.</p>")
+        if (
+            getattr(study, "regions", False)
+            and "intent_correct" in episodes
+            and part.sweep.followers != ("aggressive",)
+            and episodes["intent_correct"].notna().any()
+        ):
             acc = (
                 episodes.groupby(part.x, observed=True)["intent_correct"]
                 .mean()
