@@ -169,11 +169,11 @@ def test_a_connected_vehicle_slows_for_the_window_then_is_released(hand_junction
     fleet = _fleet(hand_junction)
     car = _opposing("opp1_7", 80.0, 12.0)
     ask = GapRequest(0.0, -10.0, -1.8, (LaneWindow(1, 6.0, 9.0), LaneWindow(0, 6.5, 9.5)))
-    cmds, rel = fleet.act(0.0, {car.vid: car}, ask)
+    cmds, rel, _ = fleet.act(0.0, {car.vid: car}, ask)
     assert 12.0 - 0.1 - 1e-9 <= cmds[car.vid] < 12.0  # at most its comfort deceleration
     assert fleet.summary()["opposing_cooperated"] == 1
     # Much later, with nothing asked, past its promised time: back to its own driving.
-    cmds, rel = fleet.act(30.0, {car.vid: car._replace(lane_pos_m=350.0)}, None)
+    cmds, rel, _ = fleet.act(30.0, {car.vid: car._replace(lane_pos_m=350.0)}, None)
     assert rel == [car.vid] and not cmds
 
 
@@ -181,7 +181,7 @@ def test_a_vehicle_that_cannot_keep_out_drives_on(hand_junction) -> None:
     fleet = _fleet(hand_junction)
     # 12 m from the stop line at 12 m/s: it is in the area before it could slow enough.
     car = _opposing("opp1_7", 12.0, 12.0)
-    cmds, rel = fleet.act(
+    cmds, rel, _ = fleet.act(
         0.0, {car.vid: car}, GapRequest(0.0, 0.0, 0.0, (LaneWindow(1, 0.5, 4.0),))
     )
     assert not cmds and not rel
@@ -213,7 +213,7 @@ def test_a_cooperating_vehicle_never_speeds_up(hand_junction, steps) -> None:
         t = 0.1 * k
         car = _opposing("opp1_3", to_stop, v)
         ask = GapRequest(t, 0.0, 0.0, (LaneWindow(1, t + 2.0, t + 5.0),)) if asks else None
-        cmds, _ = fleet.act(t, {car.vid: car}, ask)
+        cmds, _, _ = fleet.act(t, {car.vid: car}, ask)
         if car.vid in cmds:
             assert v - 0.1 * 1.0 - 1e-9 <= cmds[car.vid] <= v
 
@@ -278,7 +278,7 @@ def test_no_release_while_the_cav_still_needs_the_lane(hand_junction) -> None:
     # (no faster than it goes), it is not handed back to SUMO to speed up.
     slow = car._replace(speed_mps=7.0, lane_pos_m=402.0 - 40.0)
     later = GapRequest(promised, -10.0, -1.8, (LaneWindow(1, promised + 5.0, promised + 8.0),))
-    cmds, rel = fleet.act(promised + 0.1, {car.vid: slow}, later)
+    cmds, rel, _ = fleet.act(promised + 0.1, {car.vid: slow}, later)
     assert rel == [] and cmds[car.vid] <= 7.0
 
 
@@ -291,3 +291,24 @@ def test_intervals_of_the_named_pages() -> None:
     m, lo, hi, _ = mean_ci(skewed)
     assert lo >= 0.1 and lo < m < hi  # a bootstrap never leaves the values' range
     assert mean_ci(skewed) == mean_ci(skewed)  # seeded: the same page every time
+
+
+def test_a_kept_promise_delays_the_prediction_and_never_advances_it(hand_junction) -> None:
+    from leftturn.planning.gaps import keep_promises, predicted_occupations
+    from leftturn.sensing.v2v import YieldPromise
+
+    seen = [(1, 60.0, 12.0), (1, 120.0, 12.0), (0, 61.0, 12.0)]
+    promise = YieldPromise(1, 61.2, 12.0, 10.0, 20.0)  # 0.1 s old: 1.2 m further then
+    kept = keep_promises(seen, 10.1, [promise], hand_junction, 2.7, 6.0)
+    assert kept[1:] == seen[1:]  # only the vehicle that promised
+    occ = predicted_occupations(kept, 10.1, hand_junction, 2.7, 0.9)
+    first = min(occ[1])
+    assert first.start_s == pytest.approx(20.0)
+    # It stays as long as a vehicle at 6 m/s would.
+    assert first.end_s - first.start_s == pytest.approx((4.8 + 2.7 + 0.9) / 6.0)
+    # No vehicle where the promiser must be: nothing changes.
+    far = YieldPromise(1, 90.0, 12.0, 10.0, 20.0)
+    assert keep_promises(seen, 10.1, [far], hand_junction, 2.7, 6.0) == seen
+    # A promise earlier than the vehicle would come anyway changes nothing.
+    early = YieldPromise(1, 61.2, 12.0, 10.0, 11.0)
+    assert keep_promises(seen, 10.1, [early], hand_junction, 2.7, 6.0) == seen

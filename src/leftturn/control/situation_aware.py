@@ -52,6 +52,7 @@ from leftturn.planning.gaps import (
     camera_uncertainty,
     earliest_gap_s,
     is_gap,
+    keep_promises,
     occupation_offsets,
     predicted_occupations,
     queue_start,
@@ -62,7 +63,7 @@ from leftturn.planning.profiles import ProfileResult
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
-from leftturn.sensing.v2v import LaneWindow
+from leftturn.sensing.v2v import LaneWindow, YieldPromise
 from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 _NEAR_CRUISE_MPS = 0.2
@@ -81,6 +82,8 @@ class CAVObservation:
     dt_s: float
     signal: LinkSignal = ALWAYS_PERMISSIVE
     """Its own movement's signal state and timing (SPaT from the roadside unit)."""
+    promises: tuple[YieldPromise, ...] = ()
+    """Connected opposing vehicles' replies to its gap request (V2V, beyond the paper)."""
 
 
 @dataclass
@@ -133,6 +136,9 @@ class SituationAwareCAV:
     windows: tuple[LaneWindow, ...] = field(default=(), init=False)
     """What it asks for after its latest decision."""
     _wanted: tuple[float, float, ProfileResult] | None = field(default=None, init=False)
+    cooperator_min_speed_mps: float = 6.0
+    """The slowest a connected opposing vehicle drives while it keeps a promise."""
+    _promises: tuple[YieldPromise, ...] = field(default=(), init=False)
     _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
         default_factory=dict, init=False
     )
@@ -174,6 +180,7 @@ class SituationAwareCAV:
             own_position_std_m=own_position_std_m,
             queue=queue_start(spec, junction),
             request_gaps=spec.cooperation.cav_share > 0.0,
+            cooperator_min_speed_mps=spec.cooperation.min_speed_mps,
         )
 
     def __post_init__(self) -> None:
@@ -235,10 +242,25 @@ class SituationAwareCAV:
             self.level.update(est.accel_mps2)
 
     # -- B: prediction --------------------------------------------------------------------
+    def _sighted(self, observed, t_ref_s: float):
+        """The observed vehicles as predictions take them, with the promises kept."""
+        vehicles = sightings(observed)
+        if not self._promises:
+            return vehicles
+        return keep_promises(
+            vehicles,
+            t_ref_s,
+            self._promises,
+            self.junction,
+            self._buffers[0],
+            self.cooperator_min_speed_mps,
+        )
+
     def _memo(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
-        """One prediction per reading, envelope and queue rule: a step asks several times
-        (the plan, the confirmation), and a delayed message is the same for many steps."""
-        key = (id(reading), commit, self._queue_now)
+        """One prediction per reading, envelope, queue rule and promises: a step asks
+        several times (the plan, the confirmation), and a delayed message is the same for
+        many steps."""
+        key = (id(reading), commit, self._queue_now, self._promises)
         hit = self._occ_memo.get(key)
         if hit is not None and hit[0] is reading:
             return hit[1]
@@ -256,7 +278,7 @@ class SituationAwareCAV:
             msg,
             commit,
             lambda: predicted_occupations(
-                sightings(msg.vehicles),
+                self._sighted(msg.vehicles, msg.sent_s),
                 msg.sent_s,
                 self.junction,
                 *self._buffers,
@@ -276,7 +298,7 @@ class SituationAwareCAV:
             front,
             commit,
             lambda: predicted_occupations(
-                sightings(front.detections),
+                self._sighted(front.detections, front.t_s),
                 front.t_s,
                 self.junction,
                 *self._buffers,
@@ -421,12 +443,16 @@ class SituationAwareCAV:
     def _fresh_ask(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
         if d <= self.spec.stop_margin_m + 1.0 and v <= 0.5:
             pull = outflow_for(round(v, 6), self._bounds)
-            if not pull.success:
+            # From standing at the line: the soonest it could go is a second from now, or
+            # when its signal next lets it.
+            start = self._signal_allows(t + 1.0)
+            if not pull.success or start is None:
                 return ()
-            # From standing at the line: the soonest it could go is a second from now.
-            start, offsets = t + 1.0, self._offsets(pull, lead_m=max(d, 0.0))
+            offsets = self._offsets(pull, lead_m=max(d, 0.0))
         elif self._wanted is not None and t - self._wanted[0] <= self.spec.replan_s + 1e-9:
             start, offsets = self._wanted[1], self._offsets(self._wanted[2])
+            if self._signal_allows(start) != start:
+                return ()  # its fastest crossing falls on red: nothing to ask for
         else:
             return ()
         return tuple(
@@ -434,7 +460,22 @@ class SituationAwareCAV:
             for lane, iv in sorted(offsets.items())
         )
 
+    def _signal_allows(self, arrival_s: float) -> float | None:
+        """The first stop-line arrival from ``arrival_s`` on that its signal allows
+        (None: none it knows of). Asking for a gap it could not use on red would only
+        spend the opposing vehicles' patience before its green."""
+        moved = True
+        while moved:
+            moved = False
+            for lo, hi in self._blocked:
+                if lo <= arrival_s < hi:
+                    if math.isinf(hi):
+                        return None
+                    arrival_s, moved = hi + 1e-6, True
+        return arrival_s
+
     def _decide(self, obs: CAVObservation) -> float:
+        self._promises = obs.promises
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m

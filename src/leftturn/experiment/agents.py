@@ -34,7 +34,7 @@ from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
-from leftturn.sensing.v2v import GapRequest, LaneWindow
+from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
 from leftturn.sim.backend import LinkSignal, VehicleState
 
 
@@ -115,6 +115,8 @@ class SituationAwareAgent:
     center_xy: tuple[float, float]
     dt_s: float
     decision_times_s: list[float] = field(default_factory=list)
+    promises: tuple[YieldPromise, ...] = ()
+    """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
     _last_cmd: float | None = field(default=None, init=False)
 
     def act(self, t_s, states, nearby, signal) -> float | None:
@@ -128,6 +130,7 @@ class SituationAwareAgent:
             v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
             dt_s=self.dt_s,
             signal=signal,
+            promises=self.promises,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
         return self._last_cmd
@@ -246,8 +249,9 @@ class OpposingFleet:
 
     def act(
         self, t_s: float, nearby: dict[str, VehicleState], request: GapRequest | None
-    ) -> tuple[dict[str, float], list[str]]:
-        """(speed commands, vehicles released back to their own driving) for this step."""
+    ) -> tuple[dict[str, float], list[str], tuple[YieldPromise, ...]]:
+        """(speed commands, vehicles released back to their own driving, the promises of
+        the vehicles that keep out: the V2V reply) for this step."""
         c = self.spec
         if request is not None:
             self.requests += 1
@@ -277,6 +281,7 @@ class OpposingFleet:
                 self.cooperated.add(vid)
         commands: dict[str, float] = {}
         releases: list[str] = []
+        promises: list[YieldPromise] = []
         for lane, cars in lanes.items():
             w = windows.get(lane)
             for to_entry, vid, s in cars:
@@ -298,7 +303,10 @@ class OpposingFleet:
                     t_s, v, to_entry, self._not_before[vid], c.comfort_decel_mps2, c.min_speed_mps
                 )
                 commands[vid] = min(v, max(v - c.comfort_decel_mps2 * self.dt_s, u))
-        return commands, releases
+                promises.append(
+                    YieldPromise(lane, to_entry - entry[lane], v, t_s, self._not_before[vid])
+                )
+        return commands, releases, tuple(promises)
 
     def _hears(self, request: GapRequest | None, s: VehicleState) -> bool:
         return request is not None and (

@@ -360,11 +360,13 @@ def _loop(
             lead = agents.get(LEADER_ID)
             ask = getattr(lead, "v2v_request", None)
             request = ask(t, states[LEADER_ID]) if ask and LEADER_ID in states else None
-            commands, releases = fleet.act(t, nearby, request)
+            commands, releases, promises = fleet.act(t, nearby, request)
             for vid, speed in commands.items():
                 sim.set_speed(vid, speed)
             for vid in releases:
                 sim.release(vid)
+            if lead is not None and hasattr(lead, "promises"):
+                lead.promises = promises  # the reply reaches it for its next decision
         if reached >= set(targets):
             completed = True
             break

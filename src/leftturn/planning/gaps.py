@@ -147,6 +147,46 @@ def predicted_occupations(
     return out
 
 
+def keep_promises(
+    vehicles: Iterable[tuple[int, float, float]],
+    t_ref_s: float,
+    promises: Iterable,
+    junction: JunctionMap,
+    buffer_in_m: float,
+    slowest_mps: float,
+    match_m: float = 3.0,
+) -> list[tuple[int, float, float]]:
+    """``vehicles`` (lane, distance to the stop line m, speed m/s, seen at ``t_ref_s``)
+    with each one that promised over V2V not to enter its area before a time
+    (:class:`~leftturn.sensing.v2v.YieldPromise`) replaced by a vehicle at ``slowest_mps``
+    placed to enter just then: its occupation starts when promised and, at the slowest
+    speed it may drive while it keeps the promise, lasts as long as it can. A
+    promise is matched to the nearest vehicle in its lane within ``match_m`` of where the
+    promiser was at ``t_ref_s``; a promise never brings a vehicle earlier."""
+    out = list(vehicles)
+    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    taken: set[int] = set()
+    for p in promises:
+        if p.lane not in crossing:
+            continue
+        expected = p.to_stop_line_m + p.speed_mps * (p.sent_s - t_ref_s)
+        best, best_k = match_m, None
+        for k, (lane, to_stop, _) in enumerate(out):
+            if lane == p.lane and k not in taken and abs(to_stop - expected) <= best:
+                best, best_k = abs(to_stop - expected), k
+        if best_k is None:
+            continue
+        lane, to_stop, speed = out[best_k]
+        taken.add(best_k)
+        predicted_entry = (to_stop + crossing[lane] - buffer_in_m) / max(speed, 0.1)
+        if p.not_before_s - t_ref_s > predicted_entry:
+            # The vehicle at the slowest speed that enters just when it promised: entry
+            # no earlier, and the longest stay it may have.
+            at = (p.not_before_s - t_ref_s) * slowest_mps - crossing[lane] + buffer_in_m
+            out[best_k] = (lane, at, slowest_mps)
+    return out
+
+
 def occupation_offsets(
     position_m: Callable[[float], float],
     junction: JunctionMap,

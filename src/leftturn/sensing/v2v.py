@@ -21,3 +21,15 @@ class GapRequest(NamedTuple):
     x_m: float
     y_m: float
     windows: tuple[LaneWindow, ...]
+
+
+class YieldPromise(NamedTuple):
+    """A connected opposing vehicle's reply: at ``sent_s`` it was ``to_stop_line_m`` from
+    its stop line at ``speed_mps`` in ``lane``, and it will not enter that lane's conflict
+    area before ``not_before_s`` (nor speed up until then)."""
+
+    lane: int
+    to_stop_line_m: float
+    speed_mps: float
+    sent_s: float
+    not_before_s: float
