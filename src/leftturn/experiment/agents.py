@@ -10,7 +10,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
@@ -360,6 +360,14 @@ class OpposingFleet:
                 out[vid] = (until, enter)
                 held = True
         return out
+
+    NOBODY: ClassVar[dict[str, Any]] = {
+        "opposing_connected_seen": 0,
+        "opposing_cooperated": 0,
+        "v2v_requests": 0,
+        "opposing_yield_delay_s": 0.0,
+    }
+    """The summary of an episode without connected opposing vehicles."""
 
     def summary(self) -> dict[str, Any]:
         return {

@@ -374,16 +374,7 @@ def _loop(
             break
     traj, opp = rec.frames()
     summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, truth)
-    summary.update(
-        fleet.summary()
-        if fleet is not None
-        else {
-            "opposing_connected_seen": 0,
-            "opposing_cooperated": 0,
-            "v2v_requests": 0,
-            "opposing_yield_delay_s": 0.0,
-        }
-    )
+    summary.update(fleet.summary() if fleet is not None else OpposingFleet.NOBODY)
     intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
     lead_agent = agents.get(LEADER_ID)
     if lead_agent is not None and hasattr(lead_agent, "intent_history"):
