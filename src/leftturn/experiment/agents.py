@@ -260,15 +260,13 @@ class OpposingFleet:
             p.opposing_lane: p.opposing_s_m - p.half_extent_m - self.buffer_in_m
             for p in self.junction.conflicts
         }
-        locate = self.junction.opposing_to_stop_line
         for vid in [v for v in self._not_before if v not in nearby]:
             del self._not_before[vid]  # out of range: long past the junction
         # Every vehicle on the opposing through path, by lane, nearest first.
         lanes: dict[int, list[tuple[float, str, VehicleState]]] = {}
-        for vid, s in nearby.items():
-            where = locate(s.edge, s.lane_index, s.lane_pos_m)
-            if where is not None and where[0] in entry:
-                lanes.setdefault(where[0], []).append((where[1] + entry[where[0]], vid, s))
+        for s, lane, to_stop in self.junction.opposing_view(nearby):
+            if lane in entry:
+                lanes.setdefault(lane, []).append((to_stop + entry[lane], s.vid, s))
         for cars in lanes.values():
             cars.sort()
         if request is not None:

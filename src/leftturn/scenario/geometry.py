@@ -8,9 +8,11 @@ lane, and how far along the path the leader is clear of the follower's through p
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import sumolib
@@ -103,6 +105,9 @@ def distance_to_polyline(p: Polyline, x: np.ndarray) -> float:
     return best
 
 
+_UNSEEN = object()
+
+
 @dataclass(frozen=True)
 class ConflictPoint:
     """Where the leader's left-turn path crosses one opposing through lane."""
@@ -184,6 +189,28 @@ class JunctionMap:
         if edge == self.roads.opposing_exit_edge:
             return lane_index, 2
         return None
+
+    def opposing_view(self, vehicles: Mapping[str, Any]) -> list[tuple[Any, int, float]]:
+        """(vehicle, opposing lane, distance of its front to the opposing stop line, m) of
+        each of ``vehicles`` (anything with ``edge``, ``lane_index`` and ``lane_pos_m``)
+        on the opposing through path, in their order: :meth:`opposing_to_stop_line` for
+        a whole step's vehicles in one pass (the sensors' and the roadside unit's loop)."""
+        places = self._on_path
+        approach, through = self.opposing_approach_m, self.through_length_m
+        out = []
+        for s in vehicles.values():
+            key = (s.edge, s.lane_index)
+            place = places.get(key, _UNSEEN)
+            if place is _UNSEEN:
+                place = places[key] = self._place(*key)
+            if place is None:
+                continue
+            lane, part = place
+            pos = s.lane_pos_m
+            # The same arithmetic as opposing_to_stop_line, to the last bit.
+            to_stop = approach - pos if part == 0 else (-pos if part == 1 else -(through + pos))
+            out.append((s, lane, to_stop))
+        return out
 
     def opposing_to_stop_line(
         self, edge: str, lane_index: int, lane_pos_m: float

@@ -143,25 +143,22 @@ class FrontCamera:
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
     ) -> FrontReading:
         found = []
-        locate = self._junction.opposing_to_stop_line
         x0, y0, reach = own.x_m, own.y_m, self.range_m
         exact = self._dist.std == 0.0 and self._speed.std == 0.0
-        for other in others.values():
-            where = locate(other.edge, other.lane_index, other.lane_pos_m)
-            if where is None:
-                continue
-            rng_m = math.hypot(other.x_m - x0, other.y_m - y0)
+        hypot = math.hypot
+        for other, lane, to_stop in self._junction.opposing_view(others):
+            rng_m = hypot(other.x_m - x0, other.y_m - y0)
             if rng_m > reach:
                 continue
             if exact:  # the paper's perfect camera: nothing to draw
-                found.append(Detection(where[0], rng_m, where[1], other.speed_mps))
+                found.append(Detection(lane, rng_m, to_stop, other.speed_mps))
                 continue
             err = self._dist(0.0)
             found.append(
                 Detection(
-                    lane=where[0],
+                    lane=lane,
                     range_m=rng_m + err,
-                    to_stop_line_m=where[1] + err,
+                    to_stop_line_m=to_stop + err,
                     speed_mps=max(0.0, self._speed(other.speed_mps)),
                 )
             )

@@ -41,13 +41,15 @@ class RoadsideUnit:
         self._junction = junction
 
     def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
-        out = []
-        for s in nearby.values():
-            where = self._junction.opposing_to_stop_line(s.edge, s.lane_index, s.lane_pos_m)
-            if where is None or where[1] > self._spec.coverage_m:
-                continue
-            out.append(OpposingReport(where[0], where[1], s.speed_mps))
-        return V2IMessage(t_s, tuple(out))
+        cover = self._spec.coverage_m
+        return V2IMessage(
+            t_s,
+            tuple(
+                OpposingReport(lane, to_stop, s.speed_mps)
+                for s, lane, to_stop in self._junction.opposing_view(nearby)
+                if to_stop <= cover
+            ),
+        )
 
 
 @dataclass
