@@ -312,3 +312,20 @@ def test_a_kept_promise_delays_the_prediction_and_never_advances_it(hand_junctio
     # A promise earlier than the vehicle would come anyway changes nothing.
     early = YieldPromise(1, 61.2, 12.0, 10.0, 11.0)
     assert keep_promises(seen, 10.1, [early], hand_junction, 2.7, 6.0) == seen
+
+
+@pytest.mark.parametrize("committed", [False, True])
+def test_a_slowed_promiser_is_released_unless_the_cav_turns_on_it(hand_junction, committed) -> None:
+    fleet = _fleet(hand_junction)
+    car = _opposing("opp1_7", 80.0, 12.0)
+    ask = GapRequest(0.0, -10.0, -1.8, (LaneWindow(1, 6.0, 9.0),))
+    fleet.act(0.0, {car.vid: car}, ask)
+    assert car.vid in fleet._not_before
+    # Its leader has slowed it to a crawl, 30 m from the line, while the CAV needs the lane.
+    crawl = car._replace(speed_mps=3.0, lane_pos_m=402.0 - 30.0)
+    turning = GapRequest(1.0, -5.0, -1.8, (LaneWindow(1, 6.0, 9.0),), committed)
+    cmds, rel, promises = fleet.act(1.0, {car.vid: crawl}, turning)
+    if committed:
+        assert rel == [] and cmds[car.vid] <= 3.0 and promises  # kept to the end
+    else:
+        assert rel == [car.vid] and not promises  # the CAV reads it as a queue

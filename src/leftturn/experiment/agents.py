@@ -145,7 +145,8 @@ class SituationAwareAgent:
         """Its gap request after this step's decision, sent from where it is; None when it
         needs no conflict area (or does not ask)."""
         windows = getattr(self.controller, "windows", ())
-        return GapRequest(t_s, own.x_m, own.y_m, windows) if windows else None
+        committed = getattr(self.controller, "mode", None) in ("turn", "pulling")
+        return GapRequest(t_s, own.x_m, own.y_m, windows, committed) if windows else None
 
     def intent_history(self) -> list[tuple[float, float]]:
         recogniser = getattr(self.controller, "recogniser", None)
@@ -289,8 +290,11 @@ class OpposingFleet:
                 needed = w is not None and self._hears(request, s) and t_s < w.end_s + c.margin_s
                 # Stopped or crawling (a red light, its leader), the CAV reads it as a
                 # queue that may launch at any moment: its prediction already covers it
-                # speeding up, and holding it there would block its lane for good.
-                crawling = v < self.queue_speed_mps
+                # speeding up, and holding it there would block its lane for good. Not
+                # while the CAV turns on its promise, though: it is kept to the end.
+                crawling = v < self.queue_speed_mps and not (
+                    needed and request is not None and request.committed
+                )
                 if to_entry <= 0.0 or crawling or (t_s >= self._not_before[vid] and not needed):
                     del self._not_before[vid]
                     releases.append(vid)

@@ -21,6 +21,8 @@ class GapRequest(NamedTuple):
     x_m: float
     y_m: float
     windows: tuple[LaneWindow, ...]
+    committed: bool = False
+    """It is turning on these windows: a promise made to it must hold whatever happens."""
 
 
 class YieldPromise(NamedTuple):
