@@ -761,7 +761,6 @@ class SweepDimension:
     kind: type = float
     follower: str | None = None
     """The follower model the dimension is a parameter of (the sweep then runs it)."""
-    help: str = ""
 
 
 def _setter(section: str, key: str) -> Callable[[dict[str, Any], Any], None]:
@@ -787,11 +786,10 @@ AGGRESSIVENESS = SweepDimension(
     "follower_aggressiveness",
     _setter("spectrum", "level"),
     follower="spectrum",
-    help="the spectrum follower's level in [0, 1], e.g. 0,0.5,1",
 )
 
 
-def _field(flag: str, column: str, section: str, key: str, help: str, kind: type = float):
+def _field(flag: str, column: str, section: str, key: str, kind: type = float):
     """A dimension that is one scenario field, its value the episode's column."""
     return SweepDimension(
         flag,
@@ -799,27 +797,15 @@ def _field(flag: str, column: str, section: str, key: str, help: str, kind: type
         _setter(section, key),
         read=lambda spec: getattr(getattr(spec, section), key),
         kind=kind,
-        help=help,
     )
 
 
-V2I_DELAY = _field("--v2i-delay", "v2i_delay_s", "v2i", "delay_s", "V2I delay, s: 0,0.5,1")
-V2I_LOSS = _field("--v2i-loss", "v2i_loss", "v2i", "loss", "V2I messages lost: 0,0.3,0.6")
-CAV_SHARE = _field(
-    "--cav-share",
-    "opposing_cav_share",
-    "cooperation",
-    "cav_share",
-    "share of connected, cooperative opposing vehicles: 0,0.5,1",
-)
-WEATHER = _field("--weather", "weather", "weather", "preset", "presets: dry,wet,snow", str)
-SENSOR_NOISE = SweepDimension(
-    "--sensor-noise",
-    "sensor_noise_scale",
-    _set_noise,
-    read=_noise_of,
-    help="every sensor's noise as a multiple of the realistic preset's, e.g. 0,1,2",
-)
+V2I_DELAY = _field("--v2i-delay", "v2i_delay_s", "v2i", "delay_s")
+V2I_LOSS = _field("--v2i-loss", "v2i_loss", "v2i", "loss")
+CAV_SHARE = _field("--cav-share", "opposing_cav_share", "cooperation", "cav_share")
+WEATHER = _field("--weather", "weather", "weather", "preset", str)
+# Every sensor's noise as a multiple of the realistic preset's.
+SENSOR_NOISE = SweepDimension("--sensor-noise", "sensor_noise_scale", _set_noise, read=_noise_of)
 
 
 class SweepSpec(_Spec):

@@ -67,6 +67,20 @@ from leftturn.sensing.v2v import LaneWindow, YieldPromise
 from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 _NEAR_CRUISE_MPS = 0.2
+
+
+def _lane_windows(
+    start_s: float, offsets: dict[int, Interval], after_s: float = -math.inf
+) -> tuple[LaneWindow, ...]:
+    """The absolute windows of occupations ``offsets`` relative to ``start_s``, by lane,
+    those ending after ``after_s``."""
+    return tuple(
+        LaneWindow(lane, start_s + iv.start_s, start_s + iv.end_s)
+        for lane, iv in sorted(offsets.items())
+        if start_s + iv.end_s > after_s
+    )
+
+
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
 _FINE_CRUISE_STEP_MPS = 0.01
 
@@ -428,17 +442,10 @@ class SituationAwareCAV:
         else:
             # No gap it can reach: it asks for its soonest crossing, anew each step. The
             # request slides with the clock, so the vehicles that agree slow down early and
-            # for long enough that its own (constant-speed) prediction and its camera see
-            # the gap open; each vehicle's total delay is capped (``max_delay_s``), so a
-            # request that cannot be met (an unconnected vehicle in the other lane) costs
-            # a bounded delay and then lapses.
+            # for long enough that the gap opens; a request that cannot be met as a whole
+            # (an unconnected vehicle in the way) is met by nobody.
             return self._fresh_ask(t, v, d)
-        out = tuple(
-            LaneWindow(lane, start + iv.start_s, start + iv.end_s)
-            for lane, iv in sorted(offsets.items())
-            if start + iv.end_s > t
-        )
-        return out
+        return _lane_windows(start, offsets, after_s=t)
 
     def _fresh_ask(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
         if d <= self.spec.stop_margin_m + 1.0 and v <= 0.5:
@@ -455,10 +462,7 @@ class SituationAwareCAV:
                 return ()  # its fastest crossing falls on red: nothing to ask for
         else:
             return ()
-        return tuple(
-            LaneWindow(lane, start + iv.start_s, start + iv.end_s)
-            for lane, iv in sorted(offsets.items())
-        )
+        return _lane_windows(start, offsets)
 
     def _signal_allows(self, arrival_s: float) -> float | None:
         """The first stop-line arrival from ``arrival_s`` on that its signal allows

@@ -10,6 +10,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, ClassVar, Protocol
 
 import numpy as np
@@ -218,7 +219,7 @@ class OpposingFleet:
     that agreed never speeds up until it is released: once it is in the area, or its
     time has come and the CAV no longer needs its lane's area (held until then at no more
     than the speed it slowed to), or once something else (a red light, its leader) has
-    slowed it below the queue speed.
+    slowed it below the queue speed, unless the CAV is turning on its promise.
 
     Each vehicle knows its own position and speed; whether it is connected is one draw
     per vehicle from the episode's seed."""
@@ -242,6 +243,15 @@ class OpposingFleet:
     """The delay the cooperating vehicles agreed to, summed, s (each vehicle's latest
     entry time it accepted against its entry at the speed it had when it agreed)."""
 
+    @cached_property
+    def _entry_m(self) -> dict[int, float]:
+        """Where each opposing lane's area begins for a vehicle's front, m past the stop
+        line."""
+        return {
+            p.opposing_lane: p.opposing_s_m - p.half_extent_m - self.buffer_in_m
+            for p in self.junction.conflicts
+        }
+
     def is_connected(self, vid: str) -> bool:
         hit = self._connected.get(vid)
         if hit is None:
@@ -257,10 +267,7 @@ class OpposingFleet:
         if request is not None:
             self.requests += 1
         windows = {w.lane: w for w in request.windows} if request is not None else {}
-        entry = {
-            p.opposing_lane: p.opposing_s_m - p.half_extent_m - self.buffer_in_m
-            for p in self.junction.conflicts
-        }
+        entry = self._entry_m
         for vid in [v for v in self._not_before if v not in nearby]:
             del self._not_before[vid]  # out of range: long past the junction
         # Every vehicle on the opposing through path, by lane, nearest first.

@@ -44,10 +44,6 @@ class LevelEstimator:
         bisect.insort(self._accels, accel_mps2)
 
     @property
-    def samples(self) -> int:
-        return len(self._accels)
-
-    @property
     def level(self) -> float | None:
         """The estimate now; None before any evidence."""
         if not self._accels:
