@@ -190,11 +190,29 @@ class JunctionMap:
             return lane_index, 2
         return None
 
-    def opposing_view(self, vehicles: Mapping[str, Any]) -> list[tuple[Any, int, float]]:
+    @cached_property
+    def _last_view(self) -> list[Any]:
+        """[vehicles, their view] of the latest :meth:`opposing_view`."""
+        return [None, ()]
+
+    def opposing_view(self, vehicles: Mapping[str, Any]) -> tuple[tuple[Any, int, float], ...]:
         """(vehicle, opposing lane, distance of its front to the opposing stop line, m) of
         each of ``vehicles`` (anything with ``edge``, ``lane_index`` and ``lane_pos_m``)
         on the opposing through path, in their order: :meth:`opposing_to_stop_line` for
-        a whole step's vehicles in one pass (the sensors' and the roadside unit's loop)."""
+        a whole step's vehicles in one pass (the sensors' and the roadside unit's loop).
+
+        A step's vehicles are read by the front camera, the roadside unit and the
+        cooperating fleet in turn: the view of the same mapping object (never changed
+        once a step made it) is computed once and handed to each of them."""
+        last = self._last_view
+        if last[0] is vehicles:
+            return last[1]
+        view = tuple(self._view(vehicles))
+        # Holding the mapping keeps its identity from being reused by another one.
+        last[0], last[1] = vehicles, view
+        return view
+
+    def _view(self, vehicles: Mapping[str, Any]) -> list[tuple[Any, int, float]]:
         places = self._on_path
         approach, through = self.opposing_approach_m, self.through_length_m
         out = []

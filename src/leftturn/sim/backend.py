@@ -190,7 +190,11 @@ class SumoBackend:
             tc.VAR_ACCELERATION,
             tc.VAR_DISTANCE,
         ]
-        self._nearby_vars = self._vars[:5]
+        # Nearby vehicles (a few dozen every step, where SUMO's cost is per vehicle and per
+        # value): the lane as one string, split once per lane (lane ids are the edge's, "_",
+        # the index), instead of the edge and the index as two values.
+        self._nearby_vars = [tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_POSITION, tc.VAR_SPEED]
+        self._lanes: dict[str, tuple[str, int]] = {}
         cmd = [sumo_binary("sumo"), "-c", str(sumocfg), *(extra_args or [])]
         if state is not None:
             cmd += ["--load-state", str(state)]
@@ -265,15 +269,19 @@ class SumoBackend:
         """States of every vehicle within range of the junction (acceleration and
         odometer NaN: see ``tracked``)."""
         res = self._conn.junction.getContextSubscriptionResults(self._junction) or {}
-        road, lane, pos, xy, speed = self._nearby_vars
-        nan = math.nan
+        lane_id, pos, xy, speed = self._nearby_vars
+        lanes, nan, make = self._lanes, math.nan, VehicleState
         out = {}
         for vid in sorted(res):
             r = res[vid]
+            lane = r[lane_id]
+            place = lanes.get(lane)
+            if place is None:
+                edge, _, index = lane.rpartition("_")
+                place = lanes[lane] = (edge, int(index))
             x, y = r[xy]
-            out[vid] = VehicleState(
-                vid, r[road], int(r[lane]), float(r[pos]), x, y, float(r[speed]), nan, nan
-            )
+            # SUMO's doubles arrive as Python floats on both backends.
+            out[vid] = make(vid, place[0], place[1], r[pos], x, y, r[speed], nan, nan)
         return out
 
     # -- acting ---------------------------------------------------------------------
