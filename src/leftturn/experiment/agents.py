@@ -53,6 +53,21 @@ class Agent(Protocol):
 
     def summary(self, prefix: str) -> dict[str, Any]: ...
 
+    def reach_m(self, own: VehicleState) -> float:
+        """How far from the junction's centre its sensors may see at the next step, m,
+        from where it is now (0: it sees only what ``states`` holds)."""
+        ...
+
+
+def _sensor_reach_m(own: VehicleState, center_xy: tuple[float, float], range_m: float) -> float:
+    """Everything a sensor with ``range_m`` of ``own`` sees lies this close to the centre
+    (the triangle inequality), one step of travel included, m."""
+    return math.hypot(own.x_m - center_xy[0], own.y_m - center_xy[1]) + range_m + _STEP_TRAVEL_M
+
+
+# More than any vehicle covers in one step: the reach is set a step before it is used.
+_STEP_TRAVEL_M = 10.0
+
 
 class AVController(Protocol):
     """A leader controller that sees what a base AV sees."""
@@ -82,6 +97,8 @@ class BaseAVAgent:
     front: FrontCamera
     tracker: DetectionTracker
     dt_s: float
+    center_xy: tuple[float, float]
+    """The junction's centre (what :meth:`reach_m` measures from), m."""
     decision_times_s: list[float] = field(default_factory=list)
     _last_cmd: float | None = field(default=None, init=False)
 
@@ -98,6 +115,9 @@ class BaseAVAgent:
 
     def summary(self, prefix: str) -> dict[str, Any]:
         return _prefixed(prefix, self.controller.summary(), self.decision_times_s)
+
+    def reach_m(self, own: VehicleState) -> float:
+        return _sensor_reach_m(own, self.center_xy, self.front.range_m)
 
 
 @dataclass
@@ -141,6 +161,10 @@ class SituationAwareAgent:
         out[f"{prefix}_v2i_received"] = self.radio.received
         out[f"{prefix}_v2i_lost"] = self.radio.lost
         return out
+
+    def reach_m(self, own: VehicleState) -> float:
+        cameras = max(self.front.range_m, self.rear.range_m)
+        return max(_sensor_reach_m(own, self.center_xy, cameras), self.rsu.reach_m)
 
     def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None:
         """Its gap request after this step's decision, sent from where it is; None when it
@@ -200,6 +224,9 @@ class FollowerAgent:
             dt_s=self.dt_s,
         )
         return next_speed(own.speed_mps, self.driver.accel(obs), self.dt_s)
+
+    def reach_m(self, own: VehicleState) -> float:
+        return 0.0  # it perceives the leader (in ``states``) and its signal only
 
     def summary(self, prefix: str) -> dict[str, Any]:
         # Its true level on the spectrum (0 careful, 1 aggressive); NaN for a model that
@@ -503,7 +530,9 @@ def make_agents(
             )
         else:
             agents[LEADER_ID] = BaseAVAgent(
-                **common, front=FrontCamera(sens, junction, rnd.sensors)
+                **common,
+                front=FrontCamera(sens, junction, rnd.sensors),
+                center_xy=junction.center_xy,
             )
     driver = followers.get(follower)(spec)
     if driver is not None:

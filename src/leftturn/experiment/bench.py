@@ -205,12 +205,17 @@ def measure(
 def _floor(spec, episodes, tmpdir: Path) -> float | None:
     """Wall time of the stack's SUMO side alone over the sweep's episodes: each network
     built and each seed's warm-up saved once (as the sweep does), every episode stepped
-    to where it ended with the stack's subscriptions, SSM device and per-step reads, and
-    nothing else. None on a checkout without warm-up states (``--against`` old code)."""
+    to where it ended with the stack's subscriptions, SSM device and per-step reads (within
+    the radius the stack reads at each step, from the same agents' reach), and nothing else. None on a checkout without warm-up states (``--against`` old code)."""
     try:
         from leftturn.experiment.episode import nearby_range_m, warm_state
     except ImportError:
         return None
+    try:  # the radius the stack reads within, step by step (older code: always the whole)
+        from leftturn.experiment.agents import make_agents, make_fleet
+        from leftturn.experiment.episode import nearby_reach_m
+    except ImportError:
+        nearby_reach_m = None
     from leftturn.config import ScenarioSpec
     from leftturn.experiment.rng import EpisodeRandom
     from leftturn.experiment.sweep import tasks_of
@@ -229,7 +234,14 @@ def _floor(spec, episodes, tmpdir: Path) -> float | None:
         files = build_scenario(
             scen, folder, task.seed, EpisodeRandom.from_seed(task.seed).traffic, nets
         )
-        roads = read_junction_map(files.network.net, scen).roads
+        junction = read_junction_map(files.network.net, scen)
+        roads = junction.roads
+        agents: dict = {}
+        if nearby_reach_m is not None:
+            rnd = EpisodeRandom.from_seed(task.seed)
+            if make_fleet(scen, rnd, junction) is None:
+                agents = make_agents(scen, task.strategy, task.follower, rnd, junction)
+        waiting = set(agents)
         ssm = folder / "ssm.xml"
         extra = [
             "--device.ssm.explicit", f"{LEADER_ID},{FOLLOWER_ID}",
@@ -240,19 +252,21 @@ def _floor(spec, episodes, tmpdir: Path) -> float | None:
         ]  # fmt: skip
         links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
         state = warm_state(scen, files, folder, "libsumo", nets)
-        with SumoBackend(
-            files.sumocfg, roads.junction, nearby_range_m(scen), extra_args=extra, state=state
-        ) as sim:
+        full = nearby_range_m(scen)
+        with SumoBackend(files.sumocfg, roads.junction, full, extra_args=extra, state=state) as sim:
             end = float(ep["sim_end_s"])
             while True:
                 sim.step()
                 for vid in sim.departed():
                     if vid in (LEADER_ID, FOLLOWER_ID):
                         sim.track(vid)
-                sim.tracked()
+                        waiting.discard(vid)
+                states = sim.tracked()
                 sim.nearby()
                 sim.signal(roads.tls, links)
                 sim.collisions()
+                if agents:
+                    sim.look_within(nearby_reach_m(scen, agents, states, full, waiting))
                 if sim.time_s() >= end - 1e-9:
                     break
         total += time.perf_counter() - t0

@@ -34,6 +34,7 @@ from leftturn.sim.backend import (
     Collision,
     LinkSignal,
     SumoBackend,
+    VehicleState,
     sumo_version,
     warm_up,
 )
@@ -324,6 +325,8 @@ def _loop(
     reached: set[str] = set()
     collisions: list[Collision] = []
     completed = False
+    full = nearby_range_m(spec)
+    waiting = set(agents)  # not departed yet: where they will see from is not known
     while True:
         sim.step()
         t = sim.time_s()
@@ -334,6 +337,7 @@ def _loop(
                 sim.forbid_lane_changes(vid)
                 if vid in agents:
                     sim.take_control(vid)
+                    waiting.discard(vid)
         states = sim.tracked()
         nearby = sim.nearby()
         lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
@@ -367,6 +371,8 @@ def _loop(
                 sim.release(vid)
             if lead is not None and hasattr(lead, "promises"):
                 lead.promises = promises  # the reply reaches it for its next decision
+        if fleet is None:
+            sim.look_within(nearby_reach_m(spec, agents, states, full, waiting))
         if reached >= set(targets):
             completed = True
             break
@@ -489,6 +495,42 @@ def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:
 def opposing_on_approach(opp: pd.DataFrame, roads: Roads) -> pd.DataFrame:
     """Rows of opposing vehicles still approaching the junction."""
     return opp[opp["edge"] == roads.opposing_edge]
+
+
+# SUMO is asked for a new radius only when it crosses a multiple of this.
+_REACH_STEP_M = 25.0
+
+
+def nearby_reach_m(
+    spec: ScenarioSpec,
+    agents: dict[str, Agent],
+    states: dict[str, VehicleState],
+    full_m: float,
+    waiting: set[str],
+) -> float:
+    """The radius around the junction that the next step must report: what the recorder
+    keeps and what each agent's sensors may see from where it is now
+    (:meth:`~leftturn.experiment.agents.Agent.reach_m`), never more than
+    :func:`nearby_range_m`. Per-step work then grows with the vehicles some reader can
+    use: a base AV waiting at its stop line sees about half the opposing stream.
+
+    Nothing a reader gets changes (each applies its own range to what it is handed, and
+    the radius covers it), so results stay the same to the last bit (tested). While an
+    agent has not departed (``waiting``), the whole :func:`nearby_range_m`: it may appear
+    at the next step."""
+    if waiting:
+        return full_m
+    reach = spec.simulation.record_range_m + _MARGIN_M
+    for vid, agent in agents.items():
+        own = states.get(vid)
+        if own is not None:
+            reach = max(reach, agent.reach_m(own))
+    return min(math.ceil(reach / _REACH_STEP_M) * _REACH_STEP_M, full_m)
+
+
+# A vehicle's length and more: whatever point SUMO measures a vehicle's distance to, its
+# front (what the readers measure) is covered.
+_MARGIN_M = 10.0
 
 
 def nearby_range_m(spec: ScenarioSpec) -> float:

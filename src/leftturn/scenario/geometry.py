@@ -163,6 +163,9 @@ class JunctionMap:
     """The edges and signal links of the study movement."""
     lane_width_m: float
     """Width of the shared approach lane."""
+    opposing_stop_line_m: float = math.inf
+    """Farthest an opposing stop line lies from :attr:`center_xy`, m (inf: not known, as
+    on a hand-made map)."""
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -302,10 +305,14 @@ def read_junction_map(
     through = _shape(net, follower_via)
     conflicts = []
     opposing_via = []
+    cx, cy = net.getNode(roads.junction).getCoord()
+    stop_lines = []
     for lane in roads.opposing_lanes:
         via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
         opposing_via.append((lane, via[0]))
-        hits = _crossings(turn, _shape(net, via))
+        path = _shape(net, via)
+        stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
+        hits = _crossings(turn, path)
         if not hits:
             raise InputError(
                 f"network.opposing_edge: the left-turn path does not cross opposing lane "
@@ -333,7 +340,6 @@ def read_junction_map(
         if distance_to_polyline(through, point_at(turn, s)) > w + 0.3:
             clear = float(s)
             break
-    cx, cy = net.getNode(roads.junction).getCoord()
     turn_lane = net.getEdge(roads.turn_edge).getLanes()[0]
     junction = JunctionMap(
         # The corridor starts approach_length_m before the stop line (scenario.build).
@@ -356,6 +362,7 @@ def read_junction_map(
         vehicle_width_m=w,
         roads=roads,
         lane_width_m=float(approach_lane.getWidth()),
+        opposing_stop_line_m=float(max(stop_lines)),
     )
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)

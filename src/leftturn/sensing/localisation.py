@@ -50,6 +50,8 @@ class Localiser:
         """Fuse one reading; ``commanded_mps`` is the speed commanded at the last step."""
         speed = self._speed(reading.speed_mps, commanded_mps)
         if self.gps_std_m == 0.0:
+            if speed is reading.speed_mps:
+                return reading  # perfect sensors: the reading is the truth, unchanged
             return replace(reading, speed_mps=speed)  # a perfect fix needs no filter
         z = reading.route_pos_m
         r = self.gps_std_m**2

@@ -40,6 +40,14 @@ class RoadsideUnit:
         self._spec = spec
         self._junction = junction
 
+    @property
+    def reach_m(self) -> float:
+        """Every vehicle its coverage takes in lies this close to the centre, m: at most
+        ``coverage_m`` along its lane before the stop line (a lane is never shorter than
+        the straight line), the stop line at most ``opposing_stop_line_m`` from the centre.
+        Past the stop line it reports what it is handed: those are behind their areas."""
+        return self._spec.coverage_m + self._junction.opposing_stop_line_m
+
     def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
         cover = self._spec.coverage_m
         return V2IMessage(

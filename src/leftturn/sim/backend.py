@@ -46,9 +46,9 @@ class VehicleState(NamedTuple):
     """Distance driven since departure."""
 
 
-@dataclass(frozen=True, slots=True)
-class LinkSignal:
-    """What the signal shows one movement (SUMO's link state characters)."""
+class LinkSignal(NamedTuple):
+    """What the signal shows one movement (SUMO's link state characters; a tuple: the
+    backend makes one per link every step)."""
 
     state: str
     """``G`` protected green, ``g`` permissive green (yield), ``y`` yellow, ``r`` red,
@@ -90,6 +90,7 @@ class Backend(Protocol):
     def track(self, vid: str) -> None: ...
     def tracked(self) -> dict[str, VehicleState]: ...
     def nearby(self) -> dict[str, VehicleState]: ...
+    def look_within(self, radius_m: float) -> None: ...
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
     def take_control(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
@@ -203,9 +204,8 @@ class SumoBackend:
         self.sumo_version = str(self._conn.getVersion()[1]).removeprefix("SUMO ").strip()
         """The SUMO release this instance runs (as it reports itself)."""
         self._junction = junction
-        self._conn.junction.subscribeContext(
-            junction, tc.CMD_GET_VEHICLE_VARIABLE, nearby_range_m, self._nearby_vars
-        )
+        self._radius_m = math.nan
+        self.look_within(nearby_range_m)
         self._tracked: list[str] = []
         self._conn.simulation.subscribe(
             [
@@ -283,6 +283,21 @@ class SumoBackend:
             # SUMO's doubles arrive as Python floats on both backends.
             out[vid] = make(vid, place[0], place[1], r[pos], x, y, r[speed], nan, nan)
         return out
+
+    def look_within(self, radius_m: float) -> None:
+        """Report the vehicles within ``radius_m`` of the junction from the next step on
+        (SUMO is asked again only when the radius changes). SUMO takes the square around
+        the junction, ``radius_m`` to each side, and everything in it (a superset of the
+        circle; readers apply their own ranges)."""
+        if radius_m == self._radius_m:
+            return
+        domain = self._tc.CMD_GET_VEHICLE_VARIABLE
+        junction = self._conn.junction
+        if not math.isnan(self._radius_m):
+            # A subscription of another range is another subscription: both would run.
+            junction.unsubscribeContext(self._junction, domain, self._radius_m)
+        junction.subscribeContext(self._junction, domain, radius_m, self._nearby_vars)
+        self._radius_m = radius_m
 
     # -- acting ---------------------------------------------------------------------
     def take_control(self, vid: str) -> None:
