@@ -117,3 +117,80 @@ def test_v2i_delay_and_loss() -> None:
     for k in range(2000):
         lossy.step(0.1 * k, _msg(0.1 * k), 100.0)
     assert lossy.lost / 2000 == pytest.approx(0.3, abs=0.04)
+
+
+def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
+    """predicted_occupations as the composition it is defined by: occupation_window, then
+    Uncertainty.widen_s on either side (the loop it runs is written out for speed)."""
+    from leftturn.planning.conflicts import occupation_window
+
+    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    out = {lane: [] for lane in crossing}
+    for lane, to_stop, speed in vehicles:
+        w = occupation_window(
+            to_stop + crossing[lane], speed, junction.vehicle_length_m, b_in, b_out, queue
+        )
+        if w is None:
+            continue
+        enter, leave = w
+        v = max(speed, 0.1)
+        out[lane].append(
+            Interval(t_ref + enter - unc.widen_s(enter, v), t_ref + leave + unc.widen_s(leave, v))
+        )
+    return {lane: sorted(ivs) for lane, ivs in out.items()}
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    vehicles=st.lists(
+        st.tuples(
+            st.sampled_from([0, 1]),
+            st.floats(-60.0, 400.0, allow_nan=False),
+            st.floats(0.0, 25.0, allow_nan=False),
+        ),
+        max_size=30,
+    ),
+    t_ref=st.floats(0.0, 500.0),
+    std=st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 2.0), st.floats(0.0, 4.0)),
+    drift=st.floats(0.0, 2.0),
+    queued=st.booleans(),
+    held_s=st.sampled_from([0.0, 3.5, math.inf]),
+)
+def test_predicted_occupations_are_their_definition_to_the_last_bit(
+    junction, vehicles, t_ref, std, drift, queued, held_s
+) -> None:
+    from leftturn.planning.conflicts import QueueStart
+    from leftturn.planning.gaps import EXACT, Uncertainty
+
+    unc = Uncertainty(std[0], std[1], std[2], drift) if any(std) or drift else EXACT
+    queue = QueueStart(5.0, 2.6, 15.0, held_s) if queued else None
+    got = predicted_occupations(vehicles, t_ref, junction, *BUF, uncertainty=unc, queue=queue)
+    assert got == _reference_occupations(vehicles, t_ref, junction, *BUF, unc, queue)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    vehicles=st.lists(
+        st.tuples(
+            st.sampled_from([0, 1]),
+            st.floats(-60.0, 400.0, allow_nan=False),
+            st.floats(0.0, 25.0, allow_nan=False),
+        ),
+        max_size=30,
+    ),
+    queued=st.booleans(),
+    held_s=st.sampled_from([0.0, 3.5, math.inf]),
+)
+def test_first_occupation_is_its_definition_to_the_last_bit(
+    junction, vehicles, queued, held_s
+) -> None:
+    from leftturn.planning.conflicts import QueueStart, first_occupation_s, occupation_window
+
+    queue = QueueStart(5.0, 2.6, 15.0, held_s) if queued else None
+    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    windows = [
+        occupation_window(d + crossing[lane], v, junction.vehicle_length_m, *BUF, queue)
+        for lane, d, v in vehicles
+    ]
+    expected = min([w[0] for w in windows if w is not None], default=math.inf)
+    assert first_occupation_s(vehicles, junction, *BUF, queue) == expected

@@ -206,7 +206,8 @@ def _floor(spec, episodes, tmpdir: Path) -> float | None:
     """Wall time of the stack's SUMO side alone over the sweep's episodes: each network
     built and each seed's warm-up saved once (as the sweep does), every episode stepped
     to where it ended with the stack's subscriptions, SSM device and per-step reads (within
-    the radius the stack reads at each step, from the same agents' reach), and nothing else. None on a checkout without warm-up states (``--against`` old code)."""
+    the radius the stack reads at each step, from the same agents' reach), and nothing
+    else. None on a checkout without warm-up states (``--against`` old code)."""
     try:
         from leftturn.experiment.episode import nearby_range_m, warm_state
     except ImportError:

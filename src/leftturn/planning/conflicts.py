@@ -101,15 +101,24 @@ def first_occupation_s(
     """
     best = math.inf
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    length = junction.vehicle_length_m
+    queue_speed = queue.speed_mps if queue is not None else -math.inf
+    # A base AV asks every step about every vehicle it sees: occupation_window's entry
+    # written out, the same arithmetic in the same order (tests/test_gaps.py, to the bit).
     for lane, to_stop_line_m, speed_mps in approaches:
-        window = occupation_window(
-            to_stop_line_m + crossing[lane],
-            speed_mps,
-            junction.vehicle_length_m,
-            buffer_in_m,
-            buffer_out_m,
-            queue,
-        )
-        if window is not None:
-            best = min(best, window[0])
+        to_crossing = to_stop_line_m + crossing[lane]
+        v = max(speed_mps, 0.1)
+        if (to_crossing + length + buffer_out_m) / v <= 0.0:
+            continue  # already past the area
+        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        if speed_mps < queue_speed:
+            early = queue.not_before_s + time_to_travel_s(  # type: ignore[union-attr]
+                to_crossing - buffer_in_m,
+                max(speed_mps, 0.0),
+                queue.accel_mps2,  # type: ignore[union-attr]
+                queue.top_speed_mps,  # type: ignore[union-attr]
+            )
+            enter = min(enter, early)
+        if enter < best:
+            best = enter
     return best

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
-from leftturn.planning.conflicts import QueueStart, occupation_window, time_to_travel_s
+from leftturn.planning.conflicts import QueueStart, time_to_travel_s
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -123,21 +123,41 @@ def predicted_occupations(
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
-    widen = uncertainty.widen_s if uncertainty != EXACT else None
+    # The loop runs for every vehicle of every message, several times a step:
+    # occupation_window and Uncertainty.widen_s written out in it, the same arithmetic in
+    # the same order (tests/test_gaps.py holds it to them, to the last bit).
+    exact = uncertainty == EXACT
+    pos_std, speed_std = uncertainty.position_std_m, uncertainty.speed_std_mps
+    sigmas, half_drift = uncertainty.sigmas, 0.5 * uncertainty.drift_mps2
+    queue_speed = queue.speed_mps if queue is not None else -math.inf
+    hypot, inf, new = math.hypot, math.inf, Interval
     for lane, to_stop_line_m, speed_mps in vehicles:
-        window = occupation_window(
-            to_stop_line_m + crossing[lane], speed_mps, length, buffer_in_m, buffer_out_m, queue
-        )
-        if window is None:
+        to_crossing = to_stop_line_m + crossing[lane]
+        v = speed_mps if speed_mps > 0.1 else 0.1
+        leave = (to_crossing + length + buffer_out_m) / v
+        if leave <= 0.0:
             continue  # already past the area
-        enter, leave = window
-        if widen is None:
-            out[lane].append(Interval(t_ref_s + enter, t_ref_s + leave))
-        else:
-            v = max(speed_mps, 0.1)
-            out[lane].append(
-                Interval(t_ref_s + enter - widen(enter, v), t_ref_s + leave + widen(leave, v))
+        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        if speed_mps < queue_speed:
+            early = queue.not_before_s + time_to_travel_s(  # type: ignore[union-attr]
+                to_crossing - buffer_in_m,
+                max(speed_mps, 0.0),
+                queue.accel_mps2,  # type: ignore[union-attr]
+                queue.top_speed_mps,  # type: ignore[union-attr]
             )
+            enter, leave = min(enter, early), inf
+        if exact:
+            out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
+            continue
+        # An occupation without end stays without end (widen_s).
+        wide_in = wide_out = 0.0
+        if enter != inf:
+            h = max(enter, 0.0)
+            wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        if leave != inf:
+            h = max(leave, 0.0)
+            wide_out = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
     if coverage_m is not None and max_speed_mps is not None:
         for lane, s_o in crossing.items():
             t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
