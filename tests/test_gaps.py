@@ -128,7 +128,13 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     out = {lane: [] for lane in crossing}
     for lane, to_stop, speed in vehicles:
         w = occupation_window(
-            to_stop + crossing[lane], speed, junction.vehicle_length_m, b_in, b_out, queue
+            to_stop + crossing[lane],
+            speed,
+            junction.vehicle_length_m,
+            b_in,
+            b_out,
+            queue,
+            crossing[lane],
         )
         if w is None:
             continue
@@ -155,15 +161,16 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     drift=st.floats(0.0, 2.0),
     queued=st.booleans(),
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
+    stop_decel=st.sampled_from([0.0, 1.5]),
 )
 def test_predicted_occupations_are_their_definition_to_the_last_bit(
-    junction, vehicles, t_ref, std, drift, queued, held_s
+    junction, vehicles, t_ref, std, drift, queued, held_s, stop_decel
 ) -> None:
     from leftturn.planning.conflicts import QueueStart
     from leftturn.planning.gaps import EXACT, Uncertainty
 
     unc = Uncertainty(std[0], std[1], std[2], drift) if any(std) or drift else EXACT
-    queue = QueueStart(5.0, 2.6, 15.0, held_s) if queued else None
+    queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
     got = predicted_occupations(vehicles, t_ref, junction, *BUF, uncertainty=unc, queue=queue)
     assert got == _reference_occupations(vehicles, t_ref, junction, *BUF, unc, queue)
 
@@ -180,17 +187,54 @@ def test_predicted_occupations_are_their_definition_to_the_last_bit(
     ),
     queued=st.booleans(),
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
+    stop_decel=st.sampled_from([0.0, 1.5]),
 )
 def test_first_occupation_is_its_definition_to_the_last_bit(
-    junction, vehicles, queued, held_s
+    junction, vehicles, queued, held_s, stop_decel
 ) -> None:
     from leftturn.planning.conflicts import QueueStart, first_occupation_s, occupation_window
 
-    queue = QueueStart(5.0, 2.6, 15.0, held_s) if queued else None
+    queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
     windows = [
-        occupation_window(d + crossing[lane], v, junction.vehicle_length_m, *BUF, queue)
+        occupation_window(
+            d + crossing[lane], v, junction.vehicle_length_m, *BUF, queue, crossing[lane]
+        )
         for lane, d, v in vehicles
     ]
     expected = min([w[0] for w in windows if w is not None], default=math.inf)
     assert first_occupation_s(vehicles, junction, *BUF, queue) == expected
+
+
+def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
+    """Known answers of the red-stop rule: held 6 s, braking 1.5 m/s^2 to reckon."""
+    from leftturn.planning.conflicts import (
+        QueueStart,
+        held_entry_s,
+        occupation_window,
+        time_to_travel_s,
+    )
+
+    held = QueueStart(5.0, 2.6, 15.0, 6.0, 1.5)
+    # 30 m before its line at 8 m/s: 64 <= 2 x 1.5 x 30, it can stop. From the line at the
+    # end of the hold, 4 m to the area at 8 m/s speeding up at 2.6.
+    late = held_entry_s(held, 30.0, 4.0, 8.0)
+    assert late == pytest.approx(6.0 + time_to_travel_s(4.0, 8.0, 2.6, 15.0))
+    assert late == pytest.approx(6.0 + (-8.0 + math.sqrt(64.0 + 2.0 * 2.6 * 4.0)) / 2.6)
+    w = occupation_window(36.7, 8.0, 4.8, 2.7, 1.5, held, 6.7)  # 30 m to its line
+    assert w == (pytest.approx(held_entry_s(held, 30.0, 4.0, 8.0)), math.inf)
+    # At 13 m/s, 30 m short of the line, it cannot stop that gently: constant speed.
+    assert held_entry_s(held, 30.0, 4.0, 13.0) is None
+    fast = occupation_window(36.7, 13.0, 4.8, 2.7, 1.5, held, 6.7)
+    assert fast == pytest.approx(((36.7 - 2.7) / 13.0, (36.7 + 4.8 + 1.5) / 13.0))
+    # Past its line: it is coming.
+    assert held_entry_s(held, -1.0, 4.0, 3.0) is None
+    # Not held (no protected green), or no braking to reckon: constant speed as before.
+    for q in (QueueStart(5.0, 2.6, 15.0, 0.0, 1.5), QueueStart(5.0, 2.6, 15.0, 6.0, 0.0)):
+        assert not q.holds_moving
+        w = occupation_window(36.7, 8.0, 4.8, 2.7, 1.5, q, 6.7)
+        assert w == pytest.approx(((36.7 - 2.7) / 8.0, (36.7 + 4.8 + 1.5) / 8.0))
+    # A hold without end (a signal that never changes) is not reckoned with.
+    assert not QueueStart(5.0, 2.6, 15.0, math.inf, 1.5).holds_moving
+    # held() keeps the braking.
+    assert QueueStart(5.0, 2.6, 15.0, 0.0, 1.5).held(4.0).holds_moving

@@ -172,6 +172,49 @@ def test_protected_permissive_program_is_obeyed(strategy) -> None:
         assert (red["speed_mps"] < 0.1).any()
 
 
+def _protected_starts(lead: pd.DataFrame, line: float) -> list[tuple[float, float]]:
+    """(start, end) of each protected phase the leader began standing at its stop line."""
+    lead = lead.reset_index(drop=True)
+    prot = lead["signal"].isin(["G"]).to_numpy()
+    out = []
+    k = 0
+    while k < len(lead):
+        if prot[k] and (k == 0 or not prot[k - 1]):
+            j = k
+            while j + 1 < len(lead) and prot[j + 1]:
+                j += 1
+            first = lead.iloc[k]
+            if first["speed_mps"] < 0.1 and line - first["route_pos_m"] < 3.0:
+                out.append((float(first["time_s"]), float(lead.iloc[j]["time_s"])))
+            k = j + 1
+        else:
+            k += 1
+    return out
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_a_leader_waiting_at_its_line_takes_the_protected_arrow(strategy) -> None:
+    """Opposing traffic faces red through the protected phase: a moving opposing vehicle
+    that can still stop for it is predicted to wait at its line (safety.red_stop_decel_mps2),
+    so a leader standing at its stop line when the arrow comes on crosses during it, and
+    safely. Seeds 1201-1212 at 600 veh/h/lane; with constant-speed predictions through the
+    red (red_stop_decel_mps2 = 0) the CAV lets the arrow pass in some of them."""
+    spec = load_scenario("protected-permissive").with_volume(600)
+    waited = 0
+    for seed in range(1201, 1213):
+        res = run_episode(spec, strategy=strategy, seed=seed)
+        s, traj = res.summary, res.trajectories
+        assert s["completed"] and s["safety_ok"], (seed, s["safety_violation"])
+        line = s["stop_line_route_m"]
+        lead = traj[traj["vid"] == "leader"]
+        for start, end in _protected_starts(lead, line):
+            waited += 1
+            during = lead[(lead["time_s"] >= start) & (lead["time_s"] <= end)]
+            assert (during["route_pos_m"] > line).any(), (seed, start)
+    assert waited > 0, "the test meant some leader to wait at its line for the arrow"
+
+
 @pytest.mark.sumo
 def test_run_json_reports_signal_metrics() -> None:
     proc = cli("run", "--spec", "protected-permissive", "--volume", "600", "--seed", "3",

@@ -210,6 +210,13 @@ class SafetySpec(_Spec):
     predicted to reach its conflict area as early as accelerating at the vehicle's
     max_accel_mps2 would bring it, and to stay in the way until seen faster. 0: constant
     speed for every vehicle."""
+    red_stop_decel_mps2: float = Field(3.0, ge=0.0, le=12.0)
+    """While the observer's own movement has a protected green (the opposing stream faces
+    red until it ends), a moving opposing vehicle that can still stop before its stop line
+    braking at most this is predicted to wait there for its green, and to come on from the
+    line no earlier than at its present speed (by default what a human driver brakes for a
+    yellow; SUMO's drivers brake harder for a red when they must). 0: at constant speed,
+    through its red."""
     strict_opposing: bool = True
     """Strict mode (the default): opposing SUMO drivers do not yield to a vehicle already
     inside the junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision

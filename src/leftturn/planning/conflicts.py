@@ -41,10 +41,39 @@ class QueueStart:
     not_before_s: float = 0.0
     """It cannot pull away before this, s from now: while the observer's own movement has a
     protected green, the opposing queue faces red until that phase ends."""
+    stop_decel_mps2: float = 0.0
+    """While held, a moving vehicle that can still stop before its stop line braking at
+    most this waits there too (:func:`held_entry_s`); 0: it comes on at constant speed."""
 
     def held(self, not_before_s: float) -> QueueStart:
         """The same queue, held until ``not_before_s`` from now."""
-        return QueueStart(self.speed_mps, self.accel_mps2, self.top_speed_mps, not_before_s)
+        return QueueStart(
+            self.speed_mps, self.accel_mps2, self.top_speed_mps, not_before_s, self.stop_decel_mps2
+        )
+
+    @property
+    def holds_moving(self) -> bool:
+        """Does :func:`held_entry_s` apply (held for a while, and a braking to reckon)?"""
+        return self.stop_decel_mps2 > 0.0 and 0.0 < self.not_before_s < math.inf
+
+
+def held_entry_s(
+    queue: QueueStart, to_stop_line_m: float, line_to_area_m: float, speed_mps: float
+) -> float | None:
+    """When a moving opposing vehicle facing red (``queue`` held, :attr:`QueueStart.
+    holds_moving`) enters its area at the earliest, s from now, if it can still stop
+    before its stop line (``to_stop_line_m`` ahead) braking at ``stop_decel_mps2``: from
+    the line at the end of the hold, at its present speed, speeding up as a queue does,
+    over ``line_to_area_m``. None where it cannot stop (past the line, or too fast for the
+    braking): then it may come on at constant speed."""
+    if (
+        to_stop_line_m <= 0.0
+        or speed_mps * speed_mps > 2.0 * queue.stop_decel_mps2 * to_stop_line_m
+    ):
+        return None
+    return queue.not_before_s + time_to_travel_s(
+        line_to_area_m, speed_mps, queue.accel_mps2, queue.top_speed_mps
+    )
 
 
 def time_to_travel_s(
@@ -69,11 +98,15 @@ def occupation_window(
     buffer_in_m: float,
     buffer_out_m: float,
     queue: QueueStart | None = None,
+    line_to_crossing_m: float | None = None,
 ) -> tuple[float, float] | None:
     """(enter, leave), s from now, of one opposing vehicle on its conflict area; None once
     it is past. It occupies the area from when its front is ``buffer_in_m`` before the
     crossing point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs.
-    8-11), at constant speed, or as :class:`QueueStart` says for a standing one."""
+    8-11), at constant speed, or as :class:`QueueStart` says for a standing one; while the
+    queue is held, a moving one that can stop for its red (:func:`held_entry_s`, with
+    ``line_to_crossing_m`` from its stop line to the crossing point) enters no earlier than
+    it says and stays in the way until seen moving on."""
     v = max(speed_mps, 0.1)
     leave = (to_crossing_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
@@ -84,6 +117,15 @@ def occupation_window(
             to_crossing_m - buffer_in_m, max(speed_mps, 0.0), queue.accel_mps2, queue.top_speed_mps
         )
         enter, leave = min(enter, early), math.inf
+    elif queue is not None and queue.holds_moving and line_to_crossing_m is not None:
+        late = held_entry_s(
+            queue,
+            to_crossing_m - line_to_crossing_m,
+            line_to_crossing_m - buffer_in_m,
+            speed_mps,
+        )
+        if late is not None and late > enter:
+            enter, leave = late, math.inf
     return enter, leave
 
 
@@ -103,6 +145,7 @@ def first_occupation_s(
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
     length = junction.vehicle_length_m
     queue_speed = queue.speed_mps if queue is not None else -math.inf
+    held = queue is not None and queue.holds_moving
     # A base AV asks every step about every vehicle it sees: occupation_window's entry
     # written out, the same arithmetic in the same order (tests/test_gaps.py, to the bit).
     for lane, to_stop_line_m, speed_mps in approaches:
@@ -119,6 +162,10 @@ def first_occupation_s(
                 queue.top_speed_mps,  # type: ignore[union-attr]
             )
             enter = min(enter, early)
+        elif held:
+            late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+            if late is not None and late > enter:
+                enter = late
         if enter < best:
             best = enter
     return best

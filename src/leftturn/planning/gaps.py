@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
-from leftturn.planning.conflicts import QueueStart, time_to_travel_s
+from leftturn.planning.conflicts import QueueStart, held_entry_s, time_to_travel_s
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -69,6 +69,7 @@ def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
         spec.safety.queue_speed_mps,
         spec.vehicle.max_accel_mps2,
         junction.major_speed_mps * spec.demand.speed_factor_max,
+        stop_decel_mps2=spec.safety.red_stop_decel_mps2,
     )
 
 
@@ -130,6 +131,7 @@ def predicted_occupations(
     pos_std, speed_std = uncertainty.position_std_m, uncertainty.speed_std_mps
     sigmas, half_drift = uncertainty.sigmas, 0.5 * uncertainty.drift_mps2
     queue_speed = queue.speed_mps if queue is not None else -math.inf
+    held = queue is not None and queue.holds_moving
     hypot, inf, new = math.hypot, math.inf, Interval
     for lane, to_stop_line_m, speed_mps in vehicles:
         to_crossing = to_stop_line_m + crossing[lane]
@@ -146,6 +148,10 @@ def predicted_occupations(
                 queue.top_speed_mps,  # type: ignore[union-attr]
             )
             enter, leave = min(enter, early), inf
+        elif held:
+            late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+            if late is not None and late > enter:
+                enter, leave = late, inf
         if exact:
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
             continue
