@@ -119,6 +119,17 @@ def test_v2i_delay_and_loss() -> None:
     assert lossy.lost / 2000 == pytest.approx(0.3, abs=0.04)
 
 
+# Up to 30 (lane, distance to the stop line m, speed m/s): past, near and far, standing.
+_SEEN = st.lists(
+    st.tuples(
+        st.sampled_from([0, 1]),
+        st.floats(-60.0, 400.0, allow_nan=False),
+        st.floats(0.0, 25.0, allow_nan=False),
+    ),
+    max_size=30,
+)
+
+
 def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     """predicted_occupations as the composition it is defined by: occupation_window, then
     Uncertainty.widen_s on either side (the loop it runs is written out for speed)."""
@@ -148,14 +159,7 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
 
 @settings(max_examples=300, deadline=None)
 @given(
-    vehicles=st.lists(
-        st.tuples(
-            st.sampled_from([0, 1]),
-            st.floats(-60.0, 400.0, allow_nan=False),
-            st.floats(0.0, 25.0, allow_nan=False),
-        ),
-        max_size=30,
-    ),
+    vehicles=_SEEN,
     t_ref=st.floats(0.0, 500.0),
     std=st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 2.0), st.floats(0.0, 4.0)),
     drift=st.floats(0.0, 2.0),
@@ -177,14 +181,7 @@ def test_predicted_occupations_are_their_definition_to_the_last_bit(
 
 @settings(max_examples=300, deadline=None)
 @given(
-    vehicles=st.lists(
-        st.tuples(
-            st.sampled_from([0, 1]),
-            st.floats(-60.0, 400.0, allow_nan=False),
-            st.floats(0.0, 25.0, allow_nan=False),
-        ),
-        max_size=30,
-    ),
+    vehicles=_SEEN,
     queued=st.booleans(),
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
     stop_decel=st.sampled_from([0.0, 1.5]),

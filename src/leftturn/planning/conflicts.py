@@ -57,6 +57,15 @@ class QueueStart:
         return self.stop_decel_mps2 > 0.0 and 0.0 < self.not_before_s < math.inf
 
 
+def queue_entry_s(queue: QueueStart, to_area_m: float, speed_mps: float) -> float:
+    """When a standing opposing vehicle (slower than ``queue.speed_mps``) ``to_area_m``
+    from its area enters it at the earliest, s from now: pulling away once the hold ends,
+    speeding up at ``accel_mps2`` to ``top_speed_mps``."""
+    return queue.not_before_s + time_to_travel_s(
+        to_area_m, max(speed_mps, 0.0), queue.accel_mps2, queue.top_speed_mps
+    )
+
+
 def held_entry_s(
     queue: QueueStart, to_stop_line_m: float, line_to_area_m: float, speed_mps: float
 ) -> float | None:
@@ -113,10 +122,10 @@ def occupation_window(
         return None
     enter = max((to_crossing_m - buffer_in_m) / v, 0.0)
     if queue is not None and speed_mps < queue.speed_mps:
-        early = queue.not_before_s + time_to_travel_s(
-            to_crossing_m - buffer_in_m, max(speed_mps, 0.0), queue.accel_mps2, queue.top_speed_mps
+        enter, leave = (
+            min(enter, queue_entry_s(queue, to_crossing_m - buffer_in_m, speed_mps)),
+            math.inf,
         )
-        enter, leave = min(enter, early), math.inf
     elif queue is not None and queue.holds_moving and line_to_crossing_m is not None:
         late = held_entry_s(
             queue,
@@ -155,13 +164,7 @@ def first_occupation_s(
             continue  # already past the area
         enter = max((to_crossing - buffer_in_m) / v, 0.0)
         if speed_mps < queue_speed:
-            early = queue.not_before_s + time_to_travel_s(  # type: ignore[union-attr]
-                to_crossing - buffer_in_m,
-                max(speed_mps, 0.0),
-                queue.accel_mps2,  # type: ignore[union-attr]
-                queue.top_speed_mps,  # type: ignore[union-attr]
-            )
-            enter = min(enter, early)
+            enter = min(enter, queue_entry_s(queue, to_crossing - buffer_in_m, speed_mps))  # type: ignore[arg-type]
         elif held:
             late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
             if late is not None and late > enter:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
-from leftturn.planning.conflicts import QueueStart, held_entry_s, time_to_travel_s
+from leftturn.planning.conflicts import QueueStart, held_entry_s, queue_entry_s, time_to_travel_s
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -141,12 +141,7 @@ def predicted_occupations(
             continue  # already past the area
         enter = max((to_crossing - buffer_in_m) / v, 0.0)
         if speed_mps < queue_speed:
-            early = queue.not_before_s + time_to_travel_s(  # type: ignore[union-attr]
-                to_crossing - buffer_in_m,
-                max(speed_mps, 0.0),
-                queue.accel_mps2,  # type: ignore[union-attr]
-                queue.top_speed_mps,  # type: ignore[union-attr]
-            )
+            early = queue_entry_s(queue, to_crossing - buffer_in_m, speed_mps)  # type: ignore[arg-type]
             enter, leave = min(enter, early), inf
         elif held:
             late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
