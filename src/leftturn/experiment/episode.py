@@ -512,7 +512,8 @@ def nearby_reach_m(
     keeps and what each agent's sensors may see from where it is now
     (:meth:`~leftturn.experiment.agents.Agent.reach_m`), never more than
     :func:`nearby_range_m`. Per-step work then grows with the vehicles some reader can
-    use: a base AV waiting at its stop line sees about half the opposing stream.
+    use: a base AV waiting at its stop line reads 24 vehicles of the 39 the whole range
+    holds (1000 veh/h/lane, seed 2).
 
     Nothing a reader gets changes (each applies its own range to what it is handed, and
     the radius covers it), so results stay the same to the last bit (tested). While an
