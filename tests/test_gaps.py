@@ -131,29 +131,50 @@ _SEEN = st.lists(
 
 
 def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
-    """predicted_occupations as the composition it is defined by: occupation_window, then
-    Uncertainty.widen_s on either side (the loop it runs is written out for speed)."""
-    from leftturn.planning.conflicts import occupation_window
+    """predicted_occupations as the composition it is defined by (the loop it runs is
+    written out for speed). Exact: occupation_window. With an uncertainty: a standing
+    vehicle pulls away (waiting_entry_s; only after the hold if it stops for its red, as
+    seen) from its observation moved nearer and faster (Uncertainty.observation_error),
+    without end; one that can stop for its red waits
+    (held_entry_s, of the moved observation) if that is later than the widened
+    constant-speed entry; everyone else: the constant-speed window, widened by
+    Uncertainty.widen_s on either side."""
+    from leftturn.planning.conflicts import (
+        held_entry_s,
+        occupation_window,
+        stops_for_red,
+        waiting_entry_s,
+    )
+    from leftturn.planning.gaps import EXACT
 
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    nearer, faster = unc.observation_error()
     out = {lane: [] for lane in crossing}
     for lane, to_stop, speed in vehicles:
+        c = crossing[lane]
+        exact = unc == EXACT
         w = occupation_window(
-            to_stop + crossing[lane],
-            speed,
-            junction.vehicle_length_m,
-            b_in,
-            b_out,
-            queue,
-            crossing[lane],
+            to_stop + c, speed, junction.vehicle_length_m, b_in, b_out, queue if exact else None, c
         )
         if w is None:
             continue
         enter, leave = w
+        if exact:
+            out[lane].append(Interval(t_ref + enter, t_ref + leave))
+            continue
+        if queue is not None and speed < queue.speed_mps:
+            stopping = stops_for_red(queue, to_stop, speed)
+            early = waiting_entry_s(queue, to_stop + c - b_in - nearer, speed + faster, stopping)
+            out[lane].append(Interval(t_ref + early, math.inf))
+            continue
         v = max(speed, 0.1)
-        out[lane].append(
-            Interval(t_ref + enter - unc.widen_s(enter, v), t_ref + leave + unc.widen_s(leave, v))
-        )
+        wide_in = unc.widen_s(enter, v)
+        if queue is not None and queue.holds_moving:
+            late = held_entry_s(queue, to_stop - nearer, c - b_in, speed + faster)
+            if late is not None and late > enter - wide_in:
+                out[lane].append(Interval(t_ref + late, math.inf))
+                continue
+        out[lane].append(Interval(t_ref + enter - wide_in, t_ref + leave + unc.widen_s(leave, v)))
     return {lane: sorted(ivs) for lane, ivs in out.items()}
 
 

@@ -57,6 +57,30 @@ class QueueStart:
         return self.stop_decel_mps2 > 0.0 and 0.0 < self.not_before_s < math.inf
 
 
+def waiting_entry_s(
+    queue: QueueStart, to_area_m: float, speed_mps: float, stopping: bool = False
+) -> float:
+    """When a vehicle slower than ``queue.speed_mps``, ``to_area_m`` from its area, enters
+    it at the earliest, s from now: the sooner of going on at its speed (at least 0.1
+    m/s) and pulling away as a queue does (:func:`queue_entry_s`); only the latter if it
+    is ``stopping`` for its red (:func:`stops_for_red`)."""
+    pull = queue_entry_s(queue, to_area_m, speed_mps)
+    if stopping:
+        return pull
+    return min(max(to_area_m / max(speed_mps, 0.1), 0.0), pull)
+
+
+def stops_for_red(queue: QueueStart, to_stop_line_m: float, speed_mps: float) -> bool:
+    """Does a vehicle ``to_stop_line_m`` before its line wait there for the end of the
+    hold (:attr:`QueueStart.holds_moving`): can it still stop before the line braking at
+    most ``stop_decel_mps2``?"""
+    return (
+        queue.holds_moving
+        and to_stop_line_m > 0.0
+        and speed_mps * speed_mps <= 2.0 * queue.stop_decel_mps2 * to_stop_line_m
+    )
+
+
 def queue_entry_s(queue: QueueStart, to_area_m: float, speed_mps: float) -> float:
     """When a standing opposing vehicle (slower than ``queue.speed_mps``) ``to_area_m``
     from its area enters it at the earliest, s from now: pulling away once the hold ends,
@@ -75,10 +99,7 @@ def held_entry_s(
     the line at the end of the hold, at its present speed, speeding up as a queue does,
     over ``line_to_area_m``. None where it cannot stop (past the line, or too fast for the
     braking): then it may come on at constant speed."""
-    if (
-        to_stop_line_m <= 0.0
-        or speed_mps * speed_mps > 2.0 * queue.stop_decel_mps2 * to_stop_line_m
-    ):
+    if not stops_for_red(queue, to_stop_line_m, speed_mps):
         return None
     return queue.not_before_s + time_to_travel_s(
         line_to_area_m, speed_mps, queue.accel_mps2, queue.top_speed_mps
@@ -113,19 +134,21 @@ def occupation_window(
     it is past. It occupies the area from when its front is ``buffer_in_m`` before the
     crossing point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs.
     8-11), at constant speed, or as :class:`QueueStart` says for a standing one; while the
-    queue is held, a moving one that can stop for its red (:func:`held_entry_s`, with
-    ``line_to_crossing_m`` from its stop line to the crossing point) enters no earlier than
-    it says and stays in the way until seen moving on."""
+    queue is held, one that can stop for its red (:func:`stops_for_red`, with
+    ``line_to_crossing_m`` from its stop line to the crossing point) waits: a standing one
+    pulls away only after the hold, a moving one enters no earlier than
+    :func:`held_entry_s` says; both stay in the way until seen moving on."""
     v = max(speed_mps, 0.1)
     leave = (to_crossing_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
         return None
     enter = max((to_crossing_m - buffer_in_m) / v, 0.0)
     if queue is not None and speed_mps < queue.speed_mps:
-        enter, leave = (
-            min(enter, queue_entry_s(queue, to_crossing_m - buffer_in_m, speed_mps)),
-            math.inf,
+        stopping = line_to_crossing_m is not None and stops_for_red(
+            queue, to_crossing_m - line_to_crossing_m, speed_mps
         )
+        enter = waiting_entry_s(queue, to_crossing_m - buffer_in_m, speed_mps, stopping)
+        leave = math.inf
     elif queue is not None and queue.holds_moving and line_to_crossing_m is not None:
         late = held_entry_s(
             queue,
@@ -164,7 +187,8 @@ def first_occupation_s(
             continue  # already past the area
         enter = max((to_crossing - buffer_in_m) / v, 0.0)
         if speed_mps < queue_speed:
-            enter = min(enter, queue_entry_s(queue, to_crossing - buffer_in_m, speed_mps))  # type: ignore[arg-type]
+            stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
+            enter = waiting_entry_s(queue, to_crossing - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
         elif held:
             late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
             if late is not None and late > enter:

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
-from leftturn.planning.conflicts import QueueStart, held_entry_s, queue_entry_s, time_to_travel_s
+from leftturn.planning.conflicts import (
+    QueueStart,
+    held_entry_s,
+    stops_for_red,
+    time_to_travel_s,
+    waiting_entry_s,
+)
 from leftturn.scenario.geometry import JunctionMap
 
 
@@ -47,6 +53,14 @@ class Uncertainty:
         if math.isinf(horizon_s):
             return 0.0
         return self.position_error_m(horizon_s) / max(speed_mps, 0.1)
+
+    def observation_error(self) -> tuple[float, float]:
+        """(m nearer, m/s faster) than observed that a vehicle predicted to wait is taken
+        to be: its observation's errors, ``sigmas`` times. A waiting vehicle's queue model
+        starts from there (it pulls away as fast as a queue may, so speed changes are in
+        it already), instead of an interval widened by an error divided by a speed that
+        is nearly zero."""
+        return self.sigmas * self.position_std_m, self.sigmas * self.speed_std_mps
 
 
 EXACT = Uncertainty()
@@ -119,16 +133,21 @@ def predicted_occupations(
     the coverage is assumed at the top speed: the area is occupied from then on, so no gap
     is promised beyond what the observer can see. Each interval is widened on both sides
     by ``uncertainty`` over the time from the observation to that side; a standing
-    vehicle is predicted by ``queue`` (:func:`occupation_window`).
+    vehicle is predicted by ``queue`` (:func:`occupation_window`). A vehicle predicted to
+    wait (standing, or held before its red) is not widened: ``queue`` predicts it from an
+    observation moved by :meth:`Uncertainty.observation_error` (nearer, faster), and one
+    held at its line enters no earlier than the widened constant-speed prediction.
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
     crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
     # The loop runs for every vehicle of every message, several times a step:
-    # occupation_window and Uncertainty.widen_s written out in it, the same arithmetic in
-    # the same order (tests/test_gaps.py holds it to them, to the last bit).
+    # occupation_window, waiting_entry_s, held_entry_s and Uncertainty.widen_s written out
+    # in it, the same arithmetic in the same order (tests/test_gaps.py holds it to them,
+    # to the last bit).
     exact = uncertainty == EXACT
     pos_std, speed_std = uncertainty.position_std_m, uncertainty.speed_std_mps
+    nearer, faster = uncertainty.observation_error()
     sigmas, half_drift = uncertainty.sigmas, 0.5 * uncertainty.drift_mps2
     queue_speed = queue.speed_mps if queue is not None else -math.inf
     held = queue is not None and queue.holds_moving
@@ -140,24 +159,43 @@ def predicted_occupations(
         if leave <= 0.0:
             continue  # already past the area
         enter = max((to_crossing - buffer_in_m) / v, 0.0)
-        if speed_mps < queue_speed:
-            early = queue_entry_s(queue, to_crossing - buffer_in_m, speed_mps)  # type: ignore[arg-type]
-            enter, leave = min(enter, early), inf
-        elif held:
-            late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
-            if late is not None and late > enter:
-                enter, leave = late, inf
         if exact:
+            if speed_mps < queue_speed:
+                stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
+                enter = waiting_entry_s(queue, to_crossing - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
+                leave = inf
+            elif held:
+                late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+                if late is not None and late > enter:
+                    enter, leave = late, inf
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
             continue
-        # An occupation without end stays without end (widen_s).
-        wide_in = wide_out = 0.0
-        if enter != inf:
-            h = max(enter, 0.0)
-            wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
-        if leave != inf:
-            h = max(leave, 0.0)
-            wide_out = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        if speed_mps < queue_speed:
+            # Whether it waits for its red is read off what is seen: at a walking pace
+            # the question is which side of its line it stopped on.
+            stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
+            early = waiting_entry_s(
+                queue,  # type: ignore[arg-type]
+                to_crossing - buffer_in_m - nearer,
+                speed_mps + faster,
+                stopping,
+            )
+            out[lane].append(new(t_ref_s + early, inf))
+            continue
+        h = max(enter, 0.0)
+        wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        h = max(leave, 0.0)
+        wide_out = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        if held:
+            late = held_entry_s(
+                queue,  # type: ignore[arg-type]
+                to_stop_line_m - nearer,
+                crossing[lane] - buffer_in_m,
+                speed_mps + faster,
+            )
+            if late is not None and late > enter - wide_in:
+                out[lane].append(new(t_ref_s + late, inf))
+                continue
         out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
     if coverage_m is not None and max_speed_mps is not None:
         for lane, s_o in crossing.items():
