@@ -133,12 +133,12 @@ _SEEN = st.lists(
 def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     """predicted_occupations as the composition it is defined by (the loop it runs is
     written out for speed). Exact: occupation_window. With an uncertainty: a standing
-    vehicle pulls away (waiting_entry_s; only after the hold if it stops for its red, as
-    seen) from its observation moved nearer and faster (Uncertainty.observation_error),
-    without end; one that can stop for its red waits
-    (held_entry_s, of the moved observation) if that is later than the widened
-    constant-speed entry; everyone else: the constant-speed window, widened by
-    Uncertainty.widen_s on either side."""
+    vehicle pulls away (waiting_entry_s; only after the hold if it stops for its red,
+    one seen up to Uncertainty.line_band_m past its line counting as at it) from its
+    observation moved nearer and faster (Uncertainty.observation_error), without end; a
+    moving one that can stop for its red waits (held_entry_s, of the moved observation)
+    if that is later than the widened constant-speed entry; everyone else: the
+    constant-speed window, widened by Uncertainty.widen_s on either side."""
     from leftturn.planning.conflicts import (
         held_entry_s,
         occupation_window,
@@ -163,7 +163,7 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
             out[lane].append(Interval(t_ref + enter, t_ref + leave))
             continue
         if queue is not None and speed < queue.speed_mps:
-            stopping = stops_for_red(queue, to_stop, speed)
+            stopping = stops_for_red(queue, to_stop + unc.line_band_m, speed)
             early = waiting_entry_s(queue, to_stop + c - b_in - nearer, speed + faster, stopping)
             out[lane].append(Interval(t_ref + early, math.inf))
             continue
@@ -184,17 +184,18 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     t_ref=st.floats(0.0, 500.0),
     std=st.tuples(st.floats(0.0, 3.0), st.floats(0.0, 2.0), st.floats(0.0, 4.0)),
     drift=st.floats(0.0, 2.0),
+    band=st.floats(0.0, 4.0),
     queued=st.booleans(),
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
     stop_decel=st.sampled_from([0.0, 1.5]),
 )
 def test_predicted_occupations_are_their_definition_to_the_last_bit(
-    junction, vehicles, t_ref, std, drift, queued, held_s, stop_decel
+    junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel
 ) -> None:
     from leftturn.planning.conflicts import QueueStart
     from leftturn.planning.gaps import EXACT, Uncertainty
 
-    unc = Uncertainty(std[0], std[1], std[2], drift) if any(std) or drift else EXACT
+    unc = Uncertainty(std[0], std[1], std[2], drift, band) if any(std) or drift else EXACT
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
     got = predicted_occupations(vehicles, t_ref, junction, *BUF, uncertainty=unc, queue=queue)
     assert got == _reference_occupations(vehicles, t_ref, junction, *BUF, unc, queue)

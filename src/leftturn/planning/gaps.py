@@ -41,6 +41,10 @@ class Uncertainty:
     speed_std_mps: float = 0.0
     sigmas: float = 0.0
     drift_mps2: float = 0.0
+    line_band_m: float = 0.0
+    """A vehicle below the queue speed seen up to this far past its stop line stands at
+    it (it stops at its line, not beyond; a tracker that saw it brake may still place it
+    a metre or two on), m."""
 
     def position_error_m(self, horizon_s: float) -> float:
         h = max(horizon_s, 0.0)
@@ -102,6 +106,8 @@ def camera_uncertainty(
         speed_std_mps=speed,
         sigmas=safety.noise_sigmas,
         drift_mps2=safety.opposing_speed_change_mps2,
+        # One frame's error, not the settled track's: the track of a braking car lags.
+        line_band_m=safety.noise_sigmas * sensors.front_camera_distance_std_m,
     )
 
 
@@ -148,6 +154,7 @@ def predicted_occupations(
     exact = uncertainty == EXACT
     pos_std, speed_std = uncertainty.position_std_m, uncertainty.speed_std_mps
     nearer, faster = uncertainty.observation_error()
+    band = uncertainty.line_band_m
     sigmas, half_drift = uncertainty.sigmas, 0.5 * uncertainty.drift_mps2
     queue_speed = queue.speed_mps if queue is not None else -math.inf
     held = queue is not None and queue.holds_moving
@@ -171,9 +178,9 @@ def predicted_occupations(
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
             continue
         if speed_mps < queue_speed:
-            # Whether it waits for its red is read off what is seen: at a walking pace
-            # the question is which side of its line it stopped on.
-            stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
+            # At a walking pace it can stop anywhere: whether it waits for its red is
+            # which side of its line it is (Uncertainty.line_band_m).
+            stopping = held and stops_for_red(queue, to_stop_line_m + band, speed_mps)  # type: ignore[arg-type]
             early = waiting_entry_s(
                 queue,  # type: ignore[arg-type]
                 to_crossing - buffer_in_m - nearer,
