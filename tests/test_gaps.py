@@ -257,3 +257,49 @@ def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
     assert not QueueStart(5.0, 2.6, 15.0, math.inf, 1.5).holds_moving
     # held() keeps the braking.
     assert QueueStart(5.0, 2.6, 15.0, 0.0, 1.5).held(4.0).holds_moving
+
+
+def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(junction) -> None:
+    """Known answers of the envelope for vehicles predicted to wait. Camera error 1.0 m
+    and 0.5 m/s, 3 sigmas: a waiting vehicle is taken 3.0 m nearer and 1.5 m/s faster
+    than seen, and its queue model starts from there (no widening divided by its 0.1 m/s
+    floor, which put a car standing at its line in the way from 30 s ago on)."""
+    from leftturn.planning.conflicts import QueueStart, time_to_travel_s
+    from leftturn.planning.gaps import Uncertainty
+
+    unc = Uncertainty(1.0, 0.5, 3.0, 0.3, line_band_m=3.0)
+    assert unc.observation_error() == (3.0, 1.5)
+    c = junction.conflict(1)
+    lane, to_area = c.opposing_lane, c.opposing_s_m - BUF[0]
+
+    def first(to_stop_m, speed_mps, queue, u=unc):
+        (iv,) = predicted_occupations(
+            [(lane, to_stop_m, speed_mps)], 100.0, junction, *BUF, uncertainty=u, queue=queue
+        )[lane]
+        return iv
+
+    free = QueueStart(5.0, 2.6, 15.0)
+    # Standing 1.0 m before its line, nothing holds it: it pulls away from 3 m nearer at
+    # 1.5 m/s, now.
+    iv = first(1.0, 0.0, free)
+    pull = time_to_travel_s(1.0 + to_area - 3.0, 1.5, 2.6, 15.0)
+    assert iv.start_s == pytest.approx(100.0 + pull)
+    assert iv.start_s > 100.0 and iv.end_s == math.inf
+    # The leader's arrow holds the queue 6 s: it pulls away only then.
+    held = QueueStart(5.0, 2.6, 15.0, 6.0, 3.0)
+    iv = first(1.0, 0.0, held)
+    assert iv.start_s == pytest.approx(106.0 + pull)
+    # Seen 0.8 m past its line, slowly (a lagging track): it stands at its line...
+    assert first(-0.8, 1.5, held).start_s > 106.0
+    # ...unless the band is narrower than that: then it may roll on at once.
+    assert first(-0.8, 1.5, held, Uncertainty(1.0, 0.5, 3.0, 0.3, 0.5)).start_s < 106.0
+    # Moving 12 m/s, 26 m before its line: as seen it can stop braking 3 m/s^2 (144 <=
+    # 156) and waits; 3 m nearer and 1.5 m/s faster it cannot (182 > 138), so with the
+    # camera's error it comes on at constant speed, widened.
+    exact = first(26.0, 12.0, held, Uncertainty())
+    assert exact.start_s > 106.0 and exact.end_s == math.inf
+    moving = first(26.0, 12.0, held)
+    to_cross = 26.0 + c.opposing_s_m
+    enter = (to_cross - BUF[0]) / 12.0
+    assert moving.start_s == pytest.approx(100.0 + enter - unc.widen_s(enter, 12.0))
+    assert moving.end_s < math.inf

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 import sumolib
 
-from leftturn.config import load_scenario, validate_scenario
+from leftturn.config import load_scenario, validate_scenario, with_noise
 from leftturn.errors import InputError
 from leftturn.experiment.episode import nearby_range_m, run_episode
 from leftturn.scenario.build import ensure_network
@@ -200,7 +200,23 @@ def test_a_leader_waiting_at_its_line_takes_the_protected_arrow(strategy) -> Non
     so a leader standing at its stop line when the arrow comes on crosses during it, and
     safely. Seeds 1201-1212 at 600 veh/h/lane; with constant-speed predictions through the
     red (red_stop_decel_mps2 = 0) the CAV lets the arrow pass in some of them."""
-    spec = load_scenario("protected-permissive").with_volume(600)
+    _takes_the_arrow(load_scenario("protected-permissive").with_volume(600), strategy)
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_the_arrow_is_taken_with_noisy_sensors_too(strategy) -> None:
+    """The same under the realistic noise preset: the queue held by its red is predicted
+    from observations moved by their error, not widened by the error over a standing
+    car's speed (which kept every leader from every arrow), and a car seen a little past
+    its line while its track still lags its braking stands at it (the CAV let the arrow
+    pass on seed 1208 without that). Seeds 1201-1212, 600 veh/h/lane."""
+    spec = with_noise(load_scenario("protected-permissive"), "realistic").with_volume(600)
+    _takes_the_arrow(spec, strategy)
+
+
+def _takes_the_arrow(spec, strategy: str) -> None:
     waited = 0
     for seed in range(1201, 1213):
         res = run_episode(spec, strategy=strategy, seed=seed)
