@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from tests.conftest import hand_built_junction
 
@@ -75,6 +75,14 @@ intervals = st.lists(
 
 
 @settings(max_examples=300, deadline=None)
+@example(  # an arrival exactly at a forbidden end: it touched, and overlapped by 3e-16 s
+    lane0=[Interval(0.0, 1.0429297872328596)],
+    lane1=[],
+    o0=(1.0429297872328596, 1.0),
+    o1=(0.0, 1.0),
+    t0=1.0,
+    margin=1.0,
+)
 @given(
     lane0=intervals,
     lane1=intervals,

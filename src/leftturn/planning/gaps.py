@@ -326,7 +326,9 @@ def earliest_gap_s(
     """The first stop-line arrival time in [earliest_s, latest_s] that is a gap, or None."""
     t = earliest_s
     for start, end in forbidden_arrivals(occupations, offsets, margin_s, blocked):
-        if end <= t:
+        # An arrival exactly at an end is moved past it too: at the boundary the own and
+        # the opposing occupation touch, and recomputed in another order they overlap.
+        if end < t:
             continue
         if start > t:
             break
