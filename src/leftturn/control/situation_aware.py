@@ -67,6 +67,8 @@ from leftturn.sensing.v2v import LaneWindow, YieldPromise
 from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
 
 _NEAR_CRUISE_MPS = 0.2
+"""Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
+_FINE_CRUISE_STEP_MPS = 0.01
 
 
 def _lane_windows(
@@ -79,10 +81,6 @@ def _lane_windows(
         for lane, iv in sorted(offsets.items())
         if start_s + iv.end_s > after_s
     )
-
-
-"""Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
-_FINE_CRUISE_STEP_MPS = 0.01
 
 
 @dataclass(frozen=True, slots=True)
