@@ -20,8 +20,8 @@ from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_agents, make_fleet
 from leftturn.experiment.rng import EpisodeRandom
+from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
-from leftturn.metrics import safety
 from leftturn.metrics.ssm import ssm_pair
 from leftturn.provenance import json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics, sweep_dimensions
@@ -51,8 +51,11 @@ TRAJ_COLUMNS = [
     "speed_mps",
     "accel_mps2",
     "signal",
+    "angle_deg",
 ]
-"""``signal``: what the vehicle's own signal link shows (SUMO's state character)."""
+"""``signal``: what the vehicle's own signal link shows (SUMO's state character);
+``angle_deg``: the heading (SUMO's degrees, 0 north, clockwise; with x/y, the front
+bumper's centre, it places the body)."""
 OPP_COLUMNS = [
     "time_s",
     "vid",
@@ -63,8 +66,10 @@ OPP_COLUMNS = [
     "y_m",
     "speed_mps",
     "signal",
+    "angle_deg",
 ]
-"""``signal``: what the opposing through movement of the vehicle's lane shows."""
+"""``signal``: what the opposing through movement of the vehicle's lane shows;
+``angle_deg`` as in ``TRAJ_COLUMNS``."""
 
 
 @dataclass
@@ -134,13 +139,14 @@ class _Recorder:
                     s.speed_mps,
                     s.accel_mps2,
                     signals[vid].state,
+                    s.angle_deg,
                 )
             )
         append, signal_of = self.opp.append, opposing_signal.get
         for vid, s in nearby.items():
             if vid.startswith(OPPOSING_PREFIX) and hypot(s.x_m - cx, s.y_m - cy) <= record_range_m:
-                # time, then the state's vid, edge, lane, position, x, y, speed: OPP_COLUMNS
-                append((t, *s[:7], signal_of(s.lane_index, "g")))
+                # time, the state's vid, edge, lane, position, x, y, speed, then signal and angle
+                append((t, *s[:7], signal_of(s.lane_index, "g"), s.angle_deg))
 
     def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         return (
@@ -414,6 +420,10 @@ def _summarise(
     )
     opp_paths = safety.opposing_paths(opp, truth)
     areas = safety.area_occupations(lead, opp_paths, truth)
+    size = (spec.vehicle.length_m, spec.vehicle.width_m)
+    pet_s, worst = bodies.min_pet(
+        bodies.encounters(bodies.Track.of(lead, *size), bodies.tracks(opp, *size))
+    )
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
         "leader_travel_time_s": m.travel_time_s(lead, truth.roads.turn_edge),
@@ -427,7 +437,9 @@ def _summarise(
         "leader_stops": m.stops(lead["speed_mps"].to_numpy()),
         "follower_stops": m.stops(fol["speed_mps"].to_numpy()),
         "leader_entry_gap_true_s": safety.entry_gap_s(lead, opp, truth, *conflict_buffers_m(spec)),
-        "leader_min_pet_s": safety.min_pet_s(areas),
+        "leader_min_pet_s": pet_s,
+        "leader_min_pet_foe": worst.other if worst is not None else None,
+        "leader_min_pet_at_s": worst.subject[0] if worst is not None else math.nan,
         "opposing_forced_yields": safety.forced_yields(
             areas,
             opp_paths,

@@ -44,6 +44,10 @@ class VehicleState(NamedTuple):
     accel_mps2: float
     odometer_m: float
     """Distance driven since departure."""
+    angle_deg: float = math.nan
+    """Heading, SUMO's navigational degrees: 0 north, clockwise. With ``x_m``/``y_m`` (the
+    front bumper's centre) and the vehicle's length and width it places the body, which
+    the truth metric measures (``metrics.bodies``)."""
 
 
 class LinkSignal(NamedTuple):
@@ -190,11 +194,18 @@ class SumoBackend:
             tc.VAR_SPEED,
             tc.VAR_ACCELERATION,
             tc.VAR_DISTANCE,
+            tc.VAR_ANGLE,
         ]
         # Nearby vehicles (a few dozen every step, where SUMO's cost is per vehicle and per
         # value): the lane as one string, split once per lane (lane ids are the edge's, "_",
         # the index), instead of the edge and the index as two values.
-        self._nearby_vars = [tc.VAR_LANE_ID, tc.VAR_LANEPOSITION, tc.VAR_POSITION, tc.VAR_SPEED]
+        self._nearby_vars = [
+            tc.VAR_LANE_ID,
+            tc.VAR_LANEPOSITION,
+            tc.VAR_POSITION,
+            tc.VAR_SPEED,
+            tc.VAR_ANGLE,
+        ]
         self._lanes: dict[str, tuple[str, int]] = {}
         cmd = [sumo_binary("sumo"), "-c", str(sumocfg), *(extra_args or [])]
         if state is not None:
@@ -254,6 +265,7 @@ class SumoBackend:
             float(res[tc.VAR_SPEED]),
             float(res[tc.VAR_ACCELERATION]),
             float(res[tc.VAR_DISTANCE]),
+            float(res[tc.VAR_ANGLE]),
         )
 
     def tracked(self) -> dict[str, VehicleState]:
@@ -269,7 +281,7 @@ class SumoBackend:
         """States of every vehicle within range of the junction (acceleration and
         odometer NaN: see ``tracked``)."""
         res = self._conn.junction.getContextSubscriptionResults(self._junction) or {}
-        lane_id, pos, xy, speed = self._nearby_vars
+        lane_id, pos, xy, speed, angle = self._nearby_vars
         lanes, nan, make = self._lanes, math.nan, VehicleState
         out = {}
         for vid in sorted(res):
@@ -281,7 +293,7 @@ class SumoBackend:
                 place = lanes[lane] = (edge, int(index))
             x, y = r[xy]
             # SUMO's doubles arrive as Python floats on both backends.
-            out[vid] = make(vid, place[0], place[1], r[pos], x, y, r[speed], nan, nan)
+            out[vid] = make(vid, place[0], place[1], r[pos], x, y, r[speed], nan, nan, r[angle])
         return out
 
     def look_within(self, radius_m: float) -> None:

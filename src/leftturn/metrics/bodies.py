@@ -1,0 +1,339 @@
+"""Post-encroachment time measured on the recorded bodies: the standard PET.
+
+Nothing here comes from a controller's or the planner's model of the junction. Each
+vehicle is, at each recorded step, the rectangle that its recorded front-bumper position,
+heading, length and width give. What it covers between two steps is the convex hull of
+its two rectangles: exact for a straight move, within millimetres for the heading change
+of one step. The *conflict area* of two vehicles is where what each of them covered over
+the episode overlaps. Each occupies the area from when its body first overlaps it to when
+its body last does; between steps, the pose is interpolated linearly and the instant
+found by bisection, so the result does not snap to the step grid. The PET of the two is
+the time from the first one leaving the area to the second one entering it (0 when both
+were in it at once).
+
+A crossing at any angle, a curved turn, three opposing lanes or a joined cluster are all
+the same case: only the recorded bodies matter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import shapely
+
+OVERLAP_M2 = 1e-6
+"""A body overlaps an area when their intersection exceeds this, m^2 (touching, or a
+floating-point sliver along a shared edge, is not an overlap)."""
+AREA_MIN_M2 = 1e-4
+"""Parts of a conflict area smaller than this are slivers of round-off, m^2."""
+_SUBSTEPS = 32
+_LEVELS = 2
+
+
+@dataclass(frozen=True)
+class Track:
+    """One vehicle's recorded poses, in time order."""
+
+    t_s: np.ndarray
+    x_m: np.ndarray
+    """Front bumper centre, m."""
+    y_m: np.ndarray
+    angle_deg: np.ndarray
+    """Heading, SUMO's navigational degrees (0 north, clockwise)."""
+    length_m: float
+    width_m: float
+
+    @staticmethod
+    def of(frame: pd.DataFrame, length_m: float, width_m: float) -> Track:
+        """The track of one vehicle's recorded rows (``time_s``, ``x_m``, ``y_m``,
+        ``angle_deg``)."""
+        return Track(
+            frame["time_s"].to_numpy(float),
+            frame["x_m"].to_numpy(float),
+            frame["y_m"].to_numpy(float),
+            frame["angle_deg"].to_numpy(float),
+            float(length_m),
+            float(width_m),
+        )
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def corners(
+    x_m: np.ndarray, y_m: np.ndarray, angle_deg: np.ndarray, length_m: float, width_m: float
+) -> np.ndarray:
+    """The body rectangles, shape (n, 4, 2): front left, front right, rear right, rear
+    left, m. SUMO's position is the front bumper's centre and its angle the heading in
+    navigational degrees (0 north, clockwise)."""
+    a = np.radians(np.asarray(angle_deg, dtype=float))
+    fx, fy = np.sin(a), np.cos(a)  # forward
+    rx, ry = fy, -fx  # to the right of forward
+    x, y = np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float)
+    hw = 0.5 * width_m
+    bx, by = x - length_m * fx, y - length_m * fy
+    return np.stack(
+        [
+            np.stack([x - hw * rx, y - hw * ry], axis=-1),
+            np.stack([x + hw * rx, y + hw * ry], axis=-1),
+            np.stack([bx + hw * rx, by + hw * ry], axis=-1),
+            np.stack([bx - hw * rx, by - hw * ry], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def bodies(track: Track) -> np.ndarray:
+    """The body at each recorded step, as shapely polygons."""
+    c = corners(track.x_m, track.y_m, track.angle_deg, track.length_m, track.width_m)
+    return shapely.polygons(c)
+
+
+def swept(track: Track, steps: np.ndarray | None = None) -> np.ndarray:
+    """What the body covers from step ``i`` to ``i + 1``, for each ``i`` of ``steps``
+    (all: n - 1 polygons; the body itself for a track of one step). A body that did not
+    move is its rectangle; a moving one, the convex hull of its two rectangles."""
+    c = corners(track.x_m, track.y_m, track.angle_deg, track.length_m, track.width_m)
+    if len(c) == 1:
+        return shapely.polygons(c)
+    idx = np.arange(len(c) - 1) if steps is None else np.asarray(steps)
+    a, b = c[idx], c[idx + 1]
+    still = np.all(a == b, axis=(1, 2))
+    out = np.empty(len(idx), dtype=object)
+    if still.any():
+        out[still] = shapely.polygons(a[still])
+    moving = ~still
+    if moving.any():
+        pts = np.concatenate([a[moving], b[moving]], axis=1)  # (m, 8, 2)
+        out[moving] = shapely.convex_hull(shapely.multipoints(pts))
+    return out
+
+
+def _reach_m(c: np.ndarray) -> float:
+    """The farthest any corner moves in one step, m: every point of a step's sweep lies
+    within it of one of the step's two rectangles."""
+    if len(c) < 2:
+        return 0.0
+    return float(np.linalg.norm(c[1:] - c[:-1], axis=2).max())
+
+
+def _poses(track: Track, i: int, fs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x, y, angle) at fractions ``fs`` of the way from step ``i`` to ``i + 1`` (linear;
+    the heading the short way round)."""
+    j = min(i + 1, len(track) - 1)
+    a0 = track.angle_deg[i]
+    turn = (track.angle_deg[j] - a0 + 180.0) % 360.0 - 180.0
+    return (
+        track.x_m[i] + fs * (track.x_m[j] - track.x_m[i]),
+        track.y_m[i] + fs * (track.y_m[j] - track.y_m[i]),
+        a0 + fs * turn,
+    )
+
+
+def _overlap(track: Track, area: shapely.Geometry, i: int, fs: np.ndarray) -> np.ndarray:
+    """Whether the body overlaps ``area`` at each fraction ``fs`` of step ``i``."""
+    x, y, a = _poses(track, i, fs)
+    body = shapely.polygons(corners(x, y, a, track.length_m, track.width_m))
+    return shapely.area(shapely.intersection(body, area)) > OVERLAP_M2
+
+
+_FRACTIONS = np.linspace(0.0, 1.0, _SUBSTEPS + 1)
+
+
+def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> float:
+    """When, within step ``i`` to ``i + 1``, the body enters (or last leaves) ``area``, s:
+    the earliest (latest) of ``_SUBSTEPS`` instants at which it overlaps, then the same
+    again between that instant and its neighbour that does not (a resolution of a
+    ``_SUBSTEPS ** 2``-th of a step). Where only the sweep between instants touched the
+    area, the whole step: the cautious answer."""
+    t0 = float(track.t_s[i])
+    if i + 1 >= len(track):
+        return t0
+    dt = float(track.t_s[i + 1]) - t0
+    lo, hi = 0.0, 1.0
+    for _ in range(_LEVELS):
+        fs = lo + (hi - lo) * _FRACTIONS
+        inside = np.flatnonzero(_overlap(track, area, i, fs))
+        if inside.size == 0:
+            break
+        k = int(inside[0] if entering else inside[-1])
+        if entering:
+            if k == 0:
+                return t0 + float(fs[0]) * dt
+            lo, hi = float(fs[k - 1]), float(fs[k])
+        else:
+            if k == len(fs) - 1:
+                return t0 + float(fs[-1]) * dt
+            lo, hi = float(fs[k]), float(fs[k + 1])
+    else:
+        return t0 + (hi if entering else lo) * dt
+    # Nothing overlapped at the instants tried: the step's cautious end.
+    return t0 + (lo if entering else hi) * dt
+
+
+def _runs(
+    area: shapely.Geometry, steps: np.ndarray, sweeps: np.ndarray
+) -> list[tuple[int, int]]:
+    """(first, last) step of each run of consecutive steps whose sweep overlaps ``area``
+    (``sweeps``: the sweeps of ``steps``; steps not among them are taken not to)."""
+    hit = shapely.area(shapely.intersection(sweeps, area)) > OVERLAP_M2
+    if not hit.any():
+        return []
+    idx = np.asarray(steps)[hit]
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    return [(int(r[0]), int(r[-1])) for r in runs]
+
+
+def _bounds(track: Track, run: tuple[int, int]) -> tuple[float, float, float, float]:
+    """(earliest entry, latest entry, earliest exit, latest exit) a run of steps allows, s."""
+    t, n = track.t_s, len(track) - 1
+    first, last = run
+    return (
+        float(t[first]),
+        float(t[min(first + 1, n)]),
+        float(t[last]),
+        float(t[min(last + 1, n)]),
+    )
+
+
+def occupations(track: Track, area: shapely.Geometry) -> list[tuple[float, float]]:
+    """The time intervals in which the body overlaps ``area``, s."""
+    hulls = swept(track)
+    return [_refine(track, area, run) for run in _runs(area, np.arange(len(hulls)), hulls)]
+
+
+def _refine(track: Track, area: shapely.Geometry, run: tuple[int, int]) -> tuple[float, float]:
+    if len(track) == 1:
+        t = float(track.t_s[0])
+        return t, t
+    t_in = _edge_time(track, area, run[0], entering=True)
+    t_out = _edge_time(track, area, run[1], entering=False)
+    return t_in, max(t_in, t_out)
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """The closest approach in time of the subject and one other vehicle at one conflict
+    area of theirs (where what each body covered overlaps)."""
+
+    other: str
+    pet_s: float
+    subject: tuple[float, float]
+    """When the subject's body was in the area, s."""
+    foe: tuple[float, float]
+    """When the other's body was in the area, s."""
+    area_m2: float
+    centroid_xy: tuple[float, float]
+
+
+def _pet(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return max(0.0, b[0] - a[1], a[0] - b[1])
+
+
+def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
+    """For each other vehicle whose swept body meets the subject's, and each separate
+    part of where they meet, the pair of occupations closest in time.
+
+    The instants of entry and exit are refined only where they can matter for the
+    smallest PET. An encounter that is certainly not the smallest (by the bounds the steps
+    of its overlapping sweeps allow) reports the PET of those steps' own times, at least
+    as large as its exact one."""
+    if len(subject) == 0:
+        return []
+    own = swept(subject)
+    own_steps = np.arange(len(own))
+    tree = shapely.STRtree(own)
+    found = []  # (lower bound, vid, part, subject run, foe run, its track)
+    # Only the steps of a rectangle near the subject's sweep can meet it: one query for
+    # every vehicle's every rectangle.
+    names = [vid for vid, track in others.items() if len(track)]
+    if not names:
+        return []
+    shapes = [
+        corners(t.x_m, t.y_m, t.angle_deg, t.length_m, t.width_m)
+        for t in (others[v] for v in names)
+    ]
+    cuts = np.cumsum([0] + [len(c) for c in shapes])
+    reach = max(_reach_m(c) for c in shapes)
+    near = tree.query(
+        shapely.polygons(np.concatenate(shapes)), predicate="dwithin", distance=reach
+    )[0]
+    owner = np.searchsorted(cuts, near, side="right") - 1
+    for k in np.unique(owner):
+        vid, track = names[k], others[names[k]]
+        rows = np.unique(near[owner == k]) - cuts[k]
+        last = max(len(track) - 2, 0)
+        steps = np.unique(np.clip(np.concatenate([rows - 1, rows]), 0, last))
+        theirs = swept(track, steps)
+        pairs = tree.query(theirs, predicate="intersects")
+        if pairs.shape[1] == 0:
+            continue
+        meet = shapely.intersection(
+            shapely.union_all(own[np.unique(pairs[1])]),
+            shapely.union_all(theirs[np.unique(pairs[0])]),
+        )
+        for part in shapely.get_parts(meet):
+            if shapely.get_type_id(part) != 3 or shapely.area(part) < AREA_MIN_M2:
+                continue  # not a polygon (a shared edge or point), or a round-off sliver
+            mine = tree.query(part)
+            mine.sort()
+            for ra in _runs(part, own_steps[mine], own[mine]):
+                a = _bounds(subject, ra)
+                for rb in _runs(part, steps, theirs):
+                    b = _bounds(track, rb)
+                    low = max(0.0, b[0] - a[3], a[0] - b[3])
+                    found.append((low, vid, part, ra, rb, track))
+    found.sort(key=lambda f: (f[0], f[1]))
+    best = math.inf
+    out: dict[tuple[str, int], Encounter] = {}
+    for low, vid, part, ra, rb, track in found:
+        if low <= best:
+            a, b = _refine(subject, part, ra), _refine(track, part, rb)
+        else:
+            # Certainly not the smallest: the latest entries and earliest exits its steps
+            # allow, which give a PET at least as large as the exact one.
+            ia, ib = _bounds(subject, ra), _bounds(track, rb)
+            a, b = (ia[1], max(ia[1], ia[2])), (ib[1], max(ib[1], ib[2]))
+        pet = _pet(a, b)
+        best = min(best, pet)
+        key = (vid, id(part))
+        if key not in out or pet < out[key].pet_s:
+            c = shapely.centroid(part)
+            out[key] = Encounter(
+                vid,
+                pet,
+                a,
+                b,
+                float(shapely.area(part)),
+                (float(shapely.get_x(c)), float(shapely.get_y(c))),
+            )
+    return list(out.values())
+
+
+def tracks(frame: pd.DataFrame, length_m: float, width_m: float) -> dict[str, Track]:
+    """Each vehicle's track of recorded rows (``vid``, ``time_s``, ``x_m``, ``y_m``,
+    ``angle_deg``), in time order."""
+    if frame.empty:
+        return {}
+    codes, names = pd.factorize(frame["vid"], sort=True)
+    order = np.lexsort((frame["time_s"].to_numpy(float), codes))
+    code = codes[order]
+    cols = [frame[k].to_numpy(float)[order] for k in ("time_s", "x_m", "y_m", "angle_deg")]
+    cuts = np.searchsorted(code, np.arange(len(names) + 1))
+    return {
+        str(names[k]): Track(
+            *(col[cuts[k] : cuts[k + 1]] for col in cols), float(length_m), float(width_m)
+        )
+        for k in range(len(names))
+    }
+
+
+def min_pet(encounters_: list[Encounter]) -> tuple[float, Encounter | None]:
+    """The smallest PET of some encounters and the encounter, s (NaN, None: none)."""
+    if not encounters_:
+        return math.nan, None
+    worst = min(encounters_, key=lambda e: e.pet_s)
+    return worst.pet_s, worst
