@@ -160,7 +160,7 @@ def _fleet(hand_junction, share: float = 1.0) -> OpposingFleet:
         spec.cooperation,
         hand_junction,
         EpisodeRandom.from_seed(3).connected_draw,
-        spec.conflict.buffers_m(spec.vehicle.width_m)[0],
+        spec.conflict.buffers_m()[0],
         0.1,
     )
 
@@ -304,8 +304,11 @@ def test_a_kept_promise_delays_the_prediction_and_never_advances_it(hand_junctio
     occ = predicted_occupations(kept, 10.1, hand_junction, 2.7, 0.9)
     first = min(occ[1])
     assert first.start_s == pytest.approx(20.0)
-    # It stays as long as a vehicle at 6 m/s would.
-    assert first.end_s - first.start_s == pytest.approx((4.8 + 2.7 + 0.9) / 6.0)
+    # It stays as long as a vehicle at 6 m/s would: from its front 2.7 m before the area
+    # to its rear 0.9 m past it.
+    c = next(c for c in hand_junction.conflicts if c.opposing_lane == 1)
+    span = c.opposing_out_m - c.opposing_in_m
+    assert first.end_s - first.start_s == pytest.approx((span + 4.8 + 2.7 + 0.9) / 6.0)
     # No vehicle where the promiser must be: nothing changes.
     far = YieldPromise(1, 90.0, 12.0, 10.0, 20.0)
     assert keep_promises(seen, 10.1, [far], hand_junction, 2.7, 6.0) == seen

@@ -65,7 +65,7 @@ def test_gap_known_answers(junction) -> None:
     # Inner-lane car 100 m from its stop line at 10 m/s.
     det = Detection(lane=c1.opposing_lane, range_m=100.0, to_stop_line_m=100.0, speed_mps=10.0)
     t = time_to_conflict_s(FrontReading(0.0, (det,)), junction, buf_in, buf_out)
-    assert t == pytest.approx((100.0 + c1.opposing_s_m - buf_in) / 10.0)
+    assert t == pytest.approx((100.0 + c1.opposing_in_m - buf_in) / 10.0)
     # A car in the conflict area now: no gap.
     inside = Detection(c1.opposing_lane, 5.0, -c1.opposing_s_m, 10.0)
     assert time_to_conflict_s(FrontReading(0.0, (inside,)), junction, buf_in, buf_out) == 0.0

@@ -35,9 +35,9 @@ def test_predicted_occupation_known_answer(junction) -> None:
     c = junction.conflict(1)
     occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0)], 100.0, junction, *BUF)
     (iv,) = occ[c.opposing_lane]
-    to_cross = 50.0 + c.opposing_s_m
-    assert iv.start_s == pytest.approx(100.0 + (to_cross - 2.7) / 10.0)
-    assert iv.end_s == pytest.approx(100.0 + (to_cross + 4.8 + 1.5) / 10.0)
+    # From its front 2.7 m before the area's entry to its rear 1.5 m past its exit.
+    assert iv.start_s == pytest.approx(100.0 + (50.0 + c.opposing_in_m - 2.7) / 10.0)
+    assert iv.end_s == pytest.approx(100.0 + (50.0 + c.opposing_out_m + 4.8 + 1.5) / 10.0)
     assert occ[junction.conflict(2).opposing_lane] == []
 
 
@@ -45,7 +45,7 @@ def test_unseen_traffic_closes_the_horizon(junction) -> None:
     occ = predicted_occupations([], 0.0, junction, *BUF, coverage_m=300.0, max_speed_mps=15.0)
     for c in junction.conflicts:
         (iv,) = occ[c.opposing_lane]
-        assert iv.start_s == pytest.approx((300.0 + c.opposing_s_m - 2.7) / 15.0)
+        assert iv.start_s == pytest.approx((300.0 + c.opposing_in_m - 2.7) / 15.0)
         assert iv.end_s == math.inf
 
 
@@ -54,8 +54,8 @@ def test_offsets_follow_the_outflow(junction) -> None:
     off = occupation_offsets(out.position, junction, *BUF)
     first, second = junction.conflict(1), junction.conflict(2)
     a, b = off[first.opposing_lane], off[second.opposing_lane]
-    assert out.position(a.start_s) == pytest.approx(first.leader_s_m - 2.7, abs=1e-4)
-    assert out.position(a.end_s) == pytest.approx(first.leader_s_m + 1.5 + 4.8, abs=1e-4)
+    assert out.position(a.start_s) == pytest.approx(first.leader_in_m - 2.7, abs=1e-4)
+    assert out.position(a.end_s) == pytest.approx(first.leader_out_m + 1.5 + 4.8, abs=1e-4)
     assert a.start_s < b.start_s and a.end_s < b.end_s
 
 
@@ -155,14 +155,22 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     )
     from leftturn.planning.gaps import EXACT
 
-    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     nearer, faster = unc.observation_error()
-    out = {lane: [] for lane in crossing}
+    out = {lane: [] for lane in entry}
     for lane, to_stop, speed in vehicles:
-        c = crossing[lane]
+        c = entry[lane]
         exact = unc == EXACT
         w = occupation_window(
-            to_stop + c, speed, junction.vehicle_length_m, b_in, b_out, queue if exact else None, c
+            to_stop + c,
+            to_stop + exit_[lane],
+            speed,
+            junction.vehicle_length_m,
+            b_in,
+            b_out,
+            queue if exact else None,
+            c,
         )
         if w is None:
             continue
@@ -222,10 +230,11 @@ def test_first_occupation_is_its_definition_to_the_last_bit(
     from leftturn.planning.conflicts import QueueStart, first_occupation_s, occupation_window
 
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
-    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     windows = [
         occupation_window(
-            d + crossing[lane], v, junction.vehicle_length_m, *BUF, queue, crossing[lane]
+            d + entry[lane], d + exit_[lane], v, junction.vehicle_length_m, *BUF, queue, entry[lane]
         )
         for lane, d, v in vehicles
     ]
@@ -248,18 +257,18 @@ def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
     late = held_entry_s(held, 30.0, 4.0, 8.0)
     assert late == pytest.approx(6.0 + time_to_travel_s(4.0, 8.0, 2.6, 15.0))
     assert late == pytest.approx(6.0 + (-8.0 + math.sqrt(64.0 + 2.0 * 2.6 * 4.0)) / 2.6)
-    w = occupation_window(36.7, 8.0, 4.8, 2.7, 1.5, held, 6.7)  # 30 m to its line
+    w = occupation_window(36.7, 36.7, 8.0, 4.8, 2.7, 1.5, held, 6.7)  # 30 m to its line
     assert w == (pytest.approx(held_entry_s(held, 30.0, 4.0, 8.0)), math.inf)
     # At 13 m/s, 30 m short of the line, it cannot stop that gently: constant speed.
     assert held_entry_s(held, 30.0, 4.0, 13.0) is None
-    fast = occupation_window(36.7, 13.0, 4.8, 2.7, 1.5, held, 6.7)
+    fast = occupation_window(36.7, 36.7, 13.0, 4.8, 2.7, 1.5, held, 6.7)
     assert fast == pytest.approx(((36.7 - 2.7) / 13.0, (36.7 + 4.8 + 1.5) / 13.0))
     # Past its line: it is coming.
     assert held_entry_s(held, -1.0, 4.0, 3.0) is None
     # Not held (no protected green), or no braking to reckon: constant speed as before.
     for q in (QueueStart(5.0, 2.6, 15.0, 0.0, 1.5), QueueStart(5.0, 2.6, 15.0, 6.0, 0.0)):
         assert not q.holds_moving
-        w = occupation_window(36.7, 8.0, 4.8, 2.7, 1.5, q, 6.7)
+        w = occupation_window(36.7, 36.7, 8.0, 4.8, 2.7, 1.5, q, 6.7)
         assert w == pytest.approx(((36.7 - 2.7) / 8.0, (36.7 + 4.8 + 1.5) / 8.0))
     # A hold without end (a signal that never changes) is not reckoned with.
     assert not QueueStart(5.0, 2.6, 15.0, math.inf, 1.5).holds_moving
@@ -278,7 +287,7 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
     unc = Uncertainty(1.0, 0.5, 3.0, 0.3, line_band_m=3.0)
     assert unc.observation_error() == (3.0, 1.5)
     c = junction.conflict(1)
-    lane, to_area = c.opposing_lane, c.opposing_s_m - BUF[0]
+    lane, to_area = c.opposing_lane, c.opposing_in_m - BUF[0]
 
     def first(to_stop_m, speed_mps, queue, u=unc):
         (iv,) = predicted_occupations(
@@ -307,7 +316,6 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
     exact = first(26.0, 12.0, held, Uncertainty())
     assert exact.start_s > 106.0 and exact.end_s == math.inf
     moving = first(26.0, 12.0, held)
-    to_cross = 26.0 + c.opposing_s_m
-    enter = (to_cross - BUF[0]) / 12.0
+    enter = (26.0 + c.opposing_in_m - BUF[0]) / 12.0
     assert moving.start_s == pytest.approx(100.0 + enter - unc.widen_s(enter, 12.0))
     assert moving.end_s < math.inf

@@ -68,3 +68,40 @@ def test_the_hand_built_map_is_the_network_s(junction) -> None:
             assert np.allclose(real, mine), f.name
         else:
             assert mine == real, f.name
+
+
+@pytest.mark.parametrize("angle_deg", [90.0, 60.0, 35.0, 125.0])
+def test_body_extents_of_straight_paths_known_answer(angle_deg: float) -> None:
+    """Straight paths crossing at ``angle_deg``, each 40 m past its stop line: the area
+    where two W-wide bodies swept along them meet reaches h = W / (2 sin) + W |cot| / 2
+    either side of the crossing along each path, so a body's front first overlaps it at
+    40 - h and its rear last at 40 + h."""
+    from leftturn.scenario.geometry import body_extents
+
+    w, length = 1.8, 4.8
+    a = np.radians(angle_deg)
+    turn = np.array([[-50.0, 0.0], [60.0, 0.0]])
+    d = np.array([np.cos(a), np.sin(a)])
+    opposing = np.array([-50.0 * d, 60.0 * d])
+    h = w / (2 * np.sin(a)) + w * abs(np.cos(a)) / (2 * np.sin(a))
+    got = body_extents(turn, 10.0, 60.0, opposing, 10.0, 60.0, length, w)
+    # Within a few millimetres: an overlap counts from 1 mm^2, which an acute corner of
+    # the area reaches about 1 mm in.
+    assert got == pytest.approx((40.0 - h, 40.0 + h, 40.0 - h, 40.0 + h), abs=5e-3)
+
+
+def test_body_extents_of_parallel_paths_are_none() -> None:
+    from leftturn.scenario.geometry import body_extents
+
+    a = np.array([[0.0, 0.0], [100.0, 0.0]])
+    assert body_extents(a, 10.0, 50.0, a + [0.0, 3.0], 10.0, 50.0, 4.8, 1.8) is None
+
+
+def test_the_turning_body_reaches_the_areas_before_its_centre_line_does(junction) -> None:
+    """On the network's curved turn the turning body's front corner reaches each area
+    before the centre-line strip of the crossing angle (half_extent_m either side of the
+    crossing) says, and the opposing body leaves it later: the map takes the bodies."""
+    for c in junction.conflicts:
+        assert c.leader_in_m < c.leader_s_m - c.half_extent_m
+        assert c.opposing_out_m > c.opposing_s_m + c.half_extent_m
+        assert c.leader_in_m < c.leader_out_m and c.opposing_in_m < c.opposing_out_m

@@ -314,9 +314,12 @@ class BaseAVSpec(_Spec):
 
 
 class ConflictSpec(_Spec):
-    """Extent of a conflict area around a crossing point (eqs. 8-11, interpretation.md):
-    occupied from a front ``w_car/2 + sigma + t`` before it to a rear ``w_car/2 + sigma``
-    past it."""
+    """The buffers around a conflict area (eqs. 8-11, interpretation.md): a vehicle
+    occupies it from its front ``sigma + t`` before where its body first overlaps the
+    area to its rear ``sigma`` past where its body last does. The paper's ``w_car/2`` on
+    either side is the area's own extent at a right angle; here the area comes from the
+    bodies swept along the network's lane shapes (``scenario.geometry.body_extents``),
+    at any angle and on curved paths."""
 
     sigma_m: float = Field(0.6, ge=0.0, le=5.0)
     t_m: float = Field(1.2, ge=0.0, le=5.0)
@@ -324,10 +327,9 @@ class ConflictSpec(_Spec):
     """Where the controllers think the left-turn path runs: the built network's junction
     geometry (default), or the paper's parabola (eq. 7, a = 2.5 w_l, b = 3 w_l)."""
 
-    def buffers_m(self, vehicle_width_m: float) -> tuple[float, float]:
-        """(before, after) the crossing point, m."""
-        half = vehicle_width_m / 2.0
-        return half + self.sigma_m + self.t_m, half + self.sigma_m
+    def buffers_m(self) -> tuple[float, float]:
+        """(before the area's entry, after its exit), m."""
+        return self.sigma_m + self.t_m, self.sigma_m
 
 
 class CAVSpec(_Spec):

@@ -246,7 +246,7 @@ def stop_line_rule(
         spec.base_av,
         junction,
         spec.vehicle.emergency_decel_mps2,
-        spec.conflict.buffers_m(spec.vehicle.width_m),
+        spec.conflict.buffers_m(),
         safety=spec.safety,
         camera_uncertainty=camera_uncertainty(spec.safety, spec.sensors, camera_std),
         own_position_std_m=own_position_std_m,

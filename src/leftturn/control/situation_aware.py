@@ -212,15 +212,15 @@ class SituationAwareCAV:
         self._hurry_bounds = ProfileBounds.from_spec(
             self.spec, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
         )
-        self._buffers = self.conflict.buffers_m(self.vehicle.width_m)
+        self._buffers = self.conflict.buffers_m()
         # Its own occupations widen by its own position error: it may be further on, or
         # further back, than it believes.
         own_err = self.safety.noise_sigmas * self.own_position_std_m
         self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
         self._margin = self.safety.pet_margin_s
-        first = min(self.junction.conflicts, key=lambda c: c.leader_s_m)
+        first = min(c.leader_in_m for c in self.junction.conflicts)
         # Past the stop line unconfirmed, it stops this far on: short of the first area.
-        self._hold_m = max(first.leader_s_m - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
+        self._hold_m = max(first - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
         # A plan must survive the camera's confirmation later, so it keeps the camera's
         # error as slack even on the roadside unit's exact report.
         self._camera_plan_uncertainty = replace(self.camera_uncertainty, drift_mps2=0.0)

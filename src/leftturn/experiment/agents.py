@@ -275,7 +275,16 @@ class OpposingFleet:
         """Where each opposing lane's area begins for a vehicle's front, m past the stop
         line."""
         return {
-            p.opposing_lane: p.opposing_s_m - p.half_extent_m - self.buffer_in_m
+            p.opposing_lane: p.opposing_in_m - self.buffer_in_m for p in self.junction.conflicts
+        }
+
+    @cached_property
+    def _span_m(self) -> dict[int, float]:
+        """How far a front drives from the start of its lane's area (:attr:`_entry_m`)
+        until its rear leaves it, less the length, m: the area's own extent and twice the
+        buffer before it (the way in, and the same again past the way out)."""
+        return {
+            p.opposing_lane: p.opposing_out_m - p.opposing_in_m + 2.0 * self.buffer_in_m
             for p in self.junction.conflicts
         }
 
@@ -371,7 +380,7 @@ class OpposingFleet:
             held = False
             for to_entry, vid, s in lanes.get(lane, ()):
                 v = max(s.speed_mps, 0.1)
-                leave = t_s + (to_entry + length + 2.0 * self.buffer_in_m) / v
+                leave = t_s + (to_entry + length + self._span_m[lane]) / v
                 if leave <= w.start_s - c.margin_s:
                     continue  # through before the window
                 enter = t_s + max(to_entry, 0.0) / v
@@ -424,7 +433,7 @@ def make_fleet(
         spec.cooperation,
         junction,
         rnd.connected_draw,
-        spec.conflict.buffers_m(spec.vehicle.width_m)[0],
+        spec.conflict.buffers_m()[0],
         spec.simulation.step_length_s,
         spec.safety.queue_speed_mps,
     )

@@ -495,7 +495,7 @@ def _summarise(
 
 def conflict_buffers_m(spec: ScenarioSpec) -> tuple[float, float]:
     """(before, after) the crossing point that a vehicle occupies a conflict area, m."""
-    return spec.conflict.buffers_m(spec.vehicle.width_m)
+    return spec.conflict.buffers_m()
 
 
 def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:

@@ -62,6 +62,27 @@ class Track:
     def __len__(self) -> int:
         return len(self.t_s)
 
+    def without_standing(self) -> Track:
+        """The same motion without the inner samples of a stand: a sample whose pose is
+        that of both its neighbours adds nothing to the interpolated motion (a vehicle
+        waiting at its line for minutes is its first and its last standing sample)."""
+        if len(self.t_s) < 3:
+            return self
+        pose = np.stack([self.x_m, self.y_m, self.angle_deg], axis=1)
+        same = np.all(pose[1:] == pose[:-1], axis=1)
+        inner = np.concatenate(([False], same[:-1] & same[1:], [False]))
+        if not inner.any():
+            return self
+        keep = ~inner
+        return Track(
+            self.t_s[keep],
+            self.x_m[keep],
+            self.y_m[keep],
+            self.angle_deg[keep],
+            self.length_m,
+            self.width_m,
+        )
+
 
 def corners(
     x_m: np.ndarray, y_m: np.ndarray, angle_deg: np.ndarray, length_m: float, width_m: float
@@ -174,9 +195,7 @@ def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> 
     return t0 + (lo if entering else hi) * dt
 
 
-def _runs(
-    area: shapely.Geometry, steps: np.ndarray, sweeps: np.ndarray
-) -> list[tuple[int, int]]:
+def _runs(area: shapely.Geometry, steps: np.ndarray, sweeps: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) step of each run of consecutive steps whose sweep overlaps ``area``
     (``sweeps``: the sweeps of ``steps``; steps not among them are taken not to)."""
     hit = shapely.area(shapely.intersection(sweeps, area)) > OVERLAP_M2
@@ -243,6 +262,8 @@ def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
     as large as its exact one."""
     if len(subject) == 0:
         return []
+    subject = subject.without_standing()
+    others = {vid: t.without_standing() for vid, t in others.items()}
     own = swept(subject)
     own_steps = np.arange(len(own))
     tree = shapely.STRtree(own)
@@ -258,9 +279,19 @@ def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
     ]
     cuts = np.cumsum([0] + [len(c) for c in shapes])
     reach = max(_reach_m(c) for c in shapes)
-    near = tree.query(
-        shapely.polygons(np.concatenate(shapes)), predicate="dwithin", distance=reach
-    )[0]
+    every = np.concatenate(shapes)
+    # Cheap before exact: a body lies within its diagonal of its front point, so only
+    # front points that near the subject's sweep can have a rectangle within ``reach``.
+    where = shapely.union_all(own)
+    radius = max(math.hypot(t.length_m, 0.5 * t.width_m) for t in others.values())
+    # (A buffer's arcs are chords, inside the true ones: 10% and 0.1 m more.)
+    coarse = shapely.buffer(where, 1.1 * (reach + radius) + 0.1, quad_segs=2)
+    fine = shapely.buffer(where, 1.1 * reach + 0.1, quad_segs=2)
+    shapely.prepare(coarse)
+    shapely.prepare(fine)
+    front = 0.5 * (every[:, 0] + every[:, 1])
+    rows = np.flatnonzero(shapely.intersects_xy(coarse, front[:, 0], front[:, 1]))
+    near = rows[shapely.intersects(fine, shapely.polygons(every[rows]))]
     owner = np.searchsorted(cuts, near, side="right") - 1
     for k in np.unique(owner):
         vid, track = names[k], others[names[k]]

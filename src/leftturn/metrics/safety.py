@@ -115,20 +115,21 @@ def area_occupations(
     """Occupation of each conflict area by the leader and by each opposing vehicle
     (``paths``: the recorded opposing rows as :func:`opposing_paths` gives them).
 
-    The area is where the two vehicles' bodies can overlap: ``half_extent_m`` either side
-    of the crossing point along each path. A vehicle occupies it from when its front
-    enters until its rear leaves (its front ``half_extent_m + length`` past the point).
+    The area is where the two vehicles' bodies swept along the network's lanes overlap
+    (:class:`~leftturn.scenario.geometry.ConflictPoint`): a vehicle occupies it from when
+    its front passes ``*_in_m`` until its rear passes ``*_out_m``. The PET itself is
+    measured on the recorded bodies (``metrics.bodies``); this serves the forced-yield
+    count, which asks where a braking vehicle was heading.
     """
     length = junction.vehicle_length_m
     s_lead = leader["route_pos_m"].to_numpy() - junction.stop_line_route_m
     t_lead = leader["time_s"].to_numpy()
     out = []
     for c in junction.conflicts:
-        h = c.half_extent_m
-        lead = _occupations(t_lead, s_lead, c.leader_s_m - h, c.leader_s_m + h + length)
+        lead = _occupations(t_lead, s_lead, c.leader_in_m, c.leader_out_m + length)
         opp: dict[str, list[tuple[float, float]]] = {}
         on_lane = paths[paths["path_lane"] == c.opposing_lane]
-        lo, hi = c.opposing_s_m - h, c.opposing_s_m + h + length
+        lo, hi = c.opposing_in_m, c.opposing_out_m + length
         # Each vehicle's rows together in recorded order, and only the vehicles that were
         # ever on the area (most of those recorded never reach it while recorded).
         codes, names = pd.factorize(on_lane["vid"], sort=True)
@@ -144,23 +145,6 @@ def area_occupations(
                 opp[str(names[k])] = occ
         out.append(AreaOccupation(c.opposing_lane, lead, opp))
     return out
-
-
-def min_pet_s(areas: list[AreaOccupation]) -> float:
-    """Smallest post-encroachment time between the leader and any opposing vehicle over
-    the conflict areas it crossed, s: the time from one leaving an area to the other
-    entering it (0 when both were in it at once). NaN if the leader crossed none."""
-    best = math.inf
-    crossed = False
-    for area in areas:
-        for a0, a1 in area.leader:
-            crossed = True
-            for occ in area.opposing.values():
-                for b0, b1 in occ:
-                    best = min(best, max(0.0, b0 - a1, a0 - b1))
-    if not crossed:
-        return math.nan
-    return best if math.isfinite(best) else math.nan
 
 
 def forced_yields(
@@ -183,7 +167,7 @@ def forced_yields(
         if not area.leader:
             continue
         c = by_lane[area.opposing_lane]
-        entry = c.opposing_s_m - c.half_extent_m
+        entry = c.opposing_in_m
         on_lane = paths[paths["path_lane"] == area.opposing_lane]
         if len(on_lane) < 2:
             continue

@@ -122,38 +122,42 @@ def time_to_travel_s(
 
 
 def occupation_window(
-    to_crossing_m: float,
+    to_entry_m: float,
+    to_exit_m: float,
     speed_mps: float,
     length_m: float,
     buffer_in_m: float,
     buffer_out_m: float,
     queue: QueueStart | None = None,
-    line_to_crossing_m: float | None = None,
+    line_to_entry_m: float | None = None,
 ) -> tuple[float, float] | None:
     """(enter, leave), s from now, of one opposing vehicle on its conflict area; None once
-    it is past. It occupies the area from when its front is ``buffer_in_m`` before the
-    crossing point until its rear is ``buffer_out_m`` past it (interpretation.md, eqs.
-    8-11), at constant speed, or as :class:`QueueStart` says for a standing one; while the
-    queue is held, one that can stop for its red (:func:`stops_for_red`, with
-    ``line_to_crossing_m`` from its stop line to the crossing point) waits: a standing one
-    pulls away only after the hold, a moving one enters no earlier than
-    :func:`held_entry_s` says; both stay in the way until seen moving on."""
+    it is past. ``to_entry_m`` is how far its front is from where its body first overlaps
+    the area, ``to_exit_m`` how far its rear is from where its body last does
+    (:class:`~leftturn.scenario.geometry.ConflictPoint`'s ``opposing_in_m`` and
+    ``opposing_out_m``). It occupies the area from when its front is ``buffer_in_m``
+    before the entry until its rear is ``buffer_out_m`` past the exit (interpretation.md,
+    eqs. 8-11), at constant speed, or as :class:`QueueStart` says for a standing one;
+    while the queue is held, one that can stop for its red (:func:`stops_for_red`, with
+    ``line_to_entry_m`` from its stop line to the entry) waits: a standing one pulls away
+    only after the hold, a moving one enters no earlier than :func:`held_entry_s` says;
+    both stay in the way until seen moving on."""
     v = max(speed_mps, 0.1)
-    leave = (to_crossing_m + length_m + buffer_out_m) / v
+    leave = (to_exit_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
         return None
-    enter = max((to_crossing_m - buffer_in_m) / v, 0.0)
+    enter = max((to_entry_m - buffer_in_m) / v, 0.0)
     if queue is not None and speed_mps < queue.speed_mps:
-        stopping = line_to_crossing_m is not None and stops_for_red(
-            queue, to_crossing_m - line_to_crossing_m, speed_mps
+        stopping = line_to_entry_m is not None and stops_for_red(
+            queue, to_entry_m - line_to_entry_m, speed_mps
         )
-        enter = waiting_entry_s(queue, to_crossing_m - buffer_in_m, speed_mps, stopping)
+        enter = waiting_entry_s(queue, to_entry_m - buffer_in_m, speed_mps, stopping)
         leave = math.inf
-    elif queue is not None and queue.holds_moving and line_to_crossing_m is not None:
+    elif queue is not None and queue.holds_moving and line_to_entry_m is not None:
         late = held_entry_s(
             queue,
-            to_crossing_m - line_to_crossing_m,
-            line_to_crossing_m - buffer_in_m,
+            to_entry_m - line_to_entry_m,
+            line_to_entry_m - buffer_in_m,
             speed_mps,
         )
         if late is not None and late > enter:
@@ -174,23 +178,24 @@ def first_occupation_s(
     m, speed in m/s). 0 when one occupies it now; infinity for none coming.
     """
     best = math.inf
-    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     length = junction.vehicle_length_m
     queue_speed = queue.speed_mps if queue is not None else -math.inf
     held = queue is not None and queue.holds_moving
     # A base AV asks every step about every vehicle it sees: occupation_window's entry
     # written out, the same arithmetic in the same order (tests/test_gaps.py, to the bit).
     for lane, to_stop_line_m, speed_mps in approaches:
-        to_crossing = to_stop_line_m + crossing[lane]
+        to_entry = to_stop_line_m + entry[lane]
         v = max(speed_mps, 0.1)
-        if (to_crossing + length + buffer_out_m) / v <= 0.0:
+        if (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v <= 0.0:
             continue  # already past the area
-        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        enter = max((to_entry - buffer_in_m) / v, 0.0)
         if speed_mps < queue_speed:
             stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
-            enter = waiting_entry_s(queue, to_crossing - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
+            enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
         elif held:
-            late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+            late = held_entry_s(queue, to_stop_line_m, entry[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
             if late is not None and late > enter:
                 enter = late
         if enter < best:

@@ -146,7 +146,8 @@ def predicted_occupations(
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
-    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     # The loop runs for every vehicle of every message, several times a step:
     # occupation_window, waiting_entry_s, held_entry_s and Uncertainty.widen_s written out
     # in it, the same arithmetic in the same order (tests/test_gaps.py holds it to them,
@@ -160,19 +161,19 @@ def predicted_occupations(
     held = queue is not None and queue.holds_moving
     hypot, inf, new = math.hypot, math.inf, Interval
     for lane, to_stop_line_m, speed_mps in vehicles:
-        to_crossing = to_stop_line_m + crossing[lane]
+        to_entry = to_stop_line_m + entry[lane]
         v = speed_mps if speed_mps > 0.1 else 0.1
-        leave = (to_crossing + length + buffer_out_m) / v
+        leave = (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v
         if leave <= 0.0:
             continue  # already past the area
-        enter = max((to_crossing - buffer_in_m) / v, 0.0)
+        enter = max((to_entry - buffer_in_m) / v, 0.0)
         if exact:
             if speed_mps < queue_speed:
                 stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
-                enter = waiting_entry_s(queue, to_crossing - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
+                enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
                 leave = inf
             elif held:
-                late = held_entry_s(queue, to_stop_line_m, crossing[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+                late = held_entry_s(queue, to_stop_line_m, entry[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
                 if late is not None and late > enter:
                     enter, leave = late, inf
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
@@ -183,7 +184,7 @@ def predicted_occupations(
             stopping = held and stops_for_red(queue, to_stop_line_m + band, speed_mps)  # type: ignore[arg-type]
             early = waiting_entry_s(
                 queue,  # type: ignore[arg-type]
-                to_crossing - buffer_in_m - nearer,
+                to_entry - buffer_in_m - nearer,
                 speed_mps + faster,
                 stopping,
             )
@@ -197,7 +198,7 @@ def predicted_occupations(
             late = held_entry_s(
                 queue,  # type: ignore[arg-type]
                 to_stop_line_m - nearer,
-                crossing[lane] - buffer_in_m,
+                entry[lane] - buffer_in_m,
                 speed_mps + faster,
             )
             if late is not None and late > enter - wide_in:
@@ -205,7 +206,7 @@ def predicted_occupations(
                 continue
         out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
     if coverage_m is not None and max_speed_mps is not None:
-        for lane, s_o in crossing.items():
+        for lane, s_o in entry.items():
             t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
             out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
     for ivs in out.values():
@@ -230,10 +231,10 @@ def keep_promises(
     promise is matched to the nearest vehicle in its lane within ``match_m`` of where the
     promiser was at ``t_ref_s``; a promise never brings a vehicle earlier."""
     out = list(vehicles)
-    crossing = {c.opposing_lane: c.opposing_s_m for c in junction.conflicts}
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     taken: set[int] = set()
     for p in promises:
-        if p.lane not in crossing:
+        if p.lane not in entry:
             continue
         expected = p.to_stop_line_m + p.speed_mps * (p.sent_s - t_ref_s)
         best, best_k = match_m, None
@@ -244,11 +245,11 @@ def keep_promises(
             continue
         lane, to_stop, speed = out[best_k]
         taken.add(best_k)
-        predicted_entry = (to_stop + crossing[lane] - buffer_in_m) / max(speed, 0.1)
+        predicted_entry = (to_stop + entry[lane] - buffer_in_m) / max(speed, 0.1)
         if p.not_before_s - t_ref_s > predicted_entry:
             # The vehicle at the slowest speed that enters just when it promised: entry
             # no earlier, and the longest stay it may have.
-            at = (p.not_before_s - t_ref_s) * slowest_mps - crossing[lane] + buffer_in_m
+            at = (p.not_before_s - t_ref_s) * slowest_mps - entry[lane] + buffer_in_m
             out[best_k] = (lane, at, slowest_mps)
     return out
 
@@ -285,8 +286,8 @@ def occupation_offsets(
 
     return {
         c.opposing_lane: Interval(
-            first_time(c.leader_s_m - buffer_in_m),
-            first_time(c.leader_s_m + buffer_out_m + length),
+            first_time(c.leader_in_m - buffer_in_m),
+            first_time(c.leader_out_m + buffer_out_m + length),
         )
         for c in junction.conflicts
     }
@@ -377,9 +378,9 @@ def kinematic_offsets(
     length = junction.vehicle_length_m
     return {
         c.opposing_lane: Interval(
-            time_to_travel_s(c.leader_s_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
+            time_to_travel_s(c.leader_in_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
             time_to_travel_s(
-                c.leader_s_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
+                c.leader_out_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
             ),
         )
         for c in junction.conflicts

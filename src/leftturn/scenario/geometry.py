@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 import sumolib
 
 from leftturn.config import ScenarioSpec
@@ -95,6 +96,13 @@ def point_at(p: Polyline, s_m: float) -> np.ndarray:
     return p[i] + f * (p[i + 1] - p[i])
 
 
+def points_at(p: Polyline, s_m: np.ndarray) -> np.ndarray:
+    """:func:`point_at` of every arc length of ``s_m`` at once, shape (n, 2)."""
+    cum = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))))
+    s = np.clip(np.asarray(s_m, dtype=float), 0.0, cum[-1])
+    return np.stack([np.interp(s, cum, p[:, 0]), np.interp(s, cum, p[:, 1])], axis=1)
+
+
 def distance_to_polyline(p: Polyline, x: np.ndarray) -> float:
     best = np.inf
     for i in range(len(p) - 1):
@@ -121,8 +129,32 @@ class ConflictPoint:
     opposing_s_m: float
     """Distance along the opposing path from the opposing stop line to the crossing."""
     half_extent_m: float = 0.9
-    """Half the conflict area's length along either path: where a leader-wide strip and an
-    opposing-vehicle-wide strip overlap at the crossing angle (the truth metrics' area)."""
+    """Half the length along either path of where a leader-wide strip and an opposing-
+    vehicle-wide strip overlap at the crossing angle: the extent a map without the lane
+    shapes can give (the defaults of the four bounds below)."""
+    leader_in_m: float = math.nan
+    """Where the leader's front is, along its path from its stop line, when its body first
+    overlaps the area where its swept body and an opposing one meet (the network's lane
+    shapes and the vehicles' size, :func:`body_extents`), m."""
+    leader_out_m: float = math.nan
+    """Where its front is when its body last overlaps that area, less its length: the rear
+    position of the leaving body, as if it drove straight, m."""
+    opposing_in_m: float = math.nan
+    """As :attr:`leader_in_m` for the opposing vehicle, along its path from its stop line."""
+    opposing_out_m: float = math.nan
+    """As :attr:`leader_out_m` for the opposing vehicle."""
+
+    def __post_init__(self) -> None:
+        # Without the lane shapes (a hand-made map): the strips' extent about the crossing.
+        h = self.half_extent_m
+        for name, value in (
+            ("leader_in_m", self.leader_s_m - h),
+            ("leader_out_m", self.leader_s_m + h),
+            ("opposing_in_m", self.opposing_s_m - h),
+            ("opposing_out_m", self.opposing_s_m + h),
+        ):
+            if math.isnan(getattr(self, name)):
+                object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -254,6 +286,135 @@ class JunctionMap:
         return lane, -(self.through_length_m + lane_pos_m)
 
 
+def _bodies_along(path: Polyline, s_m: np.ndarray, length_m: float, width_m: float):
+    """The rectangles of a body whose front centre is at arc length ``s_m`` along
+    ``path``, headed from the point ``length_m`` behind it on the path (where its rear
+    axle region lies) to its front, as SUMO heads a vehicle on a curve."""
+    front, back = points_at(path, s_m), points_at(path, s_m - length_m)
+    d = front - back
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    right = np.stack([d[:, 1], -d[:, 0]], axis=1)
+    hw, rear = 0.5 * width_m, front - length_m * d
+    ring = np.stack(
+        [front - hw * right, front + hw * right, rear + hw * right, rear - hw * right], axis=1
+    )
+    return shapely.polygons(ring)
+
+
+def _overlap_range(
+    path: Polyline,
+    s_m: np.ndarray,
+    bodies: np.ndarray,
+    area,
+    length_m: float,
+    width_m: float,
+) -> tuple[float, float] | None:
+    """(first, last) front position at which the body overlaps ``area``, refined between
+    grid points by bisection, m (None: never)."""
+    hit = np.flatnonzero(shapely.area(shapely.intersection(bodies, area)) > _OVERLAP_M2)
+    if hit.size == 0:
+        return None
+
+    def inside(s: float) -> bool:
+        body = _bodies_along(path, np.array([s]), length_m, width_m)[0]
+        return bool(shapely.area(shapely.intersection(body, area)) > _OVERLAP_M2)
+
+    def edge(lo: float, hi: float, want_inside_at_hi: bool) -> float:
+        # ``lo``..``hi`` brackets the change; returns the position on the inside side.
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if inside(mid) == want_inside_at_hi:
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    first, last = int(hit[0]), int(hit[-1])
+    s_in = float(s_m[first]) if first == 0 else edge(s_m[first - 1], s_m[first], True)
+    if last == len(s_m) - 1:
+        s_out = float(s_m[last])
+    else:
+        s_out = edge(s_m[last + 1], s_m[last], True)
+    return s_in, s_out
+
+
+_OVERLAP_M2 = 1e-6
+_GRID_M = 0.25
+
+
+def body_extents(
+    turn: Polyline,
+    turn_line_m: float,
+    turn_inside_m: float,
+    opposing: Polyline,
+    opposing_line_m: float,
+    opposing_inside_m: float,
+    length_m: float,
+    width_m: float,
+) -> tuple[float, float, float, float] | None:
+    """(leader in, leader out, opposing in, opposing out), m from each one's stop line,
+    of the area where the leader's body swept along ``turn`` and an opposing body swept
+    along ``opposing`` meet (:class:`ConflictPoint`: ``in`` the front at the first
+    overlap, ``out`` the front at the last, less the length). Each path runs from its
+    approach lane through the junction onto its exit; ``*_line_m`` is the arc length of
+    the stop line on it, ``*_inside_m`` the length of its path inside the junction. None
+    where the bodies never meet."""
+
+    def grid(path: Polyline, line_m: float, inside_m: float) -> np.ndarray:
+        # From the stop line until the rear has left the junction, and a body more.
+        end = min(polyline_length(path), line_m + inside_m + 2.0 * length_m)
+        return np.arange(line_m, end + 1e-9, _GRID_M)
+
+    s_l = grid(turn, turn_line_m, turn_inside_m)
+    s_o = grid(opposing, opposing_line_m, opposing_inside_m)
+    lead = _bodies_along(turn, s_l, length_m, width_m)
+    opp = _bodies_along(opposing, s_o, length_m, width_m)
+
+    # What each sweeps: consecutive bodies 0.1 m apart and their hulls.
+    def sweep(b: np.ndarray) -> object:
+        pairs = np.concatenate(
+            [
+                shapely.get_coordinates(b).reshape(len(b), 5, 2)[:-1, :4],
+                shapely.get_coordinates(b).reshape(len(b), 5, 2)[1:, :4],
+            ],
+            axis=1,
+        )
+        return shapely.union_all(shapely.convex_hull(shapely.multipoints(pairs)))
+
+    area = shapely.intersection(sweep(lead), sweep(opp))
+    if shapely.is_empty(area) or shapely.area(area) < _OVERLAP_M2:
+        return None
+    a = _overlap_range(turn, s_l, lead, area, length_m, width_m)
+    b = _overlap_range(opposing, s_o, opp, area, length_m, width_m)
+    if a is None or b is None:
+        return None
+    return (
+        float(a[0] - turn_line_m),
+        float(a[1] - turn_line_m - length_m),
+        float(b[0] - opposing_line_m),
+        float(b[1] - opposing_line_m - length_m),
+    )
+
+
+def _cached_extents(*args):
+    """:func:`body_extents`, remembered by value: a sweep's episodes read one network again
+    and again, and the extents are a pure function of the shapes and the sizes."""
+    key = tuple(
+        a.tobytes() + bytes(str(a.shape), "ascii") if isinstance(a, np.ndarray) else float(a)
+        for a in args
+    )
+    hit = _EXTENTS.get(key)
+    if hit is None:
+        hit = _EXTENTS[key] = body_extents(*args)
+        while len(_EXTENTS) > _EXTENTS_KEPT:
+            _EXTENTS.pop(next(iter(_EXTENTS)))
+    return hit
+
+
+_EXTENTS: dict[tuple, tuple[float, float, float, float] | None] = {}
+_EXTENTS_KEPT = 256
+
+
 def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
     lane = net.getLane(from_lane)
     for c in lane.getOutgoing():
@@ -303,6 +464,12 @@ def read_junction_map(
     follower_via = _via_chain(net, approach, roads.through_edge)
     turn = _shape(net, leader_via)
     through = _shape(net, follower_via)
+    # The paths the bodies sweep: from the approach lane over the junction onto the exit
+    # (a body half on its lane, half in the junction is a body in the junction).
+    turn_lane = net.getEdge(roads.turn_edge).getLanes()[0]
+    turn_long = _shape(net, [approach, *leader_via, turn_lane.getID()])
+    turn_line = polyline_length(_shape(net, [approach]))
+    length, w = spec.vehicle.length_m, spec.vehicle.width_m
     conflicts = []
     opposing_via = []
     cx, cy = net.getNode(roads.junction).getCoord()
@@ -319,7 +486,19 @@ def read_junction_map(
                 f"{roads.opposing_edge}_{lane}"
             )
         s_l, s_o, sin = hits[0]
-        conflicts.append((s_l, lane, s_o, sin))
+        into = f"{roads.opposing_edge}_{lane}"
+        exit_lane = net.getLane(via[-1]).getOutgoing()[0].getToLane().getID()
+        extents = _cached_extents(
+            turn_long,
+            turn_line,
+            polyline_length(turn),
+            _shape(net, [into, *via, exit_lane]),
+            polyline_length(_shape(net, [into])),
+            polyline_length(path),
+            length,
+            w,
+        )
+        conflicts.append((s_l, lane, s_o, sin, extents))
     conflicts.sort()
     points = tuple(
         ConflictPoint(
@@ -328,19 +507,28 @@ def read_junction_map(
             leader_s_m=float(s_l),
             opposing_s_m=float(s_o),
             half_extent_m=area_half_extent_m(spec.vehicle.width_m, sin),
+            **(
+                dict(
+                    zip(
+                        ("leader_in_m", "leader_out_m", "opposing_in_m", "opposing_out_m"),
+                        ext,
+                        strict=True,
+                    )
+                )
+                if ext is not None
+                else {}
+            ),
         )
-        for k, (s_l, lane, s_o, sin) in enumerate(conflicts)
+        for k, (s_l, lane, s_o, sin, ext) in enumerate(conflicts)
     )
     # Clear of the through path once the leader's body (half its width, plus half the
     # follower's, plus 0.3 m) is beside it, not on it.
-    w = spec.vehicle.width_m
     turn_len = polyline_length(turn)
     clear = turn_len
     for s in np.arange(0.0, turn_len, 0.1):
         if distance_to_polyline(through, point_at(turn, s)) > w + 0.3:
             clear = float(s)
             break
-    turn_lane = net.getEdge(roads.turn_edge).getLanes()[0]
     junction = JunctionMap(
         # The corridor starts approach_length_m before the stop line (scenario.build).
         stop_line_route_m=spec.network.approach_length_m,
@@ -380,5 +568,13 @@ def with_parabolic_path(junction: JunctionMap, lane_width_m: float) -> JunctionM
         junction,
         turn_length_m=length,
         clear_s_m=junction.clear_s_m * scale,
-        conflicts=tuple(replace(c, leader_s_m=c.leader_s_m * scale) for c in junction.conflicts),
+        conflicts=tuple(
+            replace(
+                c,
+                leader_s_m=c.leader_s_m * scale,
+                leader_in_m=c.leader_in_m * scale,
+                leader_out_m=c.leader_out_m * scale,
+            )
+            for c in junction.conflicts
+        ),
     )
