@@ -166,7 +166,8 @@ class StopLineRule:
         ego, dt = obs.ego, obs.dt_s
         v = ego.speed_mps
         d = j.stop_line_route_m - ego.route_pos_m
-        self._queue_now = queue_under(self.queue, obs.signal.state, obs.signal.time_to_change_s)
+        sig = obs.signal
+        self._queue_now = queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes)
         if self.committed:
             return self._turning(ego.route_pos_m, v, dt)
         v_turn = self.turn_speed_mps

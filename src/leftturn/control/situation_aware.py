@@ -483,7 +483,7 @@ class SituationAwareCAV:
         d = self.junction.stop_line_route_m - ego.route_pos_m
         sig = obs.signal
         self._blocked = signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t)
-        self._queue_now = queue_under(self.queue, sig.state, sig.time_to_change_s)
+        self._queue_now = queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes)
         self._update_intent(obs)
         if self.mode != "turn" and d <= 0.0 and (self.plan is not None or self.mode == "pulling"):
             self._enter(t, v)

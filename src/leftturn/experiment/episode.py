@@ -347,7 +347,8 @@ def _loop(
         states = sim.tracked()
         nearby = sim.nearby()
         lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
-        signals = {LEADER_ID: lead_sig, FOLLOWER_ID: fol_sig}
+        # The leader's SPaT carries the opposing movements' too (the roadside unit's).
+        signals = {LEADER_ID: lead_sig._replace(foes=tuple(opp_sig)), FOLLOWER_ID: fol_sig}
         opposing_signal = {
             lane: x.state for lane, x in zip(roads.opposing_lanes, opp_sig, strict=True)
         }

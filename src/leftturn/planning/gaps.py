@@ -70,13 +70,35 @@ class Uncertainty:
 EXACT = Uncertainty()
 
 
-def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float):
-    """The queue prediction under the observer's own signal: with a protected green
-    (``G``) opposing traffic faces red, so a standing vehicle can pull away only after the
-    change."""
-    if queue is None or state not in "GO":
+def queue_under(
+    queue: QueueStart | None, state: str, time_to_change_s: float, foes: Iterable = ()
+):
+    """The queue prediction under this step's signals: with a protected green (``G``) of
+    its own, opposing traffic faces red until the change; with the opposing movements'
+    own signal states and timing (``foes``: anything with ``state`` and
+    ``time_to_change_s``, the roadside unit's SPaT), they face red at least until the
+    first of them changes (:func:`red_hold_s`). A standing vehicle then pulls away only
+    after that, and one that can still stop for its red waits for it."""
+    if queue is None:
         return queue
-    return queue.held(time_to_change_s)
+    hold = time_to_change_s if state in "GO" else 0.0
+    hold = max(hold, red_hold_s(foes))
+    return queue.held(hold) if hold > 0.0 else queue
+
+
+def red_hold_s(foes: Iterable) -> float:
+    """How long every one of ``foes`` (signal states with ``state`` and
+    ``time_to_change_s``) still shows red or red-yellow, at least, s: 0 if one does not
+    (or there are none). The next phase may be red again; the hold ends at the change all
+    the same (the cautious reading)."""
+    hold = math.inf
+    seen = False
+    for f in foes:
+        seen = True
+        if f.state not in "ru":
+            return 0.0
+        hold = min(hold, f.time_to_change_s)
+    return hold if seen else 0.0
 
 
 def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:

@@ -15,6 +15,10 @@ import sumolib
 
 from leftturn.errors import InputError
 
+# The vehicle class of every studied vehicle (scenario.demand's vTypes): lanes and
+# connections that do not allow it (sidewalks, bicycle and bus lanes) are not the study's.
+VCLASS = "passenger"
+
 # SUMO link directions (sumolib Connection.getDirection()).
 _LEFT = ("l", "L")
 _STRAIGHT = ("s",)
@@ -56,16 +60,24 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
     in one of ``directions``."""
     out = []
     for lane in edge.getLanes():
+        if not lane.allows(VCLASS):
+            continue
         for c in lane.getOutgoing():
-            if c.getTo().getID() == to_edge_id and c.getDirection() in directions:
+            if (
+                c.getTo().getID() == to_edge_id
+                and c.getDirection() in directions
+                and c.getToLane().allows(VCLASS)
+            ):
                 out.append((lane.getIndex(), c))
     return out
 
 
 def _straight_exit(edge) -> str | None:
     for lane in reversed(edge.getLanes()):
+        if not lane.allows(VCLASS):
+            continue
         for c in lane.getOutgoing():
-            if c.getDirection() in _STRAIGHT:
+            if c.getDirection() in _STRAIGHT and c.getToLane().allows(VCLASS):
                 return c.getTo().getID()
     return None
 
@@ -92,7 +104,11 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
             f"network.turn_edge: no left-turn connection from {approach!r} to {turn!r}"
         )
     lane, left = max(lefts, key=lambda lc: lc[0])  # the innermost lane that turns left
-    throughs = [c for c in a.getLanes()[lane].getOutgoing() if c.getDirection() in _STRAIGHT]
+    throughs = [
+        c
+        for c in a.getLanes()[lane].getOutgoing()
+        if c.getDirection() in _STRAIGHT and c.getToLane().allows(VCLASS)
+    ]
     if not throughs:
         raise InputError(
             f"network.approach_edge: lane {approach}_{lane} turns left but carries no "
@@ -105,10 +121,17 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
     opp = [
         (ln.getIndex(), c)
         for ln in o.getLanes()
+        if ln.allows(VCLASS)
         for c in ln.getOutgoing()
-        if c.getTo().getID() == exit_edge and c.getDirection() in _STRAIGHT
+        if c.getTo().getID() == exit_edge
+        and c.getDirection() in _STRAIGHT
+        and c.getToLane().allows(VCLASS)
     ]
     opp_lanes = tuple(i for i, _ in opp)
+    if not opp_lanes:
+        raise InputError(
+            f"network.opposing_edge: no lane of {opposing!r} carries {VCLASS} through traffic"
+        )
     tls = left.getTLSID() or None
     return Roads(
         junction=node.getID(),

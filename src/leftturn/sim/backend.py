@@ -61,6 +61,10 @@ class LinkSignal(NamedTuple):
     """Until the signal's next phase change (inf: it never changes)."""
     next_state: str
     """What the movement shows after that change."""
+    foes: tuple[LinkSignal, ...] = ()
+    """The same for each movement this one yields to (the opposing through lanes, in the
+    order of ``Roads.opposing_lanes``), as the roadside unit's SPaT carries them: a
+    permissive turner knows when the opposing stream faces red and for how long."""
 
     @property
     def green(self) -> bool:
@@ -228,6 +232,7 @@ class SumoBackend:
         )
         self._step: dict[int, Any] = {}
         self._programs: dict[str, list[str]] = {}
+        self._min_durations: dict[str, list[float]] = {}
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
@@ -338,6 +343,10 @@ class SumoBackend:
                 lg for lg in tl.getAllProgramLogics(tls) if lg.programID == tl.getProgram(tls)
             )
             program = self._programs[tls] = [ph.state for ph in logic.phases]
+            # A program that is not fixed-time (actuated, delay-based) may end a phase
+            # from its minimum duration on: that is the earliest change it can promise.
+            if int(logic.type) != 0:
+                self._min_durations[tls] = [float(ph.minDur) for ph in logic.phases]
             tl.subscribe(
                 tls, [tc.TL_RED_YELLOW_GREEN_STATE, tc.TL_NEXT_SWITCH, tc.TL_CURRENT_PHASE]
             )
@@ -352,6 +361,9 @@ class SumoBackend:
                 tl.getPhase(tls),
             )
         left = switch - self.time_s()
+        min_durations = self._min_durations.get(tls)
+        if min_durations is not None:
+            left = min(left, max(min_durations[phase] - tl.getSpentDuration(tls), 0.0))
         after = program[(phase + 1) % len(program)]
         if len(program) == 1:
             left = float("inf")
