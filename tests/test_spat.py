@@ -1,0 +1,113 @@
+"""The opposing movements' SPaT: a standing opposing queue facing red is held until its
+change. Known answers, and, on real SUMO, a split-phase program (each major approach in
+its own phase, the left turn a permissive ``g`` while the opposing approach faces red),
+where a leader predicting the standing queue to pull away at any moment never turns."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import pytest
+
+from leftturn.config import ScenarioSpec, validate_scenario
+from leftturn.experiment.episode import run_episode
+from leftturn.planning.conflicts import QueueStart
+from leftturn.planning.gaps import queue_under, red_hold_s
+from leftturn.scenario.network import connections, write_plain_files
+from leftturn.scenario.tools import sumo_binary
+from leftturn.sim.backend import LinkSignal
+
+QUEUE = QueueStart(5.0, 2.6, 15.0, stop_decel_mps2=3.0)
+
+
+def test_red_hold_known_answers() -> None:
+    red = [LinkSignal("r", 12.0, "G"), LinkSignal("r", 7.5, "G")]
+    assert red_hold_s(red) == 7.5  # until the first of them changes
+    assert red_hold_s([LinkSignal("u", 1.0, "G")]) == 1.0  # red-yellow: still waiting
+    assert red_hold_s([LinkSignal("r", 12.0, "G"), LinkSignal("g", 5.0, "y")]) == 0.0
+    assert red_hold_s([LinkSignal("y", 2.0, "r")]) == 0.0  # yellow: they may still go
+    assert red_hold_s([]) == 0.0
+
+
+def test_queue_under_takes_the_longer_of_the_arrow_and_the_opposing_red() -> None:
+    assert queue_under(QUEUE, "g", 30.0) is QUEUE  # permissive, no SPaT: may go any time
+    held = queue_under(QUEUE, "g", 30.0, [LinkSignal("r", 9.0, "G")])
+    assert held.not_before_s == 9.0 and held.holds_moving
+    arrow = queue_under(QUEUE, "G", 6.0, [LinkSignal("r", 9.0, "G")])
+    assert arrow.not_before_s == 9.0
+    assert queue_under(QUEUE, "G", 6.0).not_before_s == 6.0
+    assert queue_under(None, "G", 6.0) is None
+    assert queue_under(QUEUE, "g", 30.0, [LinkSignal("G", 9.0, "y")]) is QUEUE
+
+
+def _split_phase_net(directory: Path) -> Path:
+    """The Table I network under a split-phase program: the study approach alone (its
+    left a permissive ``g``: netconvert's guess where a foe is ever green), then the
+    opposing approach alone, then the minor road, each 20 s with 3 s of yellow."""
+    spec = ScenarioSpec()
+    files = write_plain_files(spec, directory)
+    conns = connections(spec)
+
+    def state(green_from: set[str], yellow: bool = False) -> str:
+        out = []
+        for c in conns:
+            if c.from_edge not in green_from:
+                out.append("r")
+            elif yellow:
+                out.append("y")
+            else:
+                out.append("g" if c.direction == "l" else "G")
+        return "".join(out)
+
+    phases = []
+    for group in ({"W2C"}, {"E2C"}, {"N2C", "S2C"}):
+        phases += [(20, state(group)), (3, state(group, yellow=True))]
+    tll = ["<tlLogics>", '    <tlLogic id="C" type="static" programID="0" offset="0">']
+    tll += [f'        <phase duration="{d}" state={quoteattr(s)}/>' for d, s in phases]
+    tll += ["    </tlLogic>", "</tlLogics>"]
+    files.tllogic.write_text("\n".join(tll) + "\n")
+    net = directory / "split.net.xml"
+    cmd = [sumo_binary("netconvert"), "--node-files", str(files.nodes), "--edge-files",
+           str(files.edges), "--connection-files", str(files.connections),
+           "--tllogic-files", str(files.tllogic), "--output-file", str(net),
+           "--no-turnarounds", "true", "--offset.disable-normalization", "true",
+           "--no-warnings", "true"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return net
+
+
+@pytest.fixture(scope="module")
+def split_spec(tmp_path_factory) -> ScenarioSpec:
+    net = _split_phase_net(tmp_path_factory.mktemp("split"))
+    return validate_scenario(
+        {
+            "network": {
+                "net_file": str(net),
+                "approach_edge": "W2C",
+                "turn_edge": "C2N",
+                "opposing_edge": "E2C",
+                "approach_length_m": 300.0,
+            },
+            "simulation": {"time_limit_s": 300.0},
+        }
+    )
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_a_permissive_left_facing_an_opposing_red_turns(split_spec, network_dir, strategy):
+    """Seeds 1101-1103 at 800 veh/h/lane: the opposing queue stands at its red through
+    the leader's whole green, so the leader turns in that green, within one cycle of
+    69 s, safely. Predicting the queue to pull away at any moment (no SPaT), it never
+    turns: every episode reaches the time limit."""
+    for seed in (1101, 1102, 1103):
+        s = run_episode(
+            split_spec.with_volume(800.0), strategy=strategy, seed=seed, network_dir=network_dir
+        ).summary
+        assert s["completed"], (strategy, seed)
+        assert s["safety_ok"], (strategy, seed, s["safety_violation"])
+        assert s["leader_waiting_time_s"] < 69.0, (strategy, seed)
+        assert not math.isnan(s["leader_travel_time_s"])
