@@ -86,3 +86,41 @@ def test_leader_phases_add_up_to_the_travel_time() -> None:
     assert phases["stopline"] == pytest.approx(5.0 + 5.0)
     assert phases["clear_lane"] == pytest.approx(3.0)
     assert sum(phases.values()) == pytest.approx(25.0)
+
+
+def test_ssm_collision_typed_counts_type_111_encounters_with_opposing(tmp_path) -> None:
+    from leftturn.metrics.ssm import collision_typed
+
+    xml = tmp_path / "ssm.xml"
+    xml.write_text(
+        "<SSMLog>"
+        '<conflict ego="leader" foe="opp1_3"><minTTC type="111" value="0.00"/></conflict>'
+        '<conflict ego="leader" foe="opp0_4"><minTTC type="4" value="2.10"/></conflict>'
+        '<conflict ego="leader" foe="follower"><minTTC type="111" value="0.00"/></conflict>'
+        '<conflict ego="follower" foe="opp1_3"><minTTC type="111" value="0.00"/></conflict>'
+        "</SSMLog>"
+    )
+    assert collision_typed(xml, "leader", "opp") == 1
+    assert collision_typed(tmp_path / "missing.xml", "leader", "opp") == 0
+
+
+def test_the_safety_words_come_from_the_episodes() -> None:
+    from leftturn.report.study import safety_text
+
+    safe = pd.DataFrame(
+        {
+            "status": ["ok", "ok"],
+            "safety_ok": [True, True],
+            "controlled_collisions": [0, 0],
+            "opposing_forced_yields": [0, 0],
+            "leader_min_pet_s": [1.31, 2.5],
+            "leader_ssm_collision_typed": [2, 0],
+        }
+    )
+    text = safety_text(safe)
+    assert "All 2 episodes kept" in text and "1.31 s" in text
+    assert "typed 2 of the leader's encounters" in text and "in 1 episodes" in text
+    bad = safe.assign(safety_ok=[True, False], leader_min_pet_s=[1.31, 0.89])
+    text = safety_text(bad)
+    assert "1 of 2 episodes broke the safety envelope" in text and "0.89 s" in text
+    assert "All 2" not in text

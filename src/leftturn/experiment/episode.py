@@ -22,7 +22,7 @@ from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_a
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
-from leftturn.metrics.ssm import ssm_pair
+from leftturn.metrics.ssm import collision_typed, ssm_pair
 from leftturn.provenance import json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics, sweep_dimensions
 from leftturn.scenario.build import ScenarioFiles, build_scenario
@@ -245,6 +245,7 @@ def run_episode(
             follower_min_ttc_s=ttc,
             follower_max_drac_mps2=drac,
             leader_min_ttc_opposing_s=opp_ttc,
+            leader_ssm_collision_typed=collision_typed(ssm_file, LEADER_ID, OPPOSING_PREFIX),
         )
         result.summary.update(
             strategy=strategy,

@@ -409,6 +409,7 @@ def safety_table(episodes: pd.DataFrame) -> pd.DataFrame:
         "opposing_forced_yields": "sum",
         "leader_min_pet_s": ["min", lambda x: x.quantile(0.05), "median"],
         "leader_min_ttc_opposing_s": ["min", "median"],
+        "leader_ssm_collision_typed": "sum",
     }
     have = {k: v for k, v in cols.items() if k in ran.columns}
     g = ran.groupby(["strategy", "follower", "volume_vphpl"])
@@ -422,6 +423,7 @@ def safety_table(episodes: pd.DataFrame) -> pd.DataFrame:
             ("leader_min_pet_s", "median"): "PET median s",
             ("leader_min_ttc_opposing_s", "min"): "TTC opp. min s",
             ("leader_min_ttc_opposing_s", "median"): "TTC opp. median s",
+            ("leader_ssm_collision_typed", "sum"): "SSM 'collision' encounters",
         }.get(c, " ".join(c))
         for c in out.columns
     ]
@@ -429,6 +431,49 @@ def safety_table(episodes: pd.DataFrame) -> pd.DataFrame:
     if "safety_ok" in ran.columns:
         out["unsafe episodes"] = g["safety_ok"].apply(lambda x: int((x == False).sum()))  # noqa: E712
     return out.round(2)
+
+
+def safety_text(episodes: pd.DataFrame) -> str:
+    """The safety section's words, computed from the episodes it describes (HTML)."""
+    ran = episodes[episodes["status"] != "error"]
+    if ran.empty:
+        return "<p>No episode ran.</p>"
+
+    def total(col: str) -> int:
+        return int(pd.to_numeric(ran.get(col, pd.Series(dtype=float))).fillna(0).sum())
+
+    n = len(ran)
+    unsafe = int((ran["safety_ok"] == False).sum()) if "safety_ok" in ran else 0  # noqa: E712
+    pet = pd.to_numeric(ran.get("leader_min_pet_s", pd.Series(dtype=float)), errors="coerce")
+    low = f"{pet.min():.2f} s" if pet.notna().any() else "none measured"
+    head = (
+        f"<p>All {n} episodes kept the safety envelope, measured from the recorded bodies"
+        if not unsafe
+        else f"<p style='color:#b00'><b>{unsafe} of {n} episodes broke the safety "
+        "envelope</b>, measured from the recorded bodies"
+    )
+    words = (
+        f"{head}: {total('controlled_collisions')} collisions of a controlled vehicle, "
+        f"{total('opposing_forced_yields')} opposing vehicles forced to brake (at 2 "
+        "m/s<sup>2</sup> or more near a conflict area the leader occupies or is about to), "
+        f"smallest post-encroachment time {low} (PET: from one body leaving the area where "
+        "the two swept bodies overlap to the other entering it).</p>"
+    )
+    typed = total("leader_ssm_collision_typed")
+    if typed:
+        cells = int((pd.to_numeric(ran["leader_ssm_collision_typed"]).fillna(0) > 0).sum())
+        words += (
+            f"<p>SUMO's SSM device typed {typed} of the leader's encounters with opposing "
+            f"vehicles, in {cells} episodes, as collisions (type 111, TTC 0.00 s). They are "
+            "not collisions: at a crossing SSM takes the whole stretch where the two paths' "
+            "lanes meet as one conflict area, which for a left turn across two opposing lanes "
+            "begins at the far lane, so a turner entering it while an oncoming car in the near "
+            "lane is still leaving it counts as both inside at once "
+            "(<a href='https://github.com/eclipse-sumo/sumo/issues/7411'>sumo#7411</a>). "
+            "SUMO's own collision detection and the recorded bodies say otherwise (the columns "
+            "above). The TTC columns are SSM's; the PET columns are the bodies'.</p>"
+        )
+    return words
 
 
 def fig_phases(phases: pd.DataFrame, path: Path) -> Path:
@@ -573,10 +618,7 @@ opposing traffic, for every strategy), with 95% percentile-bootstrap intervals o
 Paper: Khan &amp; Chowdhury (2020), IEEE version.</p>
 {fail_txt}
 <h2>Safety (recorded truth)</h2>
-<p>Every controlled turn keeps the safety envelope: no collision, no opposing vehicle forced
-to brake (at 2 m/s<sup>2</sup> or more near a conflict area the leader occupies or is about
-to), post-encroachment time at or above the margin. The travel-time rows below are with the
-envelope in force.</p>
+{safety_text(episodes)}
 {safety_table(episodes).to_html()}
 <h2>Where the time goes (leader, mean s)</h2>
 {phase_table(episodes).round(2).to_html()}
