@@ -143,6 +143,40 @@ def scenario_import_osm(
     typer.echo(f"wrote {net} and {out / 'scenario.toml'} ({len(candidates)} movements)")
 
 
+@scenario_app.command("movements")
+def scenario_movements(
+    net: Annotated[Path, typer.Argument(help="A SUMO network (.net.xml).")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON lines.")] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Write one scenario TOML per runnable movement here."),
+    ] = None,
+) -> None:
+    """List every left-turn movement at the network's signalized junctions: its edges,
+    whether the turn shares its lane or has a bay, the approach it has room for, and
+    whether the study can run it (and why not)."""
+    import json
+
+    from leftturn.scenario.movements import movements, read_net, write_movement_tomls
+
+    if out is not None:
+        _out_dir("--out", out)
+    found = movements(read_net(net))
+    for m in found:
+        if as_json:
+            typer.echo(json.dumps(m.as_dict()))
+        else:
+            mark = "runnable" if m.runnable else f"not runnable: {m.reason}"
+            typer.echo(
+                f"  {m.approach_edge} -> {m.turn_edge} (opposing {m.opposing_edge}, "
+                f"{m.lane} lane, {m.approach_length_m:.0f} m): {mark}"
+            )
+    n_run = sum(m.runnable for m in found)
+    written = write_movement_tomls(net, found, out) if out is not None else []
+    tail = f"; wrote {len(written)} scenario files to {out}" if out is not None else ""
+    typer.echo(f"{len(found)} movements, {n_run} runnable{tail}", err=as_json)
+
+
 @app.command("run")
 def run(
     spec: SpecOpt = None,

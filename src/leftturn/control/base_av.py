@@ -78,6 +78,10 @@ class StopLineRule:
     (only once stopped at the stop line)."""
     queue: QueueStart | None = None
     """How it predicts standing opposing vehicles (a queue pulling away)."""
+    appear_speed_mps: float | None = None
+    """The fastest an opposing vehicle may come from where the opposing approach begins
+    (``junction.opposing_approach_m`` before its stop line), where one can appear before
+    the camera could have seen it; None: none is reckoned with."""
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
@@ -129,6 +133,8 @@ class StopLineRule:
             self.junction,
             b_in,
             b_out,
+            coverage_m=self.junction.opposing_approach_m if self.appear_speed_mps else None,
+            max_speed_mps=self.appear_speed_mps,
             uncertainty=self.camera_uncertainty,
             queue=self._queue_now,
         )
@@ -253,6 +259,7 @@ def stop_line_rule(
         own_position_std_m=own_position_std_m,
         decision=decision,
         queue=queue_start(spec, junction),
+        appear_speed_mps=junction.major_speed_mps * spec.demand.speed_factor_max,
     )
 
 

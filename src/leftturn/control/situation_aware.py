@@ -294,7 +294,14 @@ class SituationAwareCAV:
                 msg.sent_s,
                 self.junction,
                 *self._buffers,
-                coverage_m=None if self.spec.plan_beyond_coverage else self.v2i.coverage_m,
+                # A plan may look past the coverage (re-planning covers it); the decision
+                # to enter may not, nor past where the opposing approach begins: a
+                # vehicle can come into being there, unseen until then.
+                coverage_m=(
+                    None
+                    if self.spec.plan_beyond_coverage and not commit
+                    else min(self.v2i.coverage_m, self.junction.opposing_approach_m)
+                ),
                 max_speed_mps=self.opposing_max_speed_mps,
                 uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
                 queue=self._queue_now,

@@ -428,8 +428,18 @@ def _summarise(
     )
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,
-        "leader_travel_time_s": m.travel_time_s(lead, truth.roads.turn_edge),
-        "follower_travel_time_s": m.travel_time_s(fol, truth.roads.through_edge),
+        "leader_travel_time_s": m.travel_time_s(
+            lead,
+            truth.roads.turn_edge,
+            truth.stop_line_route_m + truth.turn_length_m,
+            dt,
+        ),
+        "follower_travel_time_s": m.travel_time_s(
+            fol,
+            truth.roads.through_edge,
+            truth.stop_line_route_m + truth.through_length_m,
+            dt,
+        ),
         "follower_abrupt_brakes": brakes,
         "follower_any_abrupt_brake": int(brakes > 0),
         "follower_abrupt_runs_any": m.abrupt_braking_events(fol_acc, thr),

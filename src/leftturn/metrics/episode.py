@@ -6,19 +6,35 @@ import numpy as np
 import pandas as pd
 
 
-def travel_time_s(traj: pd.DataFrame, target_edge: str) -> float:
+def travel_time_s(
+    traj: pd.DataFrame,
+    target_edge: str,
+    enter_route_m: float | None = None,
+    step_s: float | None = None,
+) -> float:
     """Corridor start (departure) to the front reaching the start of ``target_edge``, s.
 
     The crossing is interpolated within the step in which the vehicle is first seen on the
     target edge (its lane position over its speed), so the result does not snap to the
-    0.1 s grid. NaN if the vehicle never reached the target.
+    0.1 s grid. A target edge shorter than a step's travel may never be seen: the vehicle
+    arrives at its end within the step. Then, with ``enter_route_m`` (where the target
+    starts along the route) and ``step_s``, the crossing is the last recorded step's
+    position driven on at its speed, if that reaches the target within one step. NaN if
+    the vehicle never reached the target.
     """
     if traj.empty:
         return float("nan")
     t0 = float(traj["time_s"].iloc[0])
     on = traj[traj["edge"] == target_edge]
     if on.empty:
-        return float("nan")
+        if enter_route_m is None or step_s is None:
+            return float("nan")
+        last = traj.iloc[-1]
+        v = float(last["speed_mps"])
+        ahead = enter_route_m - float(last["route_pos_m"])
+        if v <= 0.0 or ahead < 0.0 or ahead > v * step_s:
+            return float("nan")
+        return float(last["time_s"]) + ahead / v - t0
     first = on.iloc[0]
     idx = traj.index.get_loc(on.index[0])
     t_prev = float(traj["time_s"].iloc[idx - 1]) if idx > 0 else float(first["time_s"])

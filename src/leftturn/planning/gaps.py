@@ -228,8 +228,13 @@ def predicted_occupations(
                 continue
         out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
     if coverage_m is not None and max_speed_mps is not None:
+        # One that can still stop for a held red (it comes at the top speed from where it
+        # is first seen) crosses its line at the end of the hold, at the earliest.
+        unseen_waits = held and stops_for_red(queue, coverage_m, max_speed_mps)  # type: ignore[arg-type]
         for lane, s_o in entry.items():
             t_unseen = (coverage_m + s_o - buffer_in_m) / max_speed_mps
+            if unseen_waits:
+                t_unseen = max(t_unseen, queue.not_before_s + (s_o - buffer_in_m) / max_speed_mps)  # type: ignore[union-attr]
             out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
     for ivs in out.values():
         ivs.sort()  # by start (then end): tuples

@@ -217,12 +217,22 @@ class JunctionMap:
         """(opposing lane, part of the through path: 0 approach, 1 junction, 2 exit) of a
         lane, or None off the path."""
         if edge == self.roads.opposing_edge:
-            return lane_index, 0
+            lanes = self.roads.opposing_lanes
+            if lane_index in lanes:
+                return lane_index, 0
+            # Only through traffic is sent down the opposing edge: a vehicle in one of its
+            # other lanes (overtaking, or in a turn lane by mistake) is a through vehicle
+            # that must come back, and is predicted on the nearest through lane.
+            return min(lanes, key=lambda k: (abs(k - lane_index), k)), 0
         lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
         if lane is not None:
             return lane, 1
         if edge == self.roads.opposing_exit_edge:
-            return lane_index, 2
+            lanes = self.roads.opposing_lanes
+            if lane_index in lanes:
+                return lane_index, 2
+            # Past the junction on an exit lane no through path of ours ends in.
+            return min(lanes, key=lambda k: (abs(k - lane_index), k)), 2
         return None
 
     @cached_property

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-import sumolib
-
-from leftturn.config import NetworkSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import Roads, find_roads
+from leftturn.scenario.movements import PAPER_APPROACH_M, movements, read_net
+from leftturn.scenario.roads import Roads
 from leftturn.scenario.tools import sumo_binary, sumo_home
 
 # netconvert's usual options for an OSM import (SUMO's OSM tutorial): simplified geometry,
@@ -30,10 +27,6 @@ OSM_OPTIONS = (
     "--output.street-names", "true",
     "--no-warnings", "true",
 )  # fmt: skip
-PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
-"""The paper's study approach; the template takes it where the network has room."""
-APPROACH_MARGIN_M = 10.0
-"""The study approach stops this short of the approach edge's upstream end."""
 
 
 @dataclass(frozen=True)
@@ -64,52 +57,17 @@ def convert_osm(osm: Path, out_dir: Path) -> Path:
     return net
 
 
-def _heading(edge) -> float:
-    """Direction of travel at the edge's downstream end, radians."""
-    shape = edge.getShape()
-    (x0, y0), (x1, y1) = shape[-2], shape[-1]
-    return math.atan2(y1 - y0, x1 - x0)
-
-
 def left_turn_candidates(net_path: Path) -> list[Candidate]:
     """Every (approach, left-turn target, opposing) triple on the network that the study
-    can run: a lane shared by the left turn and the through movement, and an opposing
-    approach from the other side (within 45 degrees of head-on)."""
-    net = sumolib.net.readNet(str(net_path), withInternal=False)
-    out = []
-    for node in net.getNodes():
-        incoming = node.getIncoming()
-        for a in incoming:
-            lefts = {
-                c.getTo().getID()
-                for ln in a.getLanes()
-                for c in ln.getOutgoing()
-                if c.getDirection() in ("l", "L")
-            }
-            for turn in sorted(lefts):
-                for o in incoming:
-                    if o.getID() == a.getID():
-                        continue
-                    diff = abs((_heading(a) - _heading(o) + math.pi) % (2 * math.pi) - math.pi)
-                    if diff < math.radians(135.0):
-                        continue
-                    try:
-                        roads = find_roads(net, a.getID(), turn, o.getID())
-                    except InputError:
-                        continue
-                    length = net.getLane(f"{a.getID()}_{roads.approach_lane}").getLength()
-                    street = a.getName() or a.getID()
-                    out.append(
-                        Candidate(
-                            roads,
-                            max(length - APPROACH_MARGIN_M, 0.0),
-                            f"{street}: left from {a.getID()} into {turn} at {node.getID()}",
-                        )
-                    )
-    # The study needs room to approach (network.approach_length_m > 50 m).
-    out = [c for c in out if c.approach_length_m > 50.0]
-    out.sort(key=lambda c: -c.approach_length_m)
-    return out
+    can run (:func:`~leftturn.scenario.movements.movements`, at any junction): a lane
+    shared by the left turn and the through movement, an opposing approach from the
+    other side (within 45 degrees of head-on) and room to approach."""
+    found = movements(read_net(net_path), signalized_only=False)
+    return [
+        Candidate(m.roads, m.approach_length_m, m.name)
+        for m in found
+        if m.runnable and m.roads is not None
+    ]
 
 
 def scenario_template(net_file: str, candidates: list[Candidate]) -> str:

@@ -1,0 +1,180 @@
+"""Every left-turn movement at a network's signalized junctions, and whether the study can
+run it (``leftturn scenario movements``; the OSM import's template uses the same list)."""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+from xml.sax import SAXException
+
+import sumolib
+
+from leftturn.config import NetworkSpec
+from leftturn.errors import InputError
+from leftturn.scenario.roads import _LEFT, _STRAIGHT, VCLASS, Roads, find_roads
+
+APPROACH_MARGIN_M = 10.0
+"""The study approach stops this short of the approach edge's upstream end, m."""
+MIN_APPROACH_M = 50.0
+"""The study needs more room than this to approach, m."""
+PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
+"""The paper's study approach; a template takes it where the network has room, m."""
+HEAD_ON_DEG = 45.0
+"""An opposing approach arrives within this of head-on."""
+
+
+@dataclass(frozen=True)
+class Movement:
+    """One left turn at a signalized junction."""
+
+    junction: str
+    approach_edge: str
+    turn_edge: str
+    opposing_edge: str | None
+    """The head-on approach (None: the junction has none)."""
+    lane: Literal["shared", "bay"]
+    """``shared``: the turn's innermost lane also carries the through movement; ``bay``: the
+    left turn has a lane of its own."""
+    approach_length_m: float
+    """The longest study approach the approach edge has room for, m."""
+    signalized: bool
+    runnable: bool
+    reason: str | None
+    """Why the study cannot run it (one line), or None."""
+    name: str
+    roads: Roads | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out.pop("roads")
+        return out
+
+
+def read_net(path: Path) -> sumolib.net.Net:
+    """A SUMO network, or a one-line refusal naming the file."""
+    if not path.is_file():
+        raise InputError(f"{path}: no such file (a SUMO .net.xml is needed)")
+    try:
+        return sumolib.net.readNet(str(path), withInternal=False)
+    except (SAXException, ValueError, KeyError, IndexError, AttributeError) as err:
+        raise InputError(f"{path}: not a SUMO network ({type(err).__name__})") from None
+
+
+def _heading(edge) -> float:
+    """Direction of travel at the edge's downstream end, radians."""
+    shape = edge.getShape()
+    (x0, y0), (x1, y1) = shape[-2], shape[-1]
+    return math.atan2(y1 - y0, x1 - x0)
+
+
+def _head_on(a, o) -> bool:
+    diff = abs((_heading(a) - _heading(o) + math.pi) % (2 * math.pi) - math.pi)
+    return diff >= math.radians(180.0 - HEAD_ON_DEG)
+
+
+def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Movement]:
+    """Every left turn (passenger cars, from a passenger lane into one) at a junction whose
+    left-turn connection a traffic light controls (any junction: ``signalized_only``
+    false), with whether the study can run it; runnable ones first, longest approach
+    first."""
+    out = []
+    for node in net.getNodes():
+        incoming = node.getIncoming()
+        for a in incoming:
+            lefts: dict[str, list] = {}
+            for ln in a.getLanes():
+                if not ln.allows(VCLASS):
+                    continue
+                for c in ln.getOutgoing():
+                    if c.getDirection() in _LEFT and c.getToLane().allows(VCLASS):
+                        lefts.setdefault(c.getTo().getID(), []).append((ln, c))
+            for turn, conns in sorted(lefts.items()):
+                signalized = any(c.getTLSID() for _, c in conns)
+                if signalized_only and not signalized:
+                    continue
+                lane, _ = max(conns, key=lambda lc: lc[0].getIndex())
+                shared = any(
+                    c.getDirection() in _STRAIGHT and c.getToLane().allows(VCLASS)
+                    for c in lane.getOutgoing()
+                )
+                length = max(lane.getLength() - APPROACH_MARGIN_M, 0.0)
+                street = a.getName() or a.getID()
+                name = f"{street}: left from {a.getID()} into {turn} at {node.getID()}"
+                common = dict(
+                    junction=node.getID(),
+                    approach_edge=a.getID(),
+                    turn_edge=turn,
+                    lane="shared" if shared else "bay",
+                    approach_length_m=round(length, 2),
+                    signalized=signalized,
+                    name=name,
+                )
+                opposing = [o for o in incoming if o.getID() != a.getID() and _head_on(a, o)]
+                if not opposing:
+                    out.append(
+                        Movement(
+                            opposing_edge=None,
+                            runnable=False,
+                            reason="no head-on opposing approach at the junction",
+                            **common,
+                        )
+                    )
+                    continue
+                for o in opposing:
+                    roads, reason = None, None
+                    try:
+                        roads = find_roads(net, a.getID(), turn, o.getID())
+                    except InputError as err:
+                        reason = str(err)
+                    if reason is None and length <= MIN_APPROACH_M:
+                        reason = (
+                            f"network.approach_length_m: {a.getID()!r} leaves {length:.1f} m "
+                            f"of approach, the study needs more than {MIN_APPROACH_M:g} m"
+                        )
+                    out.append(
+                        Movement(
+                            opposing_edge=o.getID(),
+                            runnable=reason is None,
+                            reason=reason,
+                            roads=roads if reason is None else None,
+                            **common,
+                        )
+                    )
+    out.sort(key=lambda m: (not m.runnable, -m.approach_length_m, m.name, m.opposing_edge or ""))
+    return out
+
+
+def movement_toml(net_file: str, m: Movement) -> str:
+    """A scenario TOML that runs one movement (``net_file`` as the TOML should name it)."""
+    return "\n".join(
+        [
+            f"# {m.name} (opposing {m.opposing_edge})",
+            "[network]",
+            f'net_file = "{net_file}"',
+            f'approach_edge = "{m.approach_edge}"',
+            f'turn_edge = "{m.turn_edge}"',
+            f'opposing_edge = "{m.opposing_edge}"',
+            f"approach_length_m = {min(PAPER_APPROACH_M, m.approach_length_m):.1f}",
+            "",
+        ]
+    )
+
+
+def write_movement_tomls(net_path: Path, found: list[Movement], out_dir: Path) -> list[Path]:
+    """One scenario TOML per runnable movement in ``out_dir``, each naming the network
+    relative to itself."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rel = os.path.relpath(net_path.resolve(), out_dir.resolve())
+    paths = []
+    for m in found:
+        if not m.runnable:
+            continue
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in m.approach_edge)
+        turn = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in m.turn_edge)
+        path = out_dir / f"{safe}__{turn}__{len(paths) + 1:03d}.toml"
+        path.write_text(movement_toml(rel, m))
+        paths.append(path)
+    return paths
