@@ -111,3 +111,31 @@ def test_a_permissive_left_facing_an_opposing_red_turns(split_spec, network_dir,
         assert s["safety_ok"], (strategy, seed, s["safety_violation"])
         assert s["leader_waiting_time_s"] < 69.0, (strategy, seed)
         assert not math.isnan(s["leader_travel_time_s"])
+
+
+def test_an_unseen_vehicle_at_a_held_red_crosses_its_line_at_the_change(hand_junction):
+    """Beyond what is seen (here 95 m out, where the approach begins) a vehicle may come at
+    the top speed; facing a red it can still stop for, it crosses its line at the change."""
+    from leftturn.planning.gaps import predicted_occupations
+
+    buf = (1.8, 0.6)
+    c = hand_junction.conflict(1)
+    free = predicted_occupations(
+        [], 10.0, hand_junction, *buf, coverage_m=95.0, max_speed_mps=16.0, queue=QUEUE
+    )
+    assert min(free[c.opposing_lane]).start_s == pytest.approx(
+        10.0 + (95.0 + c.opposing_in_m - 1.8) / 16.0
+    )
+    held = predicted_occupations(
+        [], 10.0, hand_junction, *buf, coverage_m=95.0, max_speed_mps=16.0, queue=QUEUE.held(20.0)
+    )
+    assert min(held[c.opposing_lane]).start_s == pytest.approx(
+        10.0 + 20.0 + (c.opposing_in_m - 1.8) / 16.0
+    )
+    # 40 m out at 16 m/s it cannot stop at 3 m/s^2 (needs 42.7 m): the red does not hold it.
+    near = predicted_occupations(
+        [], 10.0, hand_junction, *buf, coverage_m=40.0, max_speed_mps=16.0, queue=QUEUE.held(20.0)
+    )
+    assert min(near[c.opposing_lane]).start_s == pytest.approx(
+        10.0 + (40.0 + c.opposing_in_m - 1.8) / 16.0
+    )

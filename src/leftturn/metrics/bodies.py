@@ -115,21 +115,41 @@ def bodies(track: Track) -> np.ndarray:
 
 def swept(track: Track, steps: np.ndarray | None = None) -> np.ndarray:
     """What the body covers from step ``i`` to ``i + 1``, for each ``i`` of ``steps``
-    (all: n - 1 polygons; the body itself for a track of one step). A body that did not
-    move is its rectangle; a moving one, the convex hull of its two rectangles."""
+    (all: n - 1 polygons; the body itself for a track of one step)."""
     c = corners(track.x_m, track.y_m, track.angle_deg, track.length_m, track.width_m)
     if len(c) == 1:
         return shapely.polygons(c)
     idx = np.arange(len(c) - 1) if steps is None else np.asarray(steps)
-    a, b = c[idx], c[idx + 1]
+    return _sweeps(c[idx], c[idx + 1])
+
+
+def _sweeps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The hulls of rectangle pairs ``a[k]``, ``b[k]`` (corners, shape (n, 4, 2)). A body
+    that did not move is its rectangle; one that moved straight ahead (the same heading,
+    the front moved along it, as on a straight lane) the rectangle from the first rear to
+    the second front; any other, the convex hull of its two rectangles."""
     still = np.all(a == b, axis=(1, 2))
-    out = np.empty(len(idx), dtype=object)
+    out = np.empty(len(a), dtype=object)
     if still.any():
         out[still] = shapely.polygons(a[still])
-    moving = ~still
+    d = b[:, 0] - a[:, 0]
+    fwd = a[:, 0] - a[:, 3]  # rear left to front left: the heading times the length
+    cross = d[:, 0] * fwd[:, 1] - d[:, 1] * fwd[:, 0]
+    ahead = (
+        ~still
+        & np.all(np.abs((b[:, 0] - b[:, 3]) - fwd) < 1e-9, axis=1)
+        & (np.abs(cross) < 1e-9 * np.maximum(np.hypot(d[:, 0], d[:, 1]), 1.0))
+        & (d[:, 0] * fwd[:, 0] + d[:, 1] * fwd[:, 1] >= 0.0)
+    )
+    if ahead.any():
+        quad = np.stack([b[ahead, 0], b[ahead, 1], a[ahead, 2], a[ahead, 3]], axis=1)
+        out[ahead] = shapely.polygons(quad)
+    moving = ~still & ~ahead
     if moving.any():
         pts = np.concatenate([a[moving], b[moving]], axis=1)  # (m, 8, 2)
-        out[moving] = shapely.convex_hull(shapely.multipoints(pts))
+        # (The hull of a line through the 8 corners: the same polygon, built faster
+        # than from a multipoint.)
+        out[moving] = shapely.convex_hull(shapely.linestrings(pts))
     return out
 
 
@@ -164,22 +184,23 @@ def _overlap(track: Track, area: shapely.Geometry, i: int, fs: np.ndarray) -> np
 _FRACTIONS = np.linspace(0.0, 1.0, _SUBSTEPS + 1)
 
 
-def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> float:
+def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> float | None:
     """When, within step ``i`` to ``i + 1``, the body enters (or last leaves) ``area``, s:
     the earliest (latest) of ``_SUBSTEPS`` instants at which it overlaps, then the same
     again between that instant and its neighbour that does not (a resolution of a
-    ``_SUBSTEPS ** 2``-th of a step). Where only the sweep between instants touched the
-    area, the whole step: the cautious answer."""
+    ``_SUBSTEPS ** 2``-th of a step). None where it overlaps at none of the instants (its
+    sweep only touched the area, or overlapped it between instants)."""
     t0 = float(track.t_s[i])
     if i + 1 >= len(track):
-        return t0
+        return t0 if _overlap(track, area, i, np.zeros(1))[0] else None
     dt = float(track.t_s[i + 1]) - t0
     lo, hi = 0.0, 1.0
-    for _ in range(_LEVELS):
+    for level in range(_LEVELS):
         fs = lo + (hi - lo) * _FRACTIONS
         inside = np.flatnonzero(_overlap(track, area, i, fs))
         if inside.size == 0:
-            break
+            # None at the first level; at a finer one the bracket's inside end stands.
+            return None if level == 0 else t0 + (hi if entering else lo) * dt
         k = int(inside[0] if entering else inside[-1])
         if entering:
             if k == 0:
@@ -189,16 +210,19 @@ def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> 
             if k == len(fs) - 1:
                 return t0 + float(fs[-1]) * dt
             lo, hi = float(fs[k]), float(fs[k + 1])
-    else:
-        return t0 + (hi if entering else lo) * dt
-    # Nothing overlapped at the instants tried: the step's cautious end.
-    return t0 + (lo if entering else hi) * dt
+    return t0 + (hi if entering else lo) * dt
 
 
 def _runs(area: shapely.Geometry, steps: np.ndarray, sweeps: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) step of each run of consecutive steps whose sweep overlaps ``area``
     (``sweeps``: the sweeps of ``steps``; steps not among them are taken not to)."""
-    hit = shapely.area(shapely.intersection(sweeps, area)) > OVERLAP_M2
+    shapely.prepare(area)
+    hit = shapely.intersects(area, sweeps)
+    if not hit.any():
+        return []
+    # Touching is not overlapping: the area of the few that intersect decides.
+    touching = np.flatnonzero(hit)
+    hit[touching] = shapely.area(shapely.intersection(sweeps[touching], area)) > OVERLAP_M2
     if not hit.any():
         return []
     idx = np.asarray(steps)[hit]
@@ -221,15 +245,34 @@ def _bounds(track: Track, run: tuple[int, int]) -> tuple[float, float, float, fl
 def occupations(track: Track, area: shapely.Geometry) -> list[tuple[float, float]]:
     """The time intervals in which the body overlaps ``area``, s."""
     hulls = swept(track)
-    return [_refine(track, area, run) for run in _runs(area, np.arange(len(hulls)), hulls)]
+    runs = (_refine(track, area, run) for run in _runs(area, np.arange(len(hulls)), hulls))
+    return [r for r in runs if r is not None]
 
 
-def _refine(track: Track, area: shapely.Geometry, run: tuple[int, int]) -> tuple[float, float]:
+def _refine(
+    track: Track, area: shapely.Geometry, run: tuple[int, int]
+) -> tuple[float, float] | None:
+    """The interval a run of steps whose sweeps meet ``area`` spends in it, from the first
+    step at whose instants the body overlaps it to the last; None if at none (the sweeps
+    only touched it)."""
+    first, last = run
     if len(track) == 1:
         t = float(track.t_s[0])
-        return t, t
-    t_in = _edge_time(track, area, run[0], entering=True)
-    t_out = _edge_time(track, area, run[1], entering=False)
+        return (t, t) if _overlap(track, area, 0, np.zeros(1))[0] else None
+    t_in = next(
+        (t for i in range(first, last + 1) if (t := _edge_time(track, area, i, True)) is not None),
+        None,
+    )
+    if t_in is None:
+        return None
+    t_out = next(
+        (
+            t
+            for i in range(last, first - 1, -1)
+            if (t := _edge_time(track, area, i, False)) is not None
+        ),
+        t_in,
+    )
     return t_in, max(t_in, t_out)
 
 
@@ -252,14 +295,24 @@ def _pet(a: tuple[float, float], b: tuple[float, float]) -> float:
     return max(0.0, b[0] - a[1], a[0] - b[1])
 
 
-def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
-    """For each other vehicle whose swept body meets the subject's, and each separate
-    part of where they meet, the pair of occupations closest in time.
+def _split(idx: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) of each run of consecutive step indices in sorted ``idx``."""
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    return [(int(r[0]), int(r[-1])) for r in runs if r.size]
 
-    The instants of entry and exit are refined only where they can matter for the
-    smallest PET. An encounter that is certainly not the smallest (by the bounds the steps
-    of its overlapping sweeps allow) reports the PET of those steps' own times, at least
-    as large as its exact one."""
+
+def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
+    """For each other vehicle whose swept body meets the subject's, the pair of their
+    occupations of the area where the two sweeps overlap that are closest in time.
+
+    A body always lies in its own sweep, so the subject's body overlaps that area exactly
+    when it overlaps the other's sweep, and the other's when it overlaps the subject's:
+    no area needs building to find who was in it when. Where the sweeps meet in separate
+    places (paths that cross twice), every pair of visits is compared, the cautious
+    reading. The instants of entry and exit are refined only where they can matter for
+    the smallest PET; an encounter that certainly is not the smallest (by the bounds the
+    steps of its overlapping sweeps allow) reports the PET of those steps' own times, at
+    least as large as its exact one, and no area."""
     if len(subject) == 0:
         return []
     subject = subject.without_standing()
@@ -267,7 +320,6 @@ def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
     own = swept(subject)
     own_steps = np.arange(len(own))
     tree = shapely.STRtree(own)
-    found = []  # (lower bound, vid, part, subject run, foe run, its track)
     # Only the steps of a rectangle near the subject's sweep can meet it: one query for
     # every vehicle's every rectangle.
     names = [vid for vid, track in others.items() if len(track)]
@@ -280,49 +332,67 @@ def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
     cuts = np.cumsum([0] + [len(c) for c in shapes])
     reach = max(_reach_m(c) for c in shapes)
     every = np.concatenate(shapes)
-    # Cheap before exact: a body lies within its diagonal of its front point, so only
-    # front points that near the subject's sweep can have a rectangle within ``reach``.
-    where = shapely.union_all(own)
+    # Cheap before exact: a body and its step's sweep lie within its diagonal and a
+    # step's reach of its front point, so only front points that near the line of the
+    # subject's front points can have a rectangle within ``reach`` of its sweep.
     radius = max(math.hypot(t.length_m, 0.5 * t.width_m) for t in others.values())
+    own_radius = math.hypot(subject.length_m, 0.5 * subject.width_m)
+    path = np.stack([subject.x_m, subject.y_m], axis=1)
+    line = shapely.linestrings(path) if len(path) > 1 else shapely.points(path[0])
+    own_reach = _reach_m(
+        corners(subject.x_m, subject.y_m, subject.angle_deg, subject.length_m, subject.width_m)
+    )
     # (A buffer's arcs are chords, inside the true ones: 10% and 0.1 m more.)
-    coarse = shapely.buffer(where, 1.1 * (reach + radius) + 0.1, quad_segs=2)
-    fine = shapely.buffer(where, 1.1 * reach + 0.1, quad_segs=2)
+    near_m = 1.1 * (own_radius + own_reach + reach + radius) + 0.1
+    coarse = shapely.buffer(line, near_m, quad_segs=2)
     shapely.prepare(coarse)
-    shapely.prepare(fine)
     front = 0.5 * (every[:, 0] + every[:, 1])
-    rows = np.flatnonzero(shapely.intersects_xy(coarse, front[:, 0], front[:, 1]))
-    near = rows[shapely.intersects(fine, shapely.polygons(every[rows]))]
+    near = np.flatnonzero(shapely.intersects_xy(coarse, front[:, 0], front[:, 1]))
     owner = np.searchsorted(cuts, near, side="right") - 1
-    for k in np.unique(owner):
-        vid, track = names[k], others[names[k]]
-        rows = np.unique(near[owner == k]) - cuts[k]
-        last = max(len(track) - 2, 0)
-        steps = np.unique(np.clip(np.concatenate([rows - 1, rows]), 0, last))
-        theirs = swept(track, steps)
-        pairs = tree.query(theirs, predicate="intersects")
-        if pairs.shape[1] == 0:
-            continue
-        meet = shapely.intersection(
-            shapely.union_all(own[np.unique(pairs[1])]),
-            shapely.union_all(theirs[np.unique(pairs[0])]),
-        )
-        for part in shapely.get_parts(meet):
-            if shapely.get_type_id(part) != 3 or shapely.area(part) < AREA_MIN_M2:
-                continue  # not a polygon (a shared edge or point), or a round-off sliver
-            mine = tree.query(part)
-            mine.sort()
-            for ra in _runs(part, own_steps[mine], own[mine]):
-                a = _bounds(subject, ra)
-                for rb in _runs(part, steps, theirs):
-                    b = _bounds(track, rb)
-                    low = max(0.0, b[0] - a[3], a[0] - b[3])
-                    found.append((low, vid, part, ra, rb, track))
+    # Each vehicle's steps with a near rectangle at either end, all vehicles at once.
+    lengths = np.diff(cuts)
+    local = near - cuts[owner]
+    steps_o = np.concatenate([owner, owner])
+    steps_i = np.concatenate([local - 1, local])
+    last = np.maximum(lengths[steps_o] - 2, 0)
+    steps_i = np.clip(steps_i, 0, last)
+    keys = np.unique(steps_o.astype(np.int64) * (int(cuts[-1]) + 1) + steps_i)
+    steps_o, steps_i = keys // (int(cuts[-1]) + 1), keys % (int(cuts[-1]) + 1)
+    single = lengths[steps_o] == 1
+    first = cuts[steps_o] + steps_i
+    second = np.where(single, first, first + 1)
+    theirs_all = _sweeps(every[first], every[second])
+    hit_theirs, hit_own = tree.query(theirs_all, predicate="intersects")
+    found = []  # (lower bound, vid, subject run, foe run, its track, the sweeps that meet)
+    by_vehicle = np.argsort(steps_o[hit_theirs], kind="stable")
+    hit_theirs, hit_own = hit_theirs[by_vehicle], hit_own[by_vehicle]
+    who = steps_o[hit_theirs]
+    for k in np.unique(who):
+        sel = who == k
+        vid, track = names[int(k)], others[names[int(k)]]
+        mine = np.unique(hit_own[sel])
+        met = np.unique(hit_theirs[sel])
+        meeting = (own[mine], theirs_all[met])
+        for ra in _split(own_steps[mine]):
+            a = _bounds(subject, ra)
+            for rb in _split(steps_i[met]):
+                b = _bounds(track, rb)
+                low = max(0.0, b[0] - a[3], a[0] - b[3])
+                found.append((low, vid, ra, rb, track, meeting))
     found.sort(key=lambda f: (f[0], f[1]))
     best = math.inf
-    out: dict[tuple[str, int], Encounter] = {}
-    for low, vid, part, ra, rb, track in found:
+    out: dict[str, Encounter] = {}
+    for low, vid, ra, rb, track, (mine_sw, theirs_sw) in found:
+        area_m2, centroid = math.nan, (math.nan, math.nan)
         if low <= best:
-            a, b = _refine(subject, part, ra), _refine(track, part, rb)
+            their_sweep, my_sweep = shapely.union_all(theirs_sw), shapely.union_all(mine_sw)
+            a, b = _refine(subject, their_sweep, ra), _refine(track, my_sweep, rb)
+            if a is None or b is None:
+                continue  # the sweeps only touched: no body was ever in the other's way
+            meet = shapely.intersection(my_sweep, their_sweep)
+            area_m2 = float(shapely.area(meet))
+            c = shapely.centroid(meet)
+            centroid = (float(shapely.get_x(c)), float(shapely.get_y(c)))
         else:
             # Certainly not the smallest: the latest entries and earliest exits its steps
             # allow, which give a PET at least as large as the exact one.
@@ -330,17 +400,8 @@ def encounters(subject: Track, others: dict[str, Track]) -> list[Encounter]:
             a, b = (ia[1], max(ia[1], ia[2])), (ib[1], max(ib[1], ib[2]))
         pet = _pet(a, b)
         best = min(best, pet)
-        key = (vid, id(part))
-        if key not in out or pet < out[key].pet_s:
-            c = shapely.centroid(part)
-            out[key] = Encounter(
-                vid,
-                pet,
-                a,
-                b,
-                float(shapely.area(part)),
-                (float(shapely.get_x(c)), float(shapely.get_y(c))),
-            )
+        if vid not in out or pet < out[vid].pet_s:
+            out[vid] = Encounter(vid, pet, a, b, area_m2, centroid)
     return list(out.values())
 
 

@@ -1,0 +1,68 @@
+"""``leftturn scenario movements``: every left turn at a network's signalized junctions,
+runnable or not and why, on the generated Table I network and on a real network shipped in
+SUMO's own package (the RiLSA guideline junction: every left turn has a bay)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from leftturn.config import load_scenario
+from leftturn.scenario.build import ensure_network
+from leftturn.scenario.tools import sumo_home
+
+LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
+RILSA = Path("tools/sumolib/scenario/scenarios/RiLSA1/rilsa1.net.xml")
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.sumo
+def test_the_table_i_left_turns_are_listed_and_written(spec, network_dir, tmp_path) -> None:
+    net = ensure_network(spec, network_dir).net
+    proc = cli("scenario", "movements", str(net), "--json", "--out", str(tmp_path / "s"))
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    keys = {"approach_edge", "turn_edge", "opposing_edge", "lane", "approach_length_m",
+            "signalized", "runnable", "reason"}  # fmt: skip
+    assert all(keys <= set(r) for r in rows)
+    study = next(r for r in rows if (r["approach_edge"], r["turn_edge"]) == ("W2C", "C2N"))
+    assert study["opposing_edge"] == "E2C" and study["lane"] == "shared"
+    assert study["runnable"] and study["reason"] is None and study["approach_length_m"] > 300
+    # The minor approaches' left turns share one lane too, but have no room (or no
+    # through movement on the opposing side): each says why in one line.
+    for r in rows:
+        assert r["runnable"] == (r["reason"] is None)
+        assert r["reason"] is None or "\n" not in r["reason"]
+    written = sorted((tmp_path / "s").glob("*.toml"))
+    assert len(written) == sum(r["runnable"] for r in rows)
+    loaded = [load_scenario(p).network for p in written]
+    assert ("W2C", "C2N", "E2C") in {
+        (n.approach_edge, n.turn_edge, n.opposing_edge) for n in loaded
+    }
+
+
+@pytest.mark.sumo
+def test_a_turn_bay_is_listed_and_refused_with_its_reason() -> None:
+    proc = cli("scenario", "movements", str(sumo_home() / RILSA), "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in proc.stdout.splitlines()]
+    assert len(rows) == 4
+    for r in rows:
+        assert r["lane"] == "bay" and r["signalized"] and not r["runnable"]
+        assert "shared left + through lane" in r["reason"]
+
+
+def test_a_file_that_is_not_a_network_is_refused_in_one_line(tmp_path) -> None:
+    bad = tmp_path / "x.net.xml"
+    bad.write_text("not xml")
+    for path in (bad, tmp_path / "missing.net.xml"):
+        proc = cli("scenario", "movements", str(path))
+        assert proc.returncode == 2
+        assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
