@@ -55,6 +55,7 @@ def test_roads_of_the_generated_network(spec, network_dir) -> None:
         (("W2C", "N2C", "E2C"), "network.turn_edge"),  # does not leave the junction
         (("W2C", "C2S", "E2C"), "network.turn_edge"),  # a right turn, not a left
         (("W2C", "C2N", "C2E"), "network.opposing_edge"),  # leaves, does not arrive
+        (("W2C", "C2N", "N2C"), "network.opposing_edge"),  # a side street, not head-on
     ],
 )
 def test_a_movement_the_study_cannot_run_is_refused(spec, network_dir, edges, needle) -> None:

@@ -3,7 +3,6 @@ run it (``leftturn scenario movements``; the OSM import's template uses the same
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -14,7 +13,15 @@ import sumolib
 
 from leftturn.config import NetworkSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import _LEFT, _STRAIGHT, VCLASS, Roads, find_roads
+from leftturn.scenario.roads import (
+    _LEFT,
+    _STRAIGHT,
+    HEAD_ON_DEG,
+    VCLASS,
+    Roads,
+    arrival_angle_deg,
+    find_roads,
+)
 
 APPROACH_MARGIN_M = 10.0
 """The study approach stops this short of the approach edge's upstream end, m."""
@@ -22,8 +29,6 @@ MIN_APPROACH_M = 50.0
 """The study needs more room than this to approach, m."""
 PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
 """The paper's study approach; a template takes it where the network has room, m."""
-HEAD_ON_DEG = 45.0
-"""An opposing approach arrives within this of head-on."""
 
 
 @dataclass(frozen=True)
@@ -63,16 +68,8 @@ def read_net(path: Path) -> sumolib.net.Net:
         raise InputError(f"{path}: not a SUMO network ({type(err).__name__})") from None
 
 
-def _heading(edge) -> float:
-    """Direction of travel at the edge's downstream end, radians."""
-    shape = edge.getShape()
-    (x0, y0), (x1, y1) = shape[-2], shape[-1]
-    return math.atan2(y1 - y0, x1 - x0)
-
-
 def _head_on(a, o) -> bool:
-    diff = abs((_heading(a) - _heading(o) + math.pi) % (2 * math.pi) - math.pi)
-    return diff >= math.radians(180.0 - HEAD_ON_DEG)
+    return arrival_angle_deg(a, o) >= 180.0 - HEAD_ON_DEG
 
 
 def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Movement]:

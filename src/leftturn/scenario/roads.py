@@ -9,6 +9,7 @@ the signal links follow from the network's connections.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import sumolib
@@ -47,6 +48,23 @@ class Roads:
     """Signal link index of the follower's through movement."""
     opposing_links: tuple[int, ...] = ()
     """Signal link index of each opposing lane's through movement (as ``opposing_lanes``)."""
+
+
+HEAD_ON_DEG = 45.0
+"""An opposing approach arrives within this of head-on, degrees."""
+
+
+def heading_rad(edge) -> float:
+    """Direction of travel at the edge's downstream end, radians."""
+    shape = edge.getShape()
+    (x0, y0), (x1, y1) = shape[-2], shape[-1]
+    return math.atan2(y1 - y0, x1 - x0)
+
+
+def arrival_angle_deg(a, o) -> float:
+    """How far from parallel two edges arrive, degrees (180: head-on)."""
+    diff = (heading_rad(a) - heading_rad(o) + math.pi) % (2 * math.pi) - math.pi
+    return math.degrees(abs(diff))
 
 
 def _edge(net: sumolib.net.Net, edge_id: str, field: str) -> sumolib.net.edge.Edge:
@@ -97,6 +115,13 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
     if o.getToNode().getID() != node.getID():
         raise InputError(
             f"network.opposing_edge: {opposing!r} does not end at junction {node.getID()!r}"
+        )
+    angle = arrival_angle_deg(a, o)
+    if angle < 180.0 - HEAD_ON_DEG:
+        raise InputError(
+            f"network.opposing_edge: {opposing!r} arrives {180.0 - angle:.0f} degrees off "
+            f"head-on against {approach!r}; allowed: within {HEAD_ON_DEG:g} degrees (the "
+            "opposing through stream comes from the other side)"
         )
     lefts = _lane_connections(a, turn, _LEFT)
     if not lefts:
