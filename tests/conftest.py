@@ -86,3 +86,18 @@ def hand_built_junction():
 @pytest.fixture(scope="session")
 def hand_junction():
     return hand_built_junction()
+
+
+def scenario_on(net, approach="W2C", turn="C2N", opposing="E2C", approach_m=300.0, **sections):
+    """A scenario running one movement of the network file ``net`` (the Table I edge
+    names by default), with more ``sections`` of the spec."""
+    from leftturn.config import validate_scenario
+
+    network = {
+        "net_file": str(net),
+        "approach_edge": approach,
+        "turn_edge": turn,
+        "opposing_edge": opposing,
+        "approach_length_m": approach_m,
+    }
+    return validate_scenario({"network": network, **sections})

@@ -10,8 +10,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from tests.conftest import scenario_on
 
-from leftturn.config import ScenarioSpec, validate_scenario
+from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
 from leftturn.scenario.tools import sumo_binary
 
@@ -25,17 +26,7 @@ def skewed(tmp_path_factory) -> ScenarioSpec:
            "-e", str(DATA / "skew60.edg.xml"), "-o", str(net), "--no-turnarounds", "true",
            "--no-warnings", "true"]  # fmt: skip
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
-    return validate_scenario(
-        {
-            "network": {
-                "net_file": str(net),
-                "approach_edge": "W2C",
-                "turn_edge": "C2N",
-                "opposing_edge": "E2C",
-                "approach_length_m": 300.0,
-            }
-        }
-    )
+    return scenario_on(net)
 
 
 @pytest.mark.sumo

@@ -11,8 +11,9 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import pytest
+from tests.conftest import scenario_on
 
-from leftturn.config import ScenarioSpec, validate_scenario
+from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
 from leftturn.planning.conflicts import QueueStart
 from leftturn.planning.gaps import queue_under, red_hold_s
@@ -82,18 +83,7 @@ def _split_phase_net(directory: Path) -> Path:
 @pytest.fixture(scope="module")
 def split_spec(tmp_path_factory) -> ScenarioSpec:
     net = _split_phase_net(tmp_path_factory.mktemp("split"))
-    return validate_scenario(
-        {
-            "network": {
-                "net_file": str(net),
-                "approach_edge": "W2C",
-                "turn_edge": "C2N",
-                "opposing_edge": "E2C",
-                "approach_length_m": 300.0,
-            },
-            "simulation": {"time_limit_s": 300.0},
-        }
-    )
+    return scenario_on(net, simulation={"time_limit_s": 300.0})
 
 
 @pytest.mark.sumo
