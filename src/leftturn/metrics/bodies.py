@@ -7,7 +7,8 @@ its two rectangles: exact for a straight move, within millimetres for the headin
 of one step. The *conflict area* of two vehicles is where what each of them covered over
 the episode overlaps. Each occupies the area from when its body first overlaps it to when
 its body last does; between steps, the pose is interpolated linearly and the instant
-found by bisection, so the result does not snap to the step grid. The PET of the two is
+found on a grid of 32 and then 32 x 32 sub-steps (a thousandth of a step), so the result
+does not snap to the step grid. The PET of the two is
 the time from the first one leaving the area to the second one entering it (0 when both
 were in it at once).
 
@@ -27,9 +28,8 @@ import shapely
 OVERLAP_M2 = 1e-6
 """A body overlaps an area when their intersection exceeds this, m^2 (touching, or a
 floating-point sliver along a shared edge, is not an overlap)."""
-AREA_MIN_M2 = 1e-4
-"""Parts of a conflict area smaller than this are slivers of round-off, m^2."""
 _SUBSTEPS = 32
+"""Instants tried within a step, at each of ``_LEVELS`` levels of refinement."""
 _LEVELS = 2
 
 
@@ -213,23 +213,6 @@ def _edge_time(track: Track, area: shapely.Geometry, i: int, entering: bool) -> 
     return t0 + (hi if entering else lo) * dt
 
 
-def _runs(area: shapely.Geometry, steps: np.ndarray, sweeps: np.ndarray) -> list[tuple[int, int]]:
-    """(first, last) step of each run of consecutive steps whose sweep overlaps ``area``
-    (``sweeps``: the sweeps of ``steps``; steps not among them are taken not to)."""
-    shapely.prepare(area)
-    hit = shapely.intersects(area, sweeps)
-    if not hit.any():
-        return []
-    # Touching is not overlapping: the area of the few that intersect decides.
-    touching = np.flatnonzero(hit)
-    hit[touching] = shapely.area(shapely.intersection(sweeps[touching], area)) > OVERLAP_M2
-    if not hit.any():
-        return []
-    idx = np.asarray(steps)[hit]
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-    return [(int(r[0]), int(r[-1])) for r in runs]
-
-
 def _bounds(track: Track, run: tuple[int, int]) -> tuple[float, float, float, float]:
     """(earliest entry, latest entry, earliest exit, latest exit) a run of steps allows, s."""
     t, n = track.t_s, len(track) - 1
@@ -240,13 +223,6 @@ def _bounds(track: Track, run: tuple[int, int]) -> tuple[float, float, float, fl
         float(t[last]),
         float(t[min(last + 1, n)]),
     )
-
-
-def occupations(track: Track, area: shapely.Geometry) -> list[tuple[float, float]]:
-    """The time intervals in which the body overlaps ``area``, s."""
-    hulls = swept(track)
-    runs = (_refine(track, area, run) for run in _runs(area, np.arange(len(hulls)), hulls))
-    return [r for r in runs if r is not None]
 
 
 def _refine(
