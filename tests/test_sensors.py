@@ -103,3 +103,39 @@ def test_front_camera_contract(junction, std, pos, speed, seed) -> None:
         assert d.speed_mps >= 0.0
         if std == 0.0:
             assert d.to_stop_line_m == pytest.approx(junction.opposing_approach_m - pos)
+
+
+def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
+    """Coverage 300 m, an opposing approach of 90 m: a vehicle still beyond the network's
+    edge is reported where it is on the road beyond, coming at its entry speed; due but not
+    yet in the network, at the approach's start; once in the network, as it is seen. One
+    due before the unit first looked is in the network or gone. On a longer approach
+    (Table I's 402 m) nothing is added."""
+    from dataclasses import replace
+
+    from leftturn.config import V2ISpec
+    from leftturn.sensing.v2i import RoadsideUnit, Upstream
+
+    short = replace(junction, opposing_approach_m=90.0)
+    ups = (
+        Upstream("opp0_0", 9.0, 0, 12.0),  # due before the first look
+        Upstream("opp1_1", 15.0, 1, 12.0),
+        Upstream("opp0_2", 40.0, 0, 12.0),  # (300 - 90) / 12 = 17.5 s: beyond at 10 s
+    )
+    rsu = RoadsideUnit(V2ISpec(coverage_m=300.0), short, ups)
+    msg = rsu.broadcast(10.0, {})
+    assert msg.covered_m == 300.0
+    assert [(r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles] == [
+        (1, 90.0 + 12.0 * 5.0, 12.0)
+    ]
+    assert [r.to_stop_line_m for r in rsu.broadcast(16.0, {}).vehicles] == [90.0]  # late
+    inside = {"opp1_1": vs("opp1_1", "E2C", 1, 5.0, 0.0, 100.0, 1.8)}
+    assert [r.to_stop_line_m for r in rsu.broadcast(16.1, inside).vehicles] == [
+        pytest.approx(short.opposing_approach_m - 5.0)
+    ]
+    # Gone from the range afterwards, it is not announced again.
+    assert rsu.broadcast(30.0, {}).vehicles == ((0, pytest.approx(90.0 + 12.0 * 10.0), 12.0),)
+    long = RoadsideUnit(V2ISpec(coverage_m=300.0), junction, ups)
+    assert long.broadcast(10.0, {}).vehicles == () and long.broadcast(10.0, {}).covered_m == 300.0
+    # No upstream knowledge: the report ends where the approach begins.
+    assert RoadsideUnit(V2ISpec(coverage_m=300.0), short).broadcast(10.0, {}).covered_m == 90.0

@@ -294,13 +294,13 @@ class SituationAwareCAV:
                 msg.sent_s,
                 self.junction,
                 *self._buffers,
-                # A plan may look past the coverage (re-planning covers it); the decision
-                # to enter may not, nor past where the opposing approach begins: a
-                # vehicle can come into being there, unseen until then.
+                # A plan may look past what the report covers (re-planning covers it);
+                # the decision to enter may not: beyond it a vehicle may come unseen (on
+                # a network cut short, one appears where the approach begins).
                 coverage_m=(
                     None
                     if self.spec.plan_beyond_coverage and not commit
-                    else min(self.v2i.coverage_m, self.junction.opposing_approach_m)
+                    else min(self.v2i.coverage_m, msg.covered_m)
                 ),
                 max_speed_mps=self.opposing_max_speed_mps,
                 uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,

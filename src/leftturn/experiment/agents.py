@@ -34,7 +34,7 @@ from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
-from leftturn.sensing.v2i import RoadsideUnit, V2IReceiver
+from leftturn.sensing.v2i import RoadsideUnit, Upstream, V2IReceiver
 from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
 from leftturn.sim.backend import LinkSignal, VehicleState
 
@@ -506,9 +506,12 @@ def make_agents(
     follower: str,
     rnd: EpisodeRandom,
     junction: JunctionMap,
+    upstream: tuple[Upstream, ...] = (),
 ) -> dict[str, Agent]:
     """The agents of one episode, keyed by vehicle id (absent: SUMO drives it). The
-    strategy and the follower model come from their registries."""
+    strategy and the follower model come from their registries. ``upstream``: the opposing
+    vehicles still to enter the network, for a roadside unit whose coverage reaches past
+    the network's edge (:class:`~leftturn.sensing.v2i.RoadsideUnit`)."""
     check_names(strategy, follower)
     dt = spec.simulation.step_length_s
     agents: dict[str, Agent] = {}
@@ -533,7 +536,7 @@ def make_agents(
                 **common,
                 rear=RearCamera(sens, junction, rnd.sensors),
                 front=FrontCamera(sens, junction, rnd.sensors),
-                rsu=RoadsideUnit(spec.v2i, junction),
+                rsu=RoadsideUnit(spec.v2i, junction, upstream),
                 radio=V2IReceiver(spec.v2i, rnd.v2i),
                 center_xy=junction.center_xy,
             )

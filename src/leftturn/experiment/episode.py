@@ -29,6 +29,7 @@ from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.roads import Roads
+from leftturn.sensing.v2i import Upstream
 from leftturn.sim.backend import (
     BackendName,
     Collision,
@@ -206,7 +207,13 @@ def run_episode(
             if spec.conflict.path_model == "network"
             else read_junction_map(files.network.net, spec, path_model="network")
         )
-        agents = make_agents(spec, strategy, follower, rnd, junction)
+        # The opposing vehicles the network's edge hides from a roadside unit that sees
+        # past it: inserted at the lane's speed times their own factor (departSpeed max).
+        upstream = tuple(
+            Upstream(o.vid, o.depart_s, o.lane, junction.opposing_speed_mps * o.speed_factor)
+            for o in files.opposing
+        )
+        agents = make_agents(spec, strategy, follower, rnd, junction, upstream)
         fleet = make_fleet(spec, rnd, junction)
         ssm_file = work / "ssm.xml"
         extra = [

@@ -198,6 +198,9 @@ class JunctionMap:
     opposing_stop_line_m: float = math.inf
     """Farthest an opposing stop line lies from :attr:`center_xy`, m (inf: not known, as
     on a hand-made map)."""
+    opposing_speed_mps: float = math.nan
+    """Speed limit of the opposing approach's through lanes (the fastest), m/s (NaN: not
+    known, as on a hand-made map)."""
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -561,6 +564,10 @@ def read_junction_map(
         roads=roads,
         lane_width_m=float(approach_lane.getWidth()),
         opposing_stop_line_m=float(max(stop_lines)),
+        opposing_speed_mps=max(
+            float(net.getLane(f"{roads.opposing_edge}_{k}").getSpeed())
+            for k in roads.opposing_lanes
+        ),
     )
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)

@@ -8,6 +8,7 @@ episode's V2I generator. The paper's channel is perfect (no delay, no loss), the
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
@@ -31,14 +32,46 @@ class OpposingReport(NamedTuple):
 class V2IMessage:
     sent_s: float
     vehicles: tuple[OpposingReport, ...]
+    covered_m: float = math.inf
+    """How far before the stop line the report is complete, m: a vehicle beyond may be
+    coming unseen."""
+
+
+class Upstream(NamedTuple):
+    """An opposing vehicle still on the road beyond the network's edge, as the unit's
+    upstream detection knows it: when it enters the modelled approach, in which lane, how
+    fast (it is inserted at the lane's speed times its own speed factor)."""
+
+    vid: str
+    depart_s: float
+    lane: int
+    speed_mps: float
 
 
 class RoadsideUnit:
-    """Observes the opposing approach (within its camera coverage) and builds messages."""
+    """Observes the opposing approach (within its camera coverage) and builds messages.
 
-    def __init__(self, spec: V2ISpec, junction: JunctionMap) -> None:
+    Where the modelled opposing approach is shorter than the coverage (a network cut off
+    short of the unit's reach), the road goes on beyond the network's edge and the unit
+    sees it: a vehicle not yet in the network (``upstream``) is reported where it is on
+    that road, coming at its entry speed, and until it is in the network no nearer than
+    the approach's start. With a longer approach (Table I) nothing changes."""
+
+    def __init__(
+        self, spec: V2ISpec, junction: JunctionMap, upstream: tuple[Upstream, ...] = ()
+    ) -> None:
         self._spec = spec
         self._junction = junction
+        start = junction.opposing_approach_m
+        # It sees past the network's edge only where it is told what comes (``upstream``).
+        beyond = spec.coverage_m > start and bool(upstream)
+        self._covered_m = spec.coverage_m if beyond else min(spec.coverage_m, start)
+        self._upstream = (
+            deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid))) if beyond else deque()
+        )
+        self._slowest = min((u.speed_mps for u in upstream), default=1.0)
+        self._seen: set[str] = set()
+        self._since_s: float | None = None
 
     @property
     def reach_m(self) -> float:
@@ -50,14 +83,37 @@ class RoadsideUnit:
 
     def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
         cover = self._spec.coverage_m
-        return V2IMessage(
-            t_s,
-            tuple(
-                OpposingReport(lane, to_stop, s.speed_mps)
-                for s, lane, to_stop in self._junction.opposing_view(nearby)
-                if to_stop <= cover
-            ),
+        seen = tuple(
+            OpposingReport(lane, to_stop, s.speed_mps)
+            for s, lane, to_stop in self._junction.opposing_view(nearby)
+            if to_stop <= cover
         )
+        up = self._upstream
+        if not up:
+            return V2IMessage(t_s, seen, self._covered_m)
+        if self._since_s is None:
+            # Whoever was due before the unit looked first is in the network (seen) or
+            # through and gone.
+            self._since_s = t_s
+            while up and up[0].depart_s < t_s:
+                up.popleft()
+        seen_ids = self._seen
+        start = self._junction.opposing_approach_m
+        coming = []
+        horizon = t_s + (cover - start) / max(self._slowest, 0.1)
+        for u in up:
+            if u.depart_s > horizon:
+                break
+            if u.vid in nearby:
+                seen_ids.add(u.vid)
+            if u.vid in seen_ids:
+                continue
+            to_stop = start + u.speed_mps * max(u.depart_s - t_s, 0.0)
+            if to_stop <= cover:
+                coming.append(OpposingReport(u.lane, to_stop, u.speed_mps))
+        while up and up[0].vid in seen_ids:  # in the network now: seen directly
+            seen_ids.discard(up.popleft().vid)
+        return V2IMessage(t_s, seen + tuple(coming), self._covered_m)
 
 
 @dataclass
