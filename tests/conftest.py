@@ -80,6 +80,7 @@ def hand_built_junction():
         roads=Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2, (5, 6)),
         lane_width_m=3.6,
         opposing_stop_line_m=9.323089616645332,
+        opposing_speed_mps=13.4,
     )
 
 
