@@ -299,10 +299,16 @@ class JunctionMap:
         return lane, -(self.through_length_m + lane_pos_m)
 
 
+_OVERLAP_M2 = 1e-6
+"""A body overlaps an area when their intersection exceeds this, m^2."""
+_GRID_M = 0.25
+"""Front positions along a path at which the bodies are placed, m apart."""
+
+
 def _bodies_along(path: Polyline, s_m: np.ndarray, length_m: float, width_m: float):
     """The rectangles of a body whose front centre is at arc length ``s_m`` along
-    ``path``, headed from the point ``length_m`` behind it on the path (where its rear
-    axle region lies) to its front, as SUMO heads a vehicle on a curve."""
+    ``path``, headed from the point ``length_m`` behind it on the path to its front, as
+    SUMO heads a vehicle on a curve (from its back position to its front)."""
     front, back = points_at(path, s_m), points_at(path, s_m - length_m)
     d = front - back
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
@@ -351,10 +357,6 @@ def _overlap_range(
     return s_in, s_out
 
 
-_OVERLAP_M2 = 1e-6
-_GRID_M = 0.25
-
-
 def body_extents(
     turn: Polyline,
     turn_line_m: float,
@@ -383,15 +385,10 @@ def body_extents(
     lead = _bodies_along(turn, s_l, length_m, width_m)
     opp = _bodies_along(opposing, s_o, length_m, width_m)
 
-    # What each sweeps: consecutive bodies 0.1 m apart and their hulls.
+    # What each sweeps: the hulls of consecutive bodies _GRID_M apart, together.
     def sweep(b: np.ndarray) -> object:
-        pairs = np.concatenate(
-            [
-                shapely.get_coordinates(b).reshape(len(b), 5, 2)[:-1, :4],
-                shapely.get_coordinates(b).reshape(len(b), 5, 2)[1:, :4],
-            ],
-            axis=1,
-        )
+        c = shapely.get_coordinates(b).reshape(len(b), 5, 2)[:, :4]
+        pairs = np.concatenate([c[:-1], c[1:]], axis=1)
         return shapely.union_all(shapely.convex_hull(shapely.multipoints(pairs)))
 
     area = shapely.intersection(sweep(lead), sweep(opp))
