@@ -229,3 +229,17 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
     append_history(rows, hist, label="before", version="0.0.0")
     lines = hist.read_text().splitlines()
     assert len(lines) == 1 + 2 * len(rows) and lines[0].startswith("utc,leftturn,sumo")
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("scenario", "build", "--seed=-5"), "--seed"),  # a ValueError traceback before
+        (("scenario", "build", "--seed=2147483648"), "--seed"),  # a sumocfg SUMO rejects
+        (("reproduce", "--workers=-5"), "--workers"),  # accepted before
+    ],
+)
+def test_out_of_range_counts_are_refused_before_anything_is_written(tmp_path, args, needle):
+    out = tmp_path / "out"
+    _one_line_error(run(*args, "--out", str(out)), needle)
+    assert not out.exists()

@@ -114,7 +114,10 @@ def scenario_build(
     volume: Annotated[float | None, typer.Option(help="Opposing flow, veh/h/lane.")] = None,
 ) -> None:
     """Write SUMO files (plain XML, net.net.xml, routes, .sumocfg) for sumo-gui/netedit."""
-    from leftturn.config import scenario_to_toml
+    from leftturn.config import MAX_SEED, scenario_to_toml
+
+    if not 0 <= seed <= MAX_SEED:
+        raise InputError(f"--seed: must be in 0..{MAX_SEED} (got {seed})")
     from leftturn.experiment.rng import EpisodeRandom
     from leftturn.scenario.build import build_scenario
 
@@ -267,6 +270,8 @@ def reproduce(
         raise InputError(f"--seeds: must be in 1..100000 (got {seeds})")
     if not 0 <= variant_seeds <= 100_000:
         raise InputError(f"--variant-seeds: must be in 0..100000 (got {variant_seeds})")
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers: must be at least 1 (got {workers})")
     from leftturn.experiment.sweep import describe
     from leftturn.report.study import build_report
     from leftturn.store.sqlite import ResultsStore

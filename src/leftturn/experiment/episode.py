@@ -16,7 +16,7 @@ from typing import Any
 
 import pandas as pd
 
-from leftturn.config import ScenarioSpec
+from leftturn.config import MAX_SEED, ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_agents, make_fleet
 from leftturn.experiment.rng import EpisodeRandom
@@ -185,8 +185,8 @@ def run_episode(
     network_dir
         A folder where built networks are cached between episodes.
     """
-    if seed < 0 or seed > 2**31 - 1:
-        raise InputError(f"seed: must be in 0..{2**31 - 1} (got {seed})")
+    if seed < 0 or seed > MAX_SEED:
+        raise InputError(f"seed: must be in 0..{MAX_SEED} (got {seed})")
     check_names(strategy, follower)
     rnd = EpisodeRandom.from_seed(seed)
     # The episode runs the spec as its weather makes it; its identity stays the spec given.
