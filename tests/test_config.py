@@ -63,3 +63,18 @@ def test_toml_round_trip(tmp_path) -> None:
 def test_missing_file(tmp_path) -> None:
     with pytest.raises(InputError, match="no such file"):
         load_scenario(tmp_path / "nope.toml")
+
+
+def test_repeated_sweep_values_are_counted_once_each() -> None:
+    """1 and 1.0 are one value; the note names each repeated value (found by counting, not
+    by a search per value: 40k seeds took 21.6 s that way)."""
+    from leftturn.config import load_sweep
+
+    notes: list[str] = []
+    s = load_sweep(None, {"volumes_vphpl": [600, 600.0, 800, 800, 1000]}, notes.append)
+    assert s.volumes_vphpl == (600.0, 800.0, 1000.0)
+    assert notes == ["volumes_vphpl: removed 2 repeated (600, 600.0, 800)"]
+    seeds = [*range(1, 50_001), 7]
+    notes.clear()
+    assert len(load_sweep(None, {"seeds": seeds}, notes.append).seeds) == 50_000
+    assert notes == ["seeds: removed 1 repeated (7)"]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import tomllib
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -972,7 +973,9 @@ def load_sweep(
             raise InputError(f"{source}: seeds: {len(values)} seeds; at most {MAX_SEEDS}")
         unique = _unique(values)
         if len(unique) < len(values) and notes is not None:
-            repeated = sorted({repr(v) for v in values if values.count(v) > 1})
+            # Counted once, not searched for each value: a million seeds take a second.
+            counts = Counter(t for t in map(_tag, values) if t is not None)
+            repeated = sorted({repr(v) for v in values if counts.get(_tag(v), 0) > 1})
             notes(
                 f"{field}: removed {len(values) - len(unique)} repeated "
                 f"({', '.join(repeated[:5])}{', ...' if len(repeated) > 5 else ''})"
@@ -986,18 +989,24 @@ def load_sweep(
         raise InputError(f"{source}: {err}") from None
 
 
+def _tag(v: Any) -> tuple[type, Any] | None:
+    """What makes two sweep values one: ``1`` and ``1.0`` are one value, ``true`` stays
+    apart (and is then refused by the strict types); None for an unhashable value."""
+    tag = (bool if isinstance(v, bool) else float if isinstance(v, int | float) else type(v), v)
+    try:
+        hash(tag)
+    except TypeError:
+        return None
+    return tag
+
+
 def _unique(values: list[Any] | tuple[Any, ...]) -> list[Any]:
-    """First occurrences, in order; ``1`` and ``1.0`` are one value, ``true`` stays apart
-    (and is then refused by the strict types)."""
+    """First occurrences, in order (:func:`_tag` says which are one)."""
     seen: set[tuple[type, Any]] = set()
     out = []
     for v in values:
-        tag = (bool if isinstance(v, bool) else float if isinstance(v, int | float) else type(v), v)
-        try:
-            hashable = hash(tag) is not None
-        except TypeError:
-            hashable = False
-        if not hashable:
+        tag = _tag(v)
+        if tag is None:
             out.append(v)
             continue
         if tag not in seen:
