@@ -21,6 +21,7 @@ from leftturn.planning.gaps import (
     camera_uncertainty,
     is_gap,
     kinematic_offsets,
+    opposing_top_speed_mps,
     predicted_occupations,
     queue_start,
     queue_under,
@@ -259,7 +260,7 @@ def stop_line_rule(
         own_position_std_m=own_position_std_m,
         decision=decision,
         queue=queue_start(spec, junction),
-        appear_speed_mps=junction.major_speed_mps * spec.demand.speed_factor_max,
+        appear_speed_mps=opposing_top_speed_mps(spec, junction),
     )
 
 

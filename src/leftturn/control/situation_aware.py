@@ -54,6 +54,7 @@ from leftturn.planning.gaps import (
     is_gap,
     keep_promises,
     occupation_offsets,
+    opposing_top_speed_mps,
     predicted_occupations,
     queue_start,
     queue_under,
@@ -182,7 +183,7 @@ class SituationAwareCAV:
             intent=spec.intent,
             v2i=spec.v2i,
             camera_range_m=spec.sensors.front_camera_range_m,
-            opposing_max_speed_mps=junction.major_speed_mps * spec.demand.speed_factor_max,
+            opposing_max_speed_mps=opposing_top_speed_mps(spec, junction),
             follower_position_std_m=math.hypot(
                 spec.sensors.gps_std_m, spec.sensors.rear_camera_std_m
             ),

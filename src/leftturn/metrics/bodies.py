@@ -254,8 +254,8 @@ def _refine(
 
 @dataclass(frozen=True)
 class Encounter:
-    """The closest approach in time of the subject and one other vehicle at one conflict
-    area of theirs (where what each body covered overlaps)."""
+    """The closest approach in time of the subject and one other vehicle at the area where
+    what each body covered overlaps."""
 
     other: str
     pet_s: float

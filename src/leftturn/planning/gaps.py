@@ -70,9 +70,7 @@ class Uncertainty:
 EXACT = Uncertainty()
 
 
-def queue_under(
-    queue: QueueStart | None, state: str, time_to_change_s: float, foes: Iterable = ()
-):
+def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, foes: Iterable = ()):
     """The queue prediction under this step's signals: with a protected green (``G``) of
     its own, opposing traffic faces red until the change; with the opposing movements'
     own signal states and timing (``foes``: anything with ``state`` and
@@ -101,6 +99,12 @@ def red_hold_s(foes: Iterable) -> float:
     return hold if seen else 0.0
 
 
+def opposing_top_speed_mps(spec: ScenarioSpec, junction: JunctionMap) -> float:
+    """The fastest an opposing driver goes: the speed limit times the largest speed
+    factor the demand draws, m/s."""
+    return junction.major_speed_mps * spec.demand.speed_factor_max
+
+
 def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
     """How the scenario predicts standing opposing vehicles (None: at constant speed)."""
     if spec.safety.queue_speed_mps <= 0.0:
@@ -108,7 +112,7 @@ def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
     return QueueStart(
         spec.safety.queue_speed_mps,
         spec.vehicle.max_accel_mps2,
-        junction.major_speed_mps * spec.demand.speed_factor_max,
+        opposing_top_speed_mps(spec, junction),
         stop_decel_mps2=spec.safety.red_stop_decel_mps2,
     )
 

@@ -7,6 +7,7 @@ lane, and how far along the path the leader is clear of the follower's through p
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -220,23 +221,23 @@ class JunctionMap:
         """(opposing lane, part of the through path: 0 approach, 1 junction, 2 exit) of a
         lane, or None off the path."""
         if edge == self.roads.opposing_edge:
-            lanes = self.roads.opposing_lanes
-            if lane_index in lanes:
-                return lane_index, 0
-            # Only through traffic is sent down the opposing edge: a vehicle in one of its
-            # other lanes (overtaking, or in a turn lane by mistake) is a through vehicle
-            # that must come back, and is predicted on the nearest through lane.
-            return min(lanes, key=lambda k: (abs(k - lane_index), k)), 0
+            return self._through_lane(lane_index), 0
         lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
         if lane is not None:
             return lane, 1
         if edge == self.roads.opposing_exit_edge:
-            lanes = self.roads.opposing_lanes
-            if lane_index in lanes:
-                return lane_index, 2
-            # Past the junction on an exit lane no through path of ours ends in.
-            return min(lanes, key=lambda k: (abs(k - lane_index), k)), 2
+            return self._through_lane(lane_index), 2
         return None
+
+    def _through_lane(self, lane_index: int) -> int:
+        """The opposing through lane a vehicle in lane ``lane_index`` of the opposing
+        approach or exit edge is predicted on: its own, or the nearest. Only through
+        traffic is sent down the opposing edge, so one in another lane (overtaking, or in
+        a turn lane by mistake) must come back; on the exit it is past the junction."""
+        lanes = self.roads.opposing_lanes
+        if lane_index in lanes:
+            return lane_index
+        return min(lanes, key=lambda k: (abs(k - lane_index), k))
 
     @cached_property
     def _last_view(self) -> list[Any]:
@@ -408,21 +409,17 @@ def body_extents(
 
 def _cached_extents(*args):
     """:func:`body_extents`, remembered by value: a sweep's episodes read one network again
-    and again, and the extents are a pure function of the shapes and the sizes."""
+    and again, and the extents are a pure function of the shapes and the sizes. (Paths go
+    in as tuples of floats, which come back as the same arrays to the last bit.)"""
     key = tuple(
-        a.tobytes() + bytes(str(a.shape), "ascii") if isinstance(a, np.ndarray) else float(a)
-        for a in args
+        tuple(map(tuple, a.tolist())) if isinstance(a, np.ndarray) else float(a) for a in args
     )
-    hit = _EXTENTS.get(key)
-    if hit is None:
-        hit = _EXTENTS[key] = body_extents(*args)
-        while len(_EXTENTS) > _EXTENTS_KEPT:
-            _EXTENTS.pop(next(iter(_EXTENTS)))
-    return hit
+    return _extents_of(*key)
 
 
-_EXTENTS: dict[tuple, tuple[float, float, float, float] | None] = {}
-_EXTENTS_KEPT = 256
+@functools.lru_cache(maxsize=256)
+def _extents_of(*key) -> tuple[float, float, float, float] | None:
+    return body_extents(*(np.array(k) if isinstance(k, tuple) else k for k in key))
 
 
 def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:

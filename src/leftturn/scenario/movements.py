@@ -55,6 +55,7 @@ class Movement:
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out.pop("roads")
+        out["approach_length_m"] = round(self.approach_length_m, 2)
         return out
 
 
@@ -105,7 +106,7 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                     approach_edge=a.getID(),
                     turn_edge=turn,
                     lane="shared" if shared else "bay",
-                    approach_length_m=round(length, 2),
+                    approach_length_m=length,
                     signalized=signalized,
                     name=name,
                 )

@@ -71,7 +71,7 @@ class RoadsideUnit:
         )
         self._slowest = min((u.speed_mps for u in upstream), default=1.0)
         self._seen: set[str] = set()
-        self._since_s: float | None = None
+        self._looked = False
 
     @property
     def reach_m(self) -> float:
@@ -91,10 +91,10 @@ class RoadsideUnit:
         up = self._upstream
         if not up:
             return V2IMessage(t_s, seen, self._covered_m)
-        if self._since_s is None:
+        if not self._looked:
             # Whoever was due before the unit looked first is in the network (seen) or
             # through and gone.
-            self._since_s = t_s
+            self._looked = True
             while up and up[0].depart_s < t_s:
                 up.popleft()
         seen_ids = self._seen
