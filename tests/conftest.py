@@ -32,7 +32,7 @@ def hand_built_junction():
     pure-logic tests of sensors, gaps and controllers run on it without building a network
     (``tests/test_geometry.py`` checks the real map against the same numbers)."""
     from leftturn.scenario.geometry import ConflictPoint, JunctionMap
-    from leftturn.scenario.roads import Roads
+    from leftturn.scenario.roads import Chain, Roads
 
     half = 1.3710735157997513
     return JunctionMap(
@@ -77,10 +77,17 @@ def hand_built_junction():
         major_speed_mps=13.4,
         vehicle_length_m=4.8,
         vehicle_width_m=1.8,
-        roads=Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2, (5, 6)),
+        roads=Roads(
+            "C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2, (5, 6),
+            approach_chain=Chain(("W2C_1",), (369.0,)),
+            opposing_chains=(Chain(("E2C_0",), (402.0,)), Chain(("E2C_1",), (402.0,))),
+        ),  # fmt: skip
         lane_width_m=3.6,
         opposing_stop_line_m=9.323089616645332,
         opposing_speed_mps=13.4,
+        opposing_edge_m=402.0,
+        opposing_places=(("exit:0", 0, 2, 15.2), ("exit:1", 1, 2, 15.2)),
+        approach_lanes=frozenset({"W2C_1"}),
     )
 
 

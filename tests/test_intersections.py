@@ -41,7 +41,7 @@ def osm_scenario(tmp_path_factory) -> Path:
 def test_roads_of_the_generated_network(spec, network_dir) -> None:
     net = sumolib.net.readNet(str(ensure_network(spec, network_dir).net))
     r = find_roads(net, "W2C", "C2N", "E2C")
-    assert (r.junction, r.through_edge, r.opposing_exit_edge) == ("C", "C2E", "C2W")
+    assert (r.junction, r.follower_edge, r.opposing_exit_edge) == ("C", "C2E", "C2W")
     assert r.approach_lane == spec.network.major_lanes - 1  # the inner, shared lane
     assert r.opposing_lanes == (0, 1) and r.tls == "C"
     assert len({r.leader_link, r.follower_link, *r.opposing_links}) == 4

@@ -49,14 +49,14 @@ def test_the_table_i_left_turns_are_listed_and_written(spec, network_dir, tmp_pa
 
 
 @pytest.mark.sumo
-def test_a_turn_bay_is_listed_and_refused_with_its_reason() -> None:
+def test_a_turn_bay_is_listed_as_runnable() -> None:
+    """SUMO's guideline junction (RiLSA): every left turn has a bay of its own."""
     proc = cli("scenario", "movements", str(sumo_home() / RILSA), "--json")
     assert proc.returncode == 0, proc.stderr
     rows = [json.loads(line) for line in proc.stdout.splitlines()]
     assert len(rows) == 4
     for r in rows:
-        assert r["lane"] == "bay" and r["signalized"] and not r["runnable"]
-        assert "shared left + through lane" in r["reason"]
+        assert r["lane"] == "bay" and r["signalized"] and r["runnable"], r["reason"]
 
 
 def test_a_file_that_is_not_a_network_is_refused_in_one_line(tmp_path) -> None:

@@ -234,11 +234,13 @@ def test_every_controller_keeps_the_envelope_with_strict_opposing(tmp_path, nois
 def test_strict_mode_is_written_into_the_opposing_type(tmp_path) -> None:
     from leftturn.config import SafetySpec, ScenarioSpec
     from leftturn.scenario.demand import write_routes
+    from leftturn.scenario.roads import Chain, Corridor
 
     for strict in (False, True):
         spec = ScenarioSpec(safety=SafetySpec(strict_opposing=strict))
         roads = Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2)
-        text = write_routes(spec, [], tmp_path / "r.rou.xml", 10.0, 0.0, roads).read_text()
+        entry = Corridor(Chain(("W2C_1",), (347.0,)), 10.0, 337.0)
+        text = write_routes(spec, [], tmp_path / "r.rou.xml", entry, 0.0, roads).read_text()
         opposing = next(line for line in text.splitlines() if 'vType id="opposing"' in line)
         assert ('jmIgnoreJunctionFoeProb="1"' in opposing) is strict
         assert "jmIgnoreJunctionFoeProb" not in text.replace(opposing, "")

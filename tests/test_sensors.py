@@ -116,7 +116,7 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     from leftturn.config import V2ISpec
     from leftturn.sensing.v2i import RoadsideUnit, Upstream
 
-    short = replace(junction, opposing_approach_m=90.0)
+    short = replace(junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
     ups = (
         Upstream("opp0_0", 9.0, 0, 12.0),  # due before the first look
         Upstream("opp1_1", 15.0, 1, 12.0),

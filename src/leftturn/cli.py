@@ -96,6 +96,17 @@ def _spec(path: Path | None, volume: float | None, noise: str | None = None):
     return spec
 
 
+def _net_scenario(net: Path):
+    """The default scenario on the network file ``net`` (its own signal program), checked
+    to be a SUMO network."""
+    from leftturn.config import resolve_net_file, validate_scenario
+    from leftturn.scenario.movements import read_net
+
+    read_net(net)
+    data = resolve_net_file({"network": {"net_file": str(net)}}, Path.cwd(), "--net")
+    return validate_scenario(data, source="--net")
+
+
 @scenario_app.command("show")
 def scenario_show(
     spec: Annotated[Path | None, typer.Argument(help="Scenario TOML.")] = None,
@@ -310,7 +321,13 @@ def reproduce(
 
 @app.command("study")
 def study(
-    name: Annotated[str, typer.Argument(help="spectrum, impairments, ... (see --help).")],
+    name: Annotated[
+        str,
+        typer.Argument(
+            help="spectrum, impairments, cooperative, weather or junctions (and any a "
+            "package adds)."
+        ),
+    ],
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("studies"),
     seeds: Annotated[
         int | None, typer.Option(help="Seeds per cell, N of them (the study's small default).")
@@ -327,10 +344,14 @@ def study(
     ] = None,
     workers: Annotated[int | None, typer.Option(help="Worker processes.")] = None,
     new_db: Annotated[bool, NewDbOpt] = False,
+    net: Annotated[
+        Path | None,
+        typer.Option(help="A SUMO network (.net.xml): the junctions study runs on it."),
+    ] = None,
 ) -> None:
     """A study beyond the paper, run and reported: its sweeps into OUT/NAME.sqlite
     (resumable), its page at OUT/NAME/index.html. On the Table I intersection unless
-    --spec names another."""
+    --spec names another; the junctions study on every left turn of --net."""
     from leftturn.config import parse_list
     from leftturn.experiment.sweep import describe
     from leftturn.registry import named_studies
@@ -358,7 +379,16 @@ def study(
     for v in vols:
         if not 0.0 < v <= SATURATION_VPHPL:
             raise InputError(f"--volumes: {v:g} is outside (0, {SATURATION_VPHPL:g}]")
-    parts = spec.parts(tuple(range(first_seed, first_seed + n)), vols, _spec(spec_file, None))
+    base = _spec(spec_file, None)
+    if spec.needs_net:
+        if net is None:
+            raise InputError(f"--net: the {name} study runs on a network file (a .net.xml)")
+        if spec_file is not None:
+            raise InputError("--spec: the junctions study reads everything from --net; drop --spec")
+        base = _net_scenario(net)
+    elif net is not None:
+        raise InputError(f"--net: the {name} study runs on its own scenario; drop --net")
+    parts = spec.parts(tuple(range(first_seed, first_seed + n)), vols, base)
     _out_dir("--out", out)
     db = out / f"{name}.sqlite"
     _fresh_db(db, new_db)
@@ -370,6 +400,8 @@ def study(
             mine = store.episodes()
             done.append((part, mine[mine["key"].isin(set(rep.keys))]))
     label = "the paper's Table I intersection" if spec_file is None else str(spec_file)
+    if net is not None:
+        label = str(net)
     page = build_named_page(spec, done, out / name, label)
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")

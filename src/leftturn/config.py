@@ -75,6 +75,9 @@ class NetworkSpec(_Spec):
     """The edge the leader turns left onto."""
     opposing_edge: str = Field("E2C", min_length=1)
     """The opposing through stream's incoming edge."""
+    follower_movement: Literal["auto", "left", "through"] = "auto"
+    """Where the follower goes: ``through`` from the leader's shared lane, or ``left``
+    behind it; ``auto`` is through on a shared lane and left from a turn bay."""
 
     @model_validator(mode="after")
     def _generation_or_file(self) -> NetworkSpec:

@@ -171,6 +171,7 @@ named_studies: Registry[Any] = Registry(
         "impairments": "leftturn.experiment.studies:IMPAIRMENTS",
         "cooperative": "leftturn.experiment.studies:COOPERATIVE",
         "weather": "leftturn.experiment.studies:WEATHER",
+        "junctions": "leftturn.experiment.studies:JUNCTIONS",
     },
 )
 """The studies of ``leftturn study NAME`` (:class:`~leftturn.experiment.studies.NamedStudy`)."""

@@ -334,13 +334,14 @@ def _loop(
     dt = spec.simulation.step_length_s
     t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
     roads = truth.roads
-    targets = {LEADER_ID: roads.turn_edge, FOLLOWER_ID: roads.through_edge}
+    targets = {LEADER_ID: roads.turn_edge, FOLLOWER_ID: roads.follower_edge}
     links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
     reached: set[str] = set()
     collisions: list[Collision] = []
     completed = False
     full = nearby_range_m(spec)
     waiting = set(agents)  # not departed yet: where they will see from is not known
+    yielding = False
     while True:
         sim.step()
         t = sim.time_s()
@@ -354,6 +355,14 @@ def _loop(
                     waiting.discard(vid)
         states = sim.tracked()
         nearby = sim.nearby()
+        if truth.follower_turns and FOLLOWER_ID in agents and FOLLOWER_ID in states:
+            lead = states.get(LEADER_ID)
+            if not yielding and (lead is None or lead.odometer_m >= truth.stop_line_route_m):
+                # Once the leader is over its stop line, the follower turning behind it
+                # is first at the junction: it yields as SUMO's drivers do (its braking
+                # behind the leader up to then is its own model's).
+                sim.yield_at_junctions(FOLLOWER_ID)
+                yielding = True
         lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
         # The leader's SPaT carries the opposing movements' too (the roadside unit's).
         signals = {LEADER_ID: lead_sig._replace(foes=tuple(opp_sig)), FOLLOWER_ID: fol_sig}
@@ -443,7 +452,7 @@ def _summarise(
         ),
         "follower_travel_time_s": m.travel_time_s(
             fol,
-            truth.roads.through_edge,
+            truth.roads.follower_edge,
             truth.stop_line_route_m + truth.through_length_m,
             dt,
         ),
@@ -524,8 +533,10 @@ def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:
 
 
 def opposing_on_approach(opp: pd.DataFrame, roads: Roads) -> pd.DataFrame:
-    """Rows of opposing vehicles still approaching the junction."""
-    return opp[opp["edge"] == roads.opposing_edge]
+    """Rows of opposing vehicles still approaching the junction (on the opposing edge or
+    the lanes upstream of it)."""
+    upstream = {lane.rsplit("_", 1)[0] for c in roads.opposing_chains for lane in c.lanes}
+    return opp[opp["edge"].isin(upstream | {roads.opposing_edge})]
 
 
 # SUMO is asked for a new radius only when it crosses a multiple of this.

@@ -7,6 +7,7 @@ report page shows against it. The definitions are values: a study is looked up b
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,6 +41,8 @@ class NamedStudy:
     regions: bool = False
     """The page names the safe operating region of x (and where the CAV also classifies
     the follower right)."""
+    needs_net: bool = False
+    """It runs on the network file ``--net`` names (its base scenario names it)."""
 
 
 BASE_METRICS = (
@@ -208,4 +211,70 @@ IMPAIRMENTS = NamedStudy(
         ("safe", "share of episodes within the safety envelope"),
         *BASE_METRICS,
     ),
+)
+
+
+JUNCTION_STRATEGIES = ("base1", "base2", "situation-aware", "sumo")
+"""The paper's three controllers, and SUMO's own driver: what a human-like gap acceptance
+achieves at the same junction, seed and volume."""
+
+
+def _junctions(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
+    """One part per runnable left-turn movement of ``base``'s network file (the first
+    opposing approach of each, the longest approach the network has room for, up to the
+    paper's)."""
+    from pathlib import Path
+
+    from leftturn.errors import InputError
+    from leftturn.scenario.movements import PAPER_APPROACH_M, movements, read_net
+
+    net_file = base.network.net_file
+    if net_file is None:
+        raise InputError("--net: the junctions study runs on a network file (a .net.xml)")
+    parts, seen = [], set()
+    for m in movements(read_net(Path(net_file))):
+        if not m.runnable or (m.approach_edge, m.turn_edge) in seen:
+            continue
+        seen.add((m.approach_edge, m.turn_edge))
+        network = base.network.model_copy(
+            update={
+                "approach_edge": m.approach_edge,
+                "turn_edge": m.turn_edge,
+                "opposing_edge": m.opposing_edge,
+                "approach_length_m": math.floor(10.0 * min(PAPER_APPROACH_M, m.approach_length_m))
+                / 10.0,
+            }
+        )
+        sweep = SweepSpec(
+            volumes_vphpl=volumes,
+            seeds=seeds,
+            scenario=base.model_copy(update={"network": network}),
+            strategies=JUNCTION_STRATEGIES,
+        )
+        title = f"{m.name} (opposing {m.opposing_edge}, {m.lane} lane)"
+        parts.append(StudyPart(title, sweep, "volume_vphpl", "opposing volume (veh/h/lane)"))
+    if not parts:
+        raise InputError(
+            f"--net: {net_file} has no left-turn movement the study can run "
+            "(leftturn scenario movements lists them, with the reasons)"
+        )
+    return parts
+
+
+JUNCTIONS = NamedStudy(
+    "junctions",
+    "Every left turn of a network",
+    "Every left-turn movement at a signalized junction of the network that the study can run "
+    "(leftturn scenario movements), each with its own lanes, signal program and approach: "
+    "the base AVs, the situation-aware CAV and SUMO's own driver, over the same seeds and "
+    "opposing volumes. Travel times, waiting and the follower's braking per movement, and "
+    "safety from the recorded bodies. A movement where SUMO's driver finishes and a "
+    "controller reaches the time limit shows as failed.",
+    _junctions,
+    seeds=3,
+    volumes_vphpl=(300.0, 600.0),
+    metrics=BASE_METRICS,
+    needs_net=True,
 )

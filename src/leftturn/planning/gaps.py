@@ -85,17 +85,20 @@ def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, f
 
 
 def red_hold_s(foes: Iterable) -> float:
-    """How long every one of ``foes`` (signal states with ``state`` and
-    ``time_to_change_s``) still shows red or red-yellow, at least, s: 0 if one does not
-    (or there are none). The next phase may be red again; the hold ends at the change all
-    the same (the cautious reading)."""
+    """How long every one of ``foes`` (signal states with ``state``, ``time_to_change_s``
+    and ``state_left_s``) still shows red, at least, s: 0 if one does not (or there are
+    none). The SPaT's end of the red itself where it says (``state_left_s``: the next
+    phases may be red again); the next phase change where it does not (the cautious
+    reading). Red-yellow holds until its own change (a red-yellow after the red is not
+    counted into the red's end: the hold ends when the red does, the cautious side)."""
     hold = math.inf
     seen = False
     for f in foes:
         seen = True
         if f.state not in "ru":
             return 0.0
-        hold = min(hold, f.time_to_change_s)
+        left = getattr(f, "state_left_s", math.nan) if f.state == "r" else math.nan
+        hold = min(hold, f.time_to_change_s if math.isnan(left) else left)
     return hold if seen else 0.0
 
 

@@ -17,8 +17,9 @@ from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
+from leftturn.scenario.geometry import study_corridor, study_roads
 from leftturn.scenario.network import NetworkFiles, build_network
-from leftturn.scenario.roads import Roads, find_roads
+from leftturn.scenario.roads import Roads
 from leftturn.scenario.tools import netconvert_version
 
 
@@ -30,23 +31,16 @@ class ScenarioFiles:
     routes: Path
     sumocfg: Path
     corridor_start_m: float
-    """Position on the approach lane where the corridor starts (``approach_length_m``
+    """Position on the entry lane where the corridor starts (``approach_length_m``
     before the stop line)."""
     opposing: tuple[OpposingVehicle, ...]
     roads: Roads
 
 
 def corridor_start_m(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> float:
-    """Where the corridor starts on the shared lane; refuses an approach the network does
+    """Where the corridor starts on its entry lane; refuses an approach the network does
     not have room for."""
-    length = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}").getLength()
-    start = length - spec.network.approach_length_m
-    if start < 0:
-        raise InputError(
-            f"network.approach_length_m: {spec.network.approach_length_m:g} m does not fit "
-            f"on approach edge {roads.approach_edge!r} ({length:.1f} m long)"
-        )
-    return start
+    return study_corridor(net, spec, roads).depart_pos_m
 
 
 def external_network(spec: ScenarioSpec) -> NetworkFiles:
@@ -183,12 +177,10 @@ def build_scenario(
         network = build_network(spec, out_dir)
     else:
         network = ensure_network(spec, network_dir)
-    net = sumolib.net.readNet(str(network.net), withInternal=False)
-    roads = find_roads(
-        net, spec.network.approach_edge, spec.network.turn_edge, spec.network.opposing_edge
-    )
-    start = corridor_start_m(net, spec, roads)
-    limit = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}").getSpeed()
+    net = sumolib.net.readNet(str(network.net), withInternal=True)
+    roads = study_roads(net, spec)
+    entry = study_corridor(net, spec, roads)
+    limit = net.getLane(entry.lanes.lanes[0]).getSpeed()
     if spec.demand.entry_speed_mps > limit:
         raise InputError(
             f"demand.entry_speed_mps: {spec.demand.entry_speed_mps:g} exceeds the approach's "
@@ -196,7 +188,7 @@ def build_scenario(
         )
     vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
     routes = write_routes(
-        spec, vehicles, out_dir / "routes.rou.xml", start, spec.demand.entry_speed_mps, roads
+        spec, vehicles, out_dir / "routes.rou.xml", entry, spec.demand.entry_speed_mps, roads
     )
     cfg = write_sumocfg(spec, out_dir / "scenario.sumocfg", network.net, routes, seed)
-    return ScenarioFiles(network, routes, cfg, start, tuple(vehicles), roads)
+    return ScenarioFiles(network, routes, cfg, entry.depart_pos_m, tuple(vehicles), roads)

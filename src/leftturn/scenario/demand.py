@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from leftturn.config import ScenarioSpec
-from leftturn.scenario.roads import Roads
+from leftturn.scenario.roads import Corridor, Roads
 
 LEADER_ID = "leader"
 FOLLOWER_ID = "follower"
@@ -90,13 +90,26 @@ def write_routes(
     spec: ScenarioSpec,
     vehicles: list[OpposingVehicle],
     path: Path,
-    corridor_start_m: float,
+    entry: Corridor,
     entry_speed_mps: float,
     roads: Roads,
 ) -> Path:
-    """Write the route file: vehicle types, routes, and every vehicle sorted by departure."""
+    """Write the route file: vehicle types, routes, and every vehicle sorted by departure.
+
+    The studied vehicles enter at ``entry``; the opposing stream at the start of its lanes'
+    chains (``roads.opposing_chains``; the opposing edge when there are none), each vehicle
+    on the lane that leads to its own opposing lane."""
     v = spec.vehicle
-    inner = roads.approach_lane
+    inner = entry.depart_lane
+    corridor_start_m = entry.depart_pos_m
+    approach = " ".join(entry.edges)
+    opposing = " ".join(
+        roads.opposing_chains[0].edges if roads.opposing_chains else (roads.opposing_edge,)
+    )
+    head = {
+        k: c.first_lane_index
+        for k, c in zip(roads.opposing_lanes, roads.opposing_chains, strict=False)
+    }
     # Strict mode: priority drivers do not give way to a vehicle already in the junction,
     # so a turn that cuts in front of them ends in a collision SUMO detects.
     strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""
@@ -113,10 +126,9 @@ def write_routes(
         # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
         f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
         f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"{strict}/>',
-        f'    <route id="leader_route" edges="{roads.approach_edge} {roads.turn_edge}"/>',
-        f'    <route id="follower_route" edges="{roads.approach_edge} {roads.through_edge}"/>',
-        f'    <route id="opposing_route" '
-        f'edges="{roads.opposing_edge} {roads.opposing_exit_edge}"/>',
+        f'    <route id="leader_route" edges="{approach} {roads.turn_edge}"/>',
+        f'    <route id="follower_route" edges="{approach} {roads.follower_edge}"/>',
+        f'    <route id="opposing_route" edges="{opposing} {roads.opposing_exit_edge}"/>',
     ]
     studied = [
         (
@@ -136,7 +148,7 @@ def write_routes(
         (
             o.depart_s,
             f'    <vehicle id="{o.vid}" type="opposing" route="opposing_route" '
-            f'depart="{o.depart_s:.3f}" departLane="{o.lane}" departPos="0" '
+            f'depart="{o.depart_s:.3f}" departLane="{head.get(o.lane, o.lane)}" departPos="0" '
             f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"/>',
         )
         for o in vehicles

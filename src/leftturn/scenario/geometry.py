@@ -21,7 +21,7 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import Roads, find_roads
+from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads
 
 Polyline = np.ndarray  # shape (n, 2), metres
 
@@ -202,6 +202,21 @@ class JunctionMap:
     opposing_speed_mps: float = math.nan
     """Speed limit of the opposing approach's through lanes (the fastest), m/s (NaN: not
     known, as on a hand-made map)."""
+    opposing_edge_m: float = math.nan
+    """Length of the opposing edge itself (NaN: ``opposing_approach_m``, the edge being
+    the whole approach)."""
+    opposing_places: tuple[tuple[str, int, int, float], ...] = ()
+    """(lane id, opposing lane, part, offset m) of the opposing path's lanes other than
+    the opposing edge's and the exit edge's: part 0 upstream of the opposing edge (a
+    vehicle at lane position p is ``offset - p`` from the stop line), part 1 inside the
+    junction (``-(offset + p)``), part 2 the exit edge's lane (``offset`` the path inside
+    the junction). Empty on a hand-made map: the first internal lane of each path
+    (``opposing_via``) and ``through_length_m`` stand for it."""
+    approach_lanes: frozenset[str] = frozenset()
+    """The lanes of the studied vehicles' corridor up to the stop line, normal and
+    internal (empty: the approach lane alone)."""
+    follower_turns: bool = False
+    """The follower turns left behind the leader (``roads.follower_turns``)."""
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -213,20 +228,33 @@ class JunctionMap:
         return None
 
     @cached_property
-    def _on_path(self) -> dict[tuple[str, int], tuple[int, int] | None]:
+    def _on_path(self) -> dict[tuple[str, int], tuple[int, int, float] | None]:
         """Memo of :meth:`_place`: sensors ask about the same few lanes every step."""
         return {}
 
-    def _place(self, edge: str, lane_index: int) -> tuple[int, int] | None:
-        """(opposing lane, part of the through path: 0 approach, 1 junction, 2 exit) of a
-        lane, or None off the path."""
+    @cached_property
+    def _places(self) -> dict[str, tuple[int, int, float]]:
+        return {lane: (k, part, offset) for lane, k, part, offset in self.opposing_places}
+
+    def _place(self, edge: str, lane_index: int) -> tuple[int, int, float] | None:
+        """(opposing lane, part of the through path: 0 approach, 1 junction, 2 exit,
+        offset, m) of a lane, or None off the path: a vehicle at lane position ``p`` is
+        ``offset - p`` (part 0) or ``-(offset + p)`` (parts 1 and 2) from the stop line."""
         if edge == self.roads.opposing_edge:
-            return self._through_lane(lane_index), 0
+            approach = self.opposing_edge_m
+            if math.isnan(approach):
+                approach = self.opposing_approach_m
+            return self._through_lane(lane_index), 0, approach
+        place = self._places.get(f"{edge}_{lane_index}")
+        if place is not None:
+            return place
         lane = self.opposing_lane_of_via(f"{edge}_{lane_index}")
         if lane is not None:
-            return lane, 1
+            return lane, 1, 0.0
         if edge == self.roads.opposing_exit_edge:
-            return self._through_lane(lane_index), 2
+            k = self._through_lane(lane_index)
+            exit_place = self._places.get(f"{_EXIT}{k}")
+            return k, 2, exit_place[2] if exit_place is not None else self.through_length_m
         return None
 
     def _through_lane(self, lane_index: int) -> int:
@@ -263,7 +291,6 @@ class JunctionMap:
 
     def _view(self, vehicles: Mapping[str, Any]) -> list[tuple[Any, int, float]]:
         places = self._on_path
-        approach, through = self.opposing_approach_m, self.through_length_m
         out = []
         for s in vehicles.values():
             key = (s.edge, s.lane_index)
@@ -272,11 +299,7 @@ class JunctionMap:
                 place = places[key] = self._place(*key)
             if place is None:
                 continue
-            lane, part = place
-            pos = s.lane_pos_m
-            # The same arithmetic as opposing_to_stop_line, to the last bit.
-            to_stop = approach - pos if part == 0 else (-pos if part == 1 else -(through + pos))
-            out.append((s, lane, to_stop))
+            out.append((s, place[0], _to_stop(place, s.lane_pos_m)))
         return out
 
     def opposing_to_stop_line(
@@ -292,12 +315,21 @@ class JunctionMap:
         place = memo[key]
         if place is None:
             return None
-        lane, part = place
-        if part == 0:
-            return lane, self.opposing_approach_m - lane_pos_m
-        if part == 1:
-            return lane, -lane_pos_m
-        return lane, -(self.through_length_m + lane_pos_m)
+        return place[0], _to_stop(place, lane_pos_m)
+
+
+_EXIT = "exit:"
+"""Key prefix of the exit part's offset in :attr:`JunctionMap.opposing_places`."""
+
+
+def _to_stop(place: tuple[int, int, float], pos_m: float) -> float:
+    """Distance of the front to the opposing stop line, m (negative past it)."""
+    _, part, offset = place
+    if part == 0:
+        return offset - pos_m
+    if offset == 0.0:
+        return -pos_m  # not -(0.0 + pos): the same bits as before the offsets
+    return -(offset + pos_m)
 
 
 _OVERLAP_M2 = 1e-6
@@ -451,10 +483,32 @@ def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
     return np.array(pts)
 
 
+def opposing_need_m(spec: ScenarioSpec) -> float:
+    """How far upstream the opposing stream is inserted, at most, m: as far as the roadside
+    unit and the front camera see (the roadside unit reports the rest from the inserted
+    schedule, :class:`~leftturn.sensing.v2i.Upstream`)."""
+    return max(spec.v2i.coverage_m, spec.sensors.front_camera_range_m)
+
+
 def study_roads(net: sumolib.net.Net, spec: ScenarioSpec) -> Roads:
-    """The study movement the spec names, found on ``net``."""
+    """The study movement the spec names, found on ``net`` (read with its internal lanes),
+    with the lanes upstream of both approaches as far as the study needs them."""
     n = spec.network
-    return find_roads(net, n.approach_edge, n.turn_edge, n.opposing_edge)
+    return find_roads(
+        net,
+        n.approach_edge,
+        n.turn_edge,
+        n.opposing_edge,
+        n.follower_movement,
+        approach_need_m=n.approach_length_m,
+        opposing_need_m=opposing_need_m(spec),
+    )
+
+
+def study_corridor(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> Corridor:
+    """Where the studied vehicles enter (``approach_length_m`` before the stop line)."""
+    length = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}").getLength()
+    return corridor(roads, length, spec.network.approach_length_m)
 
 
 def read_junction_map(
@@ -465,10 +519,11 @@ def read_junction_map(
     path)."""
     net = sumolib.net.readNet(str(net_path), withInternal=True)
     roads = study_roads(net, spec)
+    entry = study_corridor(net, spec, roads)
     approach_lane = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}")
     approach = approach_lane.getID()
     leader_via = _via_chain(net, approach, roads.turn_edge)
-    follower_via = _via_chain(net, approach, roads.through_edge)
+    follower_via = _via_chain(net, approach, roads.follower_edge)
     turn = _shape(net, leader_via)
     through = _shape(net, follower_via)
     # The paths the bodies sweep: from the approach lane over the junction onto the exit
@@ -481,9 +536,24 @@ def read_junction_map(
     opposing_via = []
     cx, cy = net.getNode(roads.junction).getCoord()
     stop_lines = []
+    edge_m = net.getEdge(roads.opposing_edge).getLength()
+    places: list[tuple[str, int, int, float]] = []
+    starts = [edge_m]
+    for k, chain in zip(roads.opposing_lanes, roads.opposing_chains, strict=False):
+        # Upstream of the opposing edge: its length, and the lanes between.
+        to_end = chain.to_stop_line_m()
+        for lid in chain.lanes[:-1]:
+            places.append((lid, k, 0, to_end[lid] - chain.lengths_m[-1] + edge_m))
+        starts.append(chain.length_m - chain.lengths_m[-1] + edge_m)
     for lane in roads.opposing_lanes:
         via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
         opposing_via.append((lane, via[0]))
+        inside = 0.0
+        for part in via:
+            if part != via[0]:
+                places.append((part, lane, 1, inside))
+            inside += net.getLane(part).getLength()
+        places.append((f"{_EXIT}{lane}", lane, 2, sum(net.getLane(v).getLength() for v in via)))
         path = _shape(net, via)
         stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
         hits = _crossings(turn, path)
@@ -538,7 +608,7 @@ def read_junction_map(
             break
     junction = JunctionMap(
         # The corridor starts approach_length_m before the stop line (scenario.build).
-        stop_line_route_m=spec.network.approach_length_m,
+        stop_line_route_m=entry.to_stop_line_m,
         center_xy=(float(cx), float(cy)),
         turn_path=tuple((float(x), float(y)) for x, y in turn),
         turn_length_m=sum(net.getLane(v).getLength() for v in leader_via),
@@ -546,7 +616,7 @@ def read_junction_map(
         through_length_m=sum(net.getLane(v).getLength() for v in follower_via),
         conflicts=points,
         clear_s_m=clear,
-        opposing_approach_m=net.getEdge(roads.opposing_edge).getLength(),
+        opposing_approach_m=max(starts),
         opposing_via=tuple(opposing_via),
         leader_via=tuple(leader_via),
         follower_via=tuple(follower_via),
@@ -562,6 +632,10 @@ def read_junction_map(
             float(net.getLane(f"{roads.opposing_edge}_{k}").getSpeed())
             for k in roads.opposing_lanes
         ),
+        opposing_edge_m=edge_m,
+        opposing_places=tuple(places),
+        approach_lanes=frozenset(entry.lanes.lanes),
+        follower_turns=roads.follower_turns,
     )
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)

@@ -11,7 +11,7 @@ from xml.sax import SAXException
 
 import sumolib
 
-from leftturn.config import NetworkSpec
+from leftturn.config import NetworkSpec, ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.scenario.roads import (
     _LEFT,
@@ -21,10 +21,19 @@ from leftturn.scenario.roads import (
     Roads,
     arrival_angle_deg,
     find_roads,
+    upstream_chain,
 )
 
 APPROACH_MARGIN_M = 10.0
-"""The study approach stops this short of the approach edge's upstream end, m."""
+"""The study approach stops this short of the upstream end of the approach's lanes, m."""
+LONGEST_LISTED_M = 1000.0
+"""The approach's lanes are followed upstream this far at most, m."""
+OPPOSING_NEED_M = max(
+    ScenarioSpec.model_fields["v2i"].default.coverage_m,
+    ScenarioSpec.model_fields["sensors"].default.front_camera_range_m,
+)
+"""How far upstream the default scenario inserts the opposing stream, m
+(``scenario.geometry.opposing_need_m``)."""
 MIN_APPROACH_M = 50.0
 """The study needs more room than this to approach, m."""
 PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
@@ -44,7 +53,8 @@ class Movement:
     """``shared``: the turn's innermost lane also carries the through movement; ``bay``: the
     left turn has a lane of its own."""
     approach_length_m: float
-    """The longest study approach the approach edge has room for, m."""
+    """The longest study approach the lanes up to the stop line have room for (across
+    split edges and unsignalized priority nodes, up to 1000 m), m."""
     signalized: bool
     runnable: bool
     reason: str | None
@@ -64,7 +74,7 @@ def read_net(path: Path) -> sumolib.net.Net:
     if not path.is_file():
         raise InputError(f"{path}: no such file (a SUMO .net.xml is needed)")
     try:
-        return sumolib.net.readNet(str(path), withInternal=False)
+        return sumolib.net.readNet(str(path), withInternal=True)
     except (SAXException, ValueError, KeyError, IndexError, AttributeError) as err:
         raise InputError(f"{path}: not a SUMO network ({type(err).__name__})") from None
 
@@ -80,7 +90,13 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
     first."""
     out = []
     for node in net.getNodes():
-        incoming = node.getIncoming()
+        # Normal edges that carry cars (the network is read with its internal lanes, and a
+        # footway or a cycle track is no approach).
+        incoming = [
+            e
+            for e in node.getIncoming()
+            if not e.getID().startswith(":") and any(ln.allows(VCLASS) for ln in e.getLanes())
+        ]
         for a in incoming:
             lefts: dict[str, list] = {}
             for ln in a.getLanes():
@@ -98,7 +114,8 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                     c.getDirection() in _STRAIGHT and c.getToLane().allows(VCLASS)
                     for c in lane.getOutgoing()
                 )
-                length = max(lane.getLength() - APPROACH_MARGIN_M, 0.0)
+                chain = upstream_chain(net, lane.getID(), LONGEST_LISTED_M, node.getID())
+                length = max(chain.length_m - APPROACH_MARGIN_M, 0.0)
                 street = a.getName() or a.getID()
                 name = f"{street}: left from {a.getID()} into {turn} at {node.getID()}"
                 common = dict(
@@ -124,13 +141,21 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                 for o in opposing:
                     roads, reason = None, None
                     try:
-                        roads = find_roads(net, a.getID(), turn, o.getID())
+                        roads = find_roads(
+                            net,
+                            a.getID(),
+                            turn,
+                            o.getID(),
+                            approach_need_m=LONGEST_LISTED_M,
+                            opposing_need_m=OPPOSING_NEED_M,
+                        )
                     except InputError as err:
                         reason = str(err)
                     if reason is None and length <= MIN_APPROACH_M:
                         reason = (
-                            f"network.approach_length_m: {a.getID()!r} leaves {length:.1f} m "
-                            f"of approach, the study needs more than {MIN_APPROACH_M:g} m"
+                            f"network.approach_length_m: the lanes up to {a.getID()!r} leave "
+                            f"{length:.1f} m of approach, the study needs more than "
+                            f"{MIN_APPROACH_M:g} m"
                         )
                     out.append(
                         Movement(

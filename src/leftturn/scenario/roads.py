@@ -3,14 +3,17 @@ opposing stream use, read from the network itself (generated or the user's own).
 
 The user names three edges: the leader's and follower's incoming edge, the edge the
 leader turns left onto, and the opposing through stream's incoming edge. The junction,
-the shared lane, the follower's straight exit, the opposing stream's exit and lanes, and
-the signal links follow from the network's connections.
+the turn's lane (shared with the through movement, or a bay of its own), the follower's
+exit, the opposing stream's exit and lanes, the signal links, and the chains of lanes
+upstream of both approaches (across split edges and unsignalized priority nodes) follow
+from the network's connections.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import sumolib
 
@@ -26,18 +29,52 @@ _STRAIGHT = ("s",)
 
 
 @dataclass(frozen=True)
+class Chain:
+    """Lanes a vehicle drives one after another up to a stop line: normal lanes and the
+    internal lanes of the unsignalized nodes between them, in driving order, the last one
+    ending at the stop line."""
+
+    lanes: tuple[str, ...]
+    lengths_m: tuple[float, ...]
+
+    @property
+    def length_m(self) -> float:
+        """From the start of the first lane to the stop line, m."""
+        return float(sum(self.lengths_m))
+
+    @property
+    def edges(self) -> tuple[str, ...]:
+        """The normal edges of the chain, in driving order (a route's first edges)."""
+        return tuple(lane.rsplit("_", 1)[0] for lane in self.lanes if not lane.startswith(":"))
+
+    @property
+    def first_lane_index(self) -> int:
+        return int(self.lanes[0].rsplit("_", 1)[1])
+
+    def to_stop_line_m(self) -> dict[str, float]:
+        """For each lane, the distance from its start to the stop line, m: a vehicle on it
+        at lane position ``p`` is that less ``p`` from the line."""
+        out, rest = {}, 0.0
+        for lane, length in zip(reversed(self.lanes), reversed(self.lengths_m), strict=True):
+            rest += length
+            out[lane] = rest
+        return out
+
+
+@dataclass(frozen=True)
 class Roads:
     """Edge and lane ids of the study movement."""
 
     junction: str
     approach_edge: str
     turn_edge: str
-    through_edge: str
-    """Where the follower goes straight on from the shared lane."""
+    follower_edge: str
+    """Where the follower leaves the junction: straight on from a shared lane, or the turn
+    edge when it turns left too (``follower_turns``)."""
     opposing_edge: str
     opposing_exit_edge: str
     approach_lane: int
-    """Index of the shared lane (left turn + through) on the approach edge."""
+    """Index of the leader's lane (the innermost left-turn lane) on the approach edge."""
     opposing_lanes: tuple[int, ...]
     """Lanes of the opposing edge that carry through traffic."""
     tls: str | None
@@ -45,9 +82,20 @@ class Roads:
     leader_link: int
     """Signal link index of the leader's left turn (-1 without a signal)."""
     follower_link: int
-    """Signal link index of the follower's through movement."""
+    """Signal link index of the follower's movement."""
     opposing_links: tuple[int, ...] = ()
     """Signal link index of each opposing lane's through movement (as ``opposing_lanes``)."""
+    lane_kind: Literal["shared", "bay"] = "shared"
+    """``shared``: the leader's lane also carries the through movement; ``bay``: the left
+    turn has a lane of its own."""
+    follower_turns: bool = False
+    """The follower turns left behind the leader (from a bay it must)."""
+    approach_chain: Chain | None = None
+    """The leader's lanes up to its stop line, the approach lane last (None: that lane
+    alone, as on a hand-made map)."""
+    opposing_chains: tuple[Chain, ...] = ()
+    """Each opposing through lane's chain (as ``opposing_lanes``; all over the same edges,
+    each starting on a lane of its own); empty: the opposing edge alone."""
 
 
 HEAD_ON_DEG = 45.0
@@ -90,6 +138,101 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
     return out
 
 
+FollowerMovement = Literal["auto", "left", "through"]
+"""``auto``: through from a shared lane, left from a bay."""
+
+_TLS_NODE_TYPES = ("traffic_light", "traffic_light_right_on_red", "traffic_light_unregulated")
+
+
+def _via_lanes(net: sumolib.net.Net, conn) -> list[str]:
+    """The internal lanes of a connection, in driving order (an internal junction splits
+    one in two)."""
+    via = conn.getViaLaneID()
+    if not via:
+        return []
+    chain = [via]
+    while True:
+        nxt = [c.getViaLaneID() for c in net.getLane(chain[-1]).getOutgoing() if c.getViaLaneID()]
+        if not nxt:
+            return chain
+        chain.append(nxt[0])
+
+
+def _upstream_step(lane):
+    """The connection by which traffic continues into ``lane`` along its road (None where
+    the road begins, or at a signal, a junction where it is not the major road, or a
+    turn from another road)."""
+    node = lane.getEdge().getFromNode()
+    if node.getType() in _TLS_NODE_TYPES:
+        return None
+    into = [
+        c
+        for c in lane.getIncomingConnections()
+        if not c.getFromLane().getID().startswith(":")
+        and c.getFromLane().allows(VCLASS)
+        and c.getDirection() != "t"
+    ]
+    from_edges = {c.getFrom().getID() for c in into}
+    keep = [
+        c
+        for c in into
+        if c.getState() == "M"
+        and not c.getTLSID()
+        and (c.getDirection() in _STRAIGHT or len(from_edges) == 1)
+    ]
+    if not keep:
+        return None
+    return max(keep, key=lambda c: c.getFromLane().getIndex())
+
+
+def upstream_chain(net: sumolib.net.Net, lane_id: str, need_m: float, stop_node: str) -> Chain:
+    """The chain of lanes leading into ``lane_id`` (a lane ending at a stop line), walked
+    upstream along its road until it is ``need_m`` long or the road begins, meets a
+    signal or a junction where it is not the major road, or comes back to
+    ``stop_node``. Needs a network read with its internal lanes."""
+    lane = net.getLane(lane_id)
+    lanes, lengths = [lane_id], [float(lane.getLength())]
+    seen = {lane.getEdge().getID()}
+    while sum(lengths) < need_m:
+        c = _upstream_step(lane)
+        if c is None:
+            break
+        prev = c.getFromLane()
+        if prev.getEdge().getID() in seen or prev.getEdge().getFromNode().getID() == stop_node:
+            break
+        seen.add(prev.getEdge().getID())
+        via = _via_lanes(net, c)
+        lanes[:0] = [prev.getID(), *via]
+        lengths[:0] = [float(prev.getLength()), *(float(net.getLane(v).getLength()) for v in via)]
+        lane = prev
+    return Chain(tuple(lanes), tuple(lengths))
+
+
+def _common_chains(chains: list[Chain]) -> tuple[Chain, ...]:
+    """The chains cut to the edges they all share, counted back from the stop line, and to
+    where each still starts on a lane of its own."""
+    edges = [c.edges for c in chains]
+    depth = min(len(e) for e in edges)
+    while depth > 1:
+        tails = {e[-depth:] for e in edges}
+        heads = [_first_lane_at_depth(c, depth) for c in chains]
+        if len(tails) == 1 and len(set(heads)) == len(heads):
+            break
+        depth -= 1
+    return tuple(_cut(c, depth) for c in chains)
+
+
+def _first_lane_at_depth(chain: Chain, depth: int) -> str:
+    normal = [lane for lane in chain.lanes if not lane.startswith(":")]
+    return normal[-depth]
+
+
+def _cut(chain: Chain, depth: int) -> Chain:
+    """The chain from its ``depth``-th normal lane counted back from the stop line."""
+    first = chain.lanes.index(_first_lane_at_depth(chain, depth))
+    return Chain(chain.lanes[first:], chain.lengths_m[first:])
+
+
 def _straight_exit(edge) -> str | None:
     for lane in reversed(edge.getLanes()):
         if not lane.allows(VCLASS):
@@ -100,9 +243,22 @@ def _straight_exit(edge) -> str | None:
     return None
 
 
-def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) -> Roads:
+def find_roads(
+    net: sumolib.net.Net,
+    approach: str,
+    turn: str,
+    opposing: str,
+    follower_movement: FollowerMovement = "auto",
+    approach_need_m: float = 0.0,
+    opposing_need_m: float = 0.0,
+) -> Roads:
     """The study movement on ``net``; refuses (naming the field) a movement the study
-    cannot run: no left turn, no shared lane, an opposing edge from elsewhere."""
+    cannot run: no left turn, an opposing edge from elsewhere, a follower movement the
+    lane does not have.
+
+    With ``approach_need_m`` or ``opposing_need_m`` above zero, the chains of lanes
+    upstream of the approaches are walked until that long (or the road upstream stops
+    being one road); that needs ``net`` read with its internal lanes."""
     a = _edge(net, approach, "approach_edge")
     t = _edge(net, turn, "turn_edge")
     o = _edge(net, opposing, "opposing_edge")
@@ -134,12 +290,14 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
         for c in a.getLanes()[lane].getOutgoing()
         if c.getDirection() in _STRAIGHT and c.getToLane().allows(VCLASS)
     ]
-    if not throughs:
+    kind: Literal["shared", "bay"] = "shared" if throughs else "bay"
+    if follower_movement == "through" and not throughs:
         raise InputError(
-            f"network.approach_edge: lane {approach}_{lane} turns left but carries no "
-            "through movement; the study needs a shared left + through lane"
+            f"network.follower_movement: lane {approach}_{lane} is a left-turn bay (no "
+            "through movement); allowed here: auto or left"
         )
-    through = throughs[0]
+    follower_turns = follower_movement == "left" or not throughs
+    follower = left if follower_turns else throughs[0]
     exit_edge = _straight_exit(o)
     if exit_edge is None:
         raise InputError(f"network.opposing_edge: {opposing!r} has no through movement")
@@ -157,18 +315,93 @@ def find_roads(net: sumolib.net.Net, approach: str, turn: str, opposing: str) ->
         raise InputError(
             f"network.opposing_edge: no lane of {opposing!r} carries {VCLASS} through traffic"
         )
+    chain = None
+    if approach_need_m > 0.0:
+        chain = upstream_chain(net, f"{approach}_{lane}", approach_need_m, node.getID())
+    chains: tuple[Chain, ...] = ()
+    if opposing_need_m > 0.0:
+        chains = _common_chains(
+            [
+                upstream_chain(net, f"{opposing}_{k}", opposing_need_m, node.getID())
+                for k in opp_lanes
+            ]
+        )
     tls = left.getTLSID() or None
     return Roads(
         junction=node.getID(),
         approach_edge=approach,
         turn_edge=turn,
-        through_edge=through.getTo().getID(),
+        follower_edge=follower.getTo().getID(),
         opposing_edge=opposing,
         opposing_exit_edge=exit_edge,
         approach_lane=lane,
         opposing_lanes=opp_lanes,
         tls=tls,
         leader_link=int(left.getTLLinkIndex()) if tls else -1,
-        follower_link=int(through.getTLLinkIndex()) if through.getTLSID() else -1,
+        follower_link=int(follower.getTLLinkIndex()) if follower.getTLSID() else -1,
         opposing_links=tuple(int(c.getTLLinkIndex()) if c.getTLSID() else -1 for _, c in opp),
+        lane_kind=kind,
+        follower_turns=follower_turns,
+        approach_chain=chain,
+        opposing_chains=chains,
     )
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """Where the studied vehicles enter: the first lane of their chain, their position on
+    it, and how far that is from the stop line along the chain."""
+
+    lanes: Chain
+    """The chain from the entry lane to the stop line."""
+    depart_pos_m: float
+    """Front position on the entry lane, m."""
+    to_stop_line_m: float
+    """Route distance from the entry to the stop line, m (``approach_length_m``, or a
+    little more where that would start inside an unsignalized node)."""
+
+    @property
+    def edges(self) -> tuple[str, ...]:
+        return self.lanes.edges
+
+    @property
+    def depart_lane(self) -> int:
+        return self.lanes.first_lane_index
+
+
+def corridor(roads: Roads, approach_lane_length_m: float, approach_m: float) -> Corridor:
+    """The corridor that starts ``approach_m`` before the leader's stop line, along the
+    approach chain; refuses one the network has no room for."""
+    chain = roads.approach_chain or Chain(
+        (f"{roads.approach_edge}_{roads.approach_lane}",), (approach_lane_length_m,)
+    )
+    if approach_lane_length_m >= approach_m:
+        # On the approach lane itself (the paper's case): its own arithmetic.
+        last = Chain(chain.lanes[-1:], (approach_lane_length_m,))
+        return Corridor(last, approach_lane_length_m - approach_m, approach_m)
+    if chain.length_m < approach_m:
+        edges = " ".join(chain.edges)
+        raise InputError(
+            f"network.approach_length_m: {approach_m:g} m does not fit on the approach to "
+            f"junction {roads.junction!r} (its lanes upstream of the stop line, over edges "
+            f"{edges}, give {chain.length_m:.1f} m)"
+        )
+    to_end = chain.to_stop_line_m()
+    for k, lane in enumerate(chain.lanes):
+        start = to_end[lane]
+        if start < approach_m:
+            continue
+        nxt = to_end[chain.lanes[k + 1]] if k + 1 < len(chain.lanes) else 0.0
+        if nxt >= approach_m:
+            continue
+        # The corridor starts on this lane.
+        if not lane.startswith(":"):
+            pos = start - approach_m
+            return Corridor(Chain(chain.lanes[k:], chain.lengths_m[k:]), pos, approach_m)
+        # Inside a node: from the end of the normal lane before it (a vehicle enters on a
+        # normal lane), a little more than asked.
+        j = max(i for i in range(k) if not chain.lanes[i].startswith(":"))
+        pos = max(chain.lengths_m[j] - 0.1, 0.0)
+        rest = Chain(chain.lanes[j:], chain.lengths_m[j:])
+        return Corridor(rest, pos, to_end[chain.lanes[j]] - pos)
+    raise AssertionError("unreachable: the chain is long enough")

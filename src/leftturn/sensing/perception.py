@@ -22,8 +22,11 @@ def leader_blocks_through_path(leader: VehicleState, junction: JunctionMap) -> b
     """Whether the left-turning leader still stands on the follower's through path.
 
     It does until its rear is past the point of its turn where it is beside, not on, the
-    through path (``JunctionMap.clear_s_m``).
+    through path (``JunctionMap.clear_s_m``). A follower that turns left behind it drives
+    the same path: the leader stays ahead of it.
     """
+    if junction.follower_turns:
+        return True
     if leader.edge == junction.roads.turn_edge:
         return False
     rear_s = leader.odometer_m - junction.vehicle_length_m - junction.stop_line_route_m

@@ -97,25 +97,27 @@ class RearCamera:
         self.range_m = spec.rear_camera_range_m
         self._noise = GaussianNoise(spec.rear_camera_std_m, rng)
         self._junction = junction
+        j = junction
+        self._corridor = j.approach_lanes or {f"{j.roads.approach_edge}_{j.approach_lane_index}"}
+        self._edges = {lane.rsplit("_", 1)[0] for lane in self._corridor}
 
     def _same_lane_behind(self, own: VehicleState, other: VehicleState) -> bool:
         if other.edge == own.edge and other.lane_index == own.lane_index:
             return other.odometer_m < own.odometer_m
-        # Turning inside the junction, the camera still sees the vehicle on the lane it left.
+        # Along the corridor's lanes, and turning inside the junction, the camera sees the
+        # vehicle on the lanes it came along.
         own_lane = f"{own.edge}_{own.lane_index}"
-        inner = self._junction.approach_lane_index
-        return (
-            own_lane in self._junction.leader_via
-            and other.edge == self._junction.roads.approach_edge
-            and other.lane_index == inner
+        corridor = self._corridor
+        return (own_lane in corridor or own_lane in self._junction.leader_via) and (
+            f"{other.edge}_{other.lane_index}" in corridor
         )
 
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
     ) -> RearReading | None:
         best: float | None = None
-        # Only a vehicle on its own edge or on the approach can be behind it in its lane.
-        edges = (own.edge, self._junction.roads.approach_edge)
+        # Only a vehicle on its own edge or on the corridor can be behind it in its lane.
+        edges = self._edges | {own.edge}
         for other in others.values():
             if other.edge not in edges or other.vid == own.vid:
                 continue

@@ -27,6 +27,9 @@ BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
 # checks, and right of way inside the junction disregarded. What the vehicle does is then
 # exactly what its controller commanded.
 SPEED_MODE_UNCHECKED = 32
+# Safe speed (bit 0) and right of way at junctions (bit 3); SUMO's limits on the
+# acceleration stay off, as in the unchecked mode.
+SPEED_MODE_YIELDING = 41
 LANE_CHANGE_MODE_NONE = 0
 
 
@@ -65,6 +68,10 @@ class LinkSignal(NamedTuple):
     """The same for each movement this one yields to (the opposing through lanes, in the
     order of ``Roads.opposing_lanes``), as the roadside unit's SPaT carries them: a
     permissive turner knows when the opposing stream faces red and for how long."""
+    state_left_s: float = math.nan
+    """Until the movement's own state changes, looking through the program's next phases
+    (a SPaT message's end time of the movement's state; the earliest possible for an
+    actuated program), s (NaN: not known; inf: it never changes)."""
 
     @property
     def green(self) -> bool:
@@ -101,6 +108,7 @@ class Backend(Protocol):
     def look_within(self, radius_m: float) -> None: ...
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
     def take_control(self, vid: str) -> None: ...
+    def yield_at_junctions(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
     def release(self, vid: str) -> None:
         """Hand a vehicle's speed back to SUMO's own driver."""
@@ -233,6 +241,8 @@ class SumoBackend:
         self._step: dict[int, Any] = {}
         self._programs: dict[str, list[str]] = {}
         self._min_durations: dict[str, list[float]] = {}
+        self._durations: dict[str, list[float]] = {}
+        """Each phase's duration (its minimum, for an actuated program), s."""
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
@@ -321,6 +331,13 @@ class SumoBackend:
         """Switch SUMO's own checks off for this vehicle only."""
         self._conn.vehicle.setSpeedMode(vid, SPEED_MODE_UNCHECKED)
 
+    def yield_at_junctions(self, vid: str) -> None:
+        """Keep a controlled vehicle's commanded speed, but under SUMO's safe speed, which
+        holds the right of way at junctions: a human driver's own gap acceptance when it
+        turns across traffic. (The right-of-way bit alone does nothing while the safe speed
+        is off: a follower turning left from a bay then hit opposing cars.)"""
+        self._conn.vehicle.setSpeedMode(vid, SPEED_MODE_YIELDING)
+
     def forbid_lane_changes(self, vid: str) -> None:
         self._conn.vehicle.setLaneChangeMode(vid, LANE_CHANGE_MODE_NONE)
 
@@ -345,8 +362,12 @@ class SumoBackend:
             program = self._programs[tls] = [ph.state for ph in logic.phases]
             # A program that is not fixed-time (actuated, delay-based) may end a phase
             # from its minimum duration on: that is the earliest change it can promise.
-            if int(logic.type) != 0:
+            actuated = int(logic.type) != 0
+            if actuated:
                 self._min_durations[tls] = [float(ph.minDur) for ph in logic.phases]
+            self._durations[tls] = [
+                float(ph.minDur if actuated else ph.duration) for ph in logic.phases
+            ]
             tl.subscribe(
                 tls, [tc.TL_RED_YELLOW_GREEN_STATE, tc.TL_NEXT_SWITCH, tc.TL_CURRENT_PHASE]
             )
@@ -367,7 +388,19 @@ class SumoBackend:
         after = program[(phase + 1) % len(program)]
         if len(program) == 1:
             left = float("inf")
-        return tuple(LinkSignal(state[i], left, after[i]) for i in links)
+            return tuple(LinkSignal(state[i], left, after[i], (), left) for i in links)
+        durations = self._durations[tls]
+        out = []
+        for i in links:
+            # The movement's state lasts while the next phases show it too.
+            until, k = left, (phase + 1) % len(program)
+            while program[k][i] == state[i] and k != phase:
+                until += durations[k]
+                k = (k + 1) % len(program)
+            if k == phase:
+                until = float("inf")
+            out.append(LinkSignal(state[i], left, after[i], (), until))
+        return tuple(out)
 
     def collisions(self) -> list[Collision]:
         if self._step.get(self._tc.VAR_COLLIDING_VEHICLES_NUMBER, 1) == 0:
