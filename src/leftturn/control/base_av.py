@@ -301,7 +301,9 @@ class BaseAV2:
         return TravelTimeProblem(
             d_in_m=j.stop_line_route_m - route_pos_m - d_stop,
             v_max_mps=v_max,
-            v_in_bounds_mps=(s.v_in_min_mps, min(s.v_in_max_mps, v_max)),
+            # The paper's bounds, cut at the road's own limit (a slower road than the
+            # paper's 13.4 m/s may be below them both: v_in is then the limit).
+            v_in_bounds_mps=(min(s.v_in_min_mps, v_max), min(s.v_in_max_mps, v_max)),
             a_in_bounds_mps2=(s.a_in_min_mps2, s.a_in_max_mps2),
             t_max_s=s.t_max_s,
         )

@@ -60,9 +60,10 @@ def cell_table(episodes: pd.DataFrame, x: str, metrics: list[str]) -> pd.DataFra
     """One row per (strategy, follower, volume, x): n, and mean with its 95% interval of
     each metric (volumes are never pooled)."""
     rows = []
-    for (strategy, follower, volume, xv), g in episodes.groupby(
-        ["strategy", "follower", "volume_vphpl", x], observed=True, sort=True
-    ):
+    keys = ["strategy", "follower", "volume_vphpl"] + ([x] if x != "volume_vphpl" else [])
+    for key, g in episodes.groupby(keys, observed=True, sort=True):
+        strategy, follower, volume = key[:3]
+        xv = key[3] if len(key) > 3 else volume
         row: dict[str, Any] = {
             "strategy": strategy,
             "follower": follower,

@@ -1,0 +1,164 @@
+"""Left turns from a bay of their own, on approaches of several edges (``tests/data/bay.*``,
+built with netconvert: each arterial is two edges joined at a priority node, the last 90 m
+widen to a left-turn lane, netconvert's own protected-permissive program). Known answers
+for the chains of lanes and the corridor along them, and real SUMO runs: the corridor
+starts on the upstream edge, the opposing stream is inserted upstream of its own split,
+the follower turns left behind the leader and yields at the junction, every controller
+keeps the envelope by the bodies and finishes."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from pathlib import Path
+
+import pytest
+import sumolib
+from tests.conftest import scenario_on
+
+from leftturn.errors import InputError
+from leftturn.experiment.episode import run_episode
+from leftturn.planning.gaps import red_hold_s
+from leftturn.scenario.roads import Chain, Corridor, Roads, corridor, find_roads
+from leftturn.scenario.tools import sumo_binary
+from leftturn.sim.backend import LinkSignal
+
+DATA = Path(__file__).parent / "data"
+CHAIN = Chain(("A_1", ":n_0_0", "B_2"), (100.0, 8.0, 50.0))
+
+
+def _roads(chain: Chain | None) -> Roads:
+    return Roads("C", "B", "T", "T", "O", "X", 2, (0,), None, -1, -1, approach_chain=chain)
+
+
+def test_a_chain_s_distances_to_its_stop_line() -> None:
+    assert CHAIN.to_stop_line_m() == {"B_2": 50.0, ":n_0_0": 58.0, "A_1": 158.0}
+    assert CHAIN.edges == ("A", "B") and CHAIN.first_lane_index == 1
+    assert CHAIN.length_m == 158.0
+
+
+@pytest.mark.parametrize(
+    ("approach_m", "lanes", "pos_m", "to_line_m"),
+    [
+        (40.0, ("B_2",), 10.0, 40.0),  # on the approach lane: the paper's arithmetic
+        (120.0, ("A_1", ":n_0_0", "B_2"), 38.0, 120.0),  # upstream of the node
+        (55.0, ("A_1", ":n_0_0", "B_2"), 99.9, 58.1),  # inside the node: from the lane before
+    ],
+)
+def test_the_corridor_starts_its_approach_before_the_stop_line(
+    approach_m, lanes, pos_m, to_line_m
+) -> None:
+    c = corridor(_roads(CHAIN), 50.0, approach_m)
+    assert isinstance(c, Corridor)
+    assert c.lanes.lanes == lanes
+    assert c.depart_pos_m == pytest.approx(pos_m)
+    assert c.to_stop_line_m == pytest.approx(to_line_m)
+
+
+def test_a_corridor_longer_than_the_chain_is_refused_naming_the_field() -> None:
+    with pytest.raises(InputError, match=r"network\.approach_length_m: 200 m.*A B.*158\.0 m"):
+        corridor(_roads(CHAIN), 50.0, 200.0)
+    # Without a chain (a hand-made map) the approach lane alone.
+    with pytest.raises(InputError, match="approach_length_m"):
+        corridor(_roads(None), 50.0, 60.0)
+
+
+def test_an_opposing_red_holds_until_the_spat_says_it_ends() -> None:
+    # Through the leader's arrow and the next phases: the red's own end, not the change.
+    assert red_hold_s([LinkSignal("r", 5.0, "r", (), 48.0)]) == 48.0
+    assert (
+        red_hold_s([LinkSignal("r", 5.0, "r", (), 48.0), LinkSignal("r", 5.0, "r", (), 9.0)]) == 9.0
+    )
+    assert red_hold_s([LinkSignal("r", 5.0, "r")]) == 5.0  # no end known: the change
+    assert red_hold_s([LinkSignal("u", 1.0, "G", (), 1.0)]) == 1.0
+
+
+@pytest.fixture(scope="module")
+def bay_net(tmp_path_factory) -> Path:
+    net = tmp_path_factory.mktemp("bay") / "bay.net.xml"
+    cmd = [sumo_binary("netconvert"), "-n", str(DATA / "bay.nod.xml"),
+           "-e", str(DATA / "bay.edg.xml"), "-x", str(DATA / "bay.con.xml"),
+           "-o", str(net), "--no-turnarounds", "true", "--no-warnings", "true"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return net
+
+
+def _net(path: Path):
+    return sumolib.net.readNet(str(path), withInternal=True)
+
+
+def test_a_bay_s_roads_and_chains(bay_net) -> None:
+    net = _net(bay_net)
+    r = find_roads(net, "W1C", "C2N", "E1C", approach_need_m=300.0, opposing_need_m=300.0)
+    assert (r.lane_kind, r.follower_turns, r.follower_edge) == ("bay", True, "C2N")
+    assert r.follower_link == r.leader_link
+    assert r.approach_chain is not None and r.approach_chain.edges == ("W0W1", "W1C")
+    assert r.approach_chain.lanes[0] == "W0W1_1"  # the lane that feeds the bay
+    assert [c.edges for c in r.opposing_chains] == [("E0E1", "E1C")] * 2
+    # Each opposing lane starts on a lane of its own.
+    assert len({c.lanes[0] for c in r.opposing_chains}) == len(r.opposing_lanes)
+    with pytest.raises(InputError, match=r"network\.follower_movement: .*bay"):
+        find_roads(net, "W1C", "C2N", "E1C", "through")
+    # Without the needs, no chains (the approach edge alone).
+    assert find_roads(net, "W1C", "C2N", "E1C").approach_chain is None
+
+
+def test_a_shared_lane_follower_may_turn_left_too(junction_net) -> None:
+    r = find_roads(_net(junction_net), "W2C", "C2N", "E2C", "left")
+    assert (r.lane_kind, r.follower_turns, r.follower_edge) == ("shared", True, "C2N")
+    assert find_roads(_net(junction_net), "W2C", "C2N", "E2C").follower_edge == "C2E"
+
+
+@pytest.fixture(scope="module")
+def junction_net(tmp_path_factory) -> Path:
+    from leftturn.config import ScenarioSpec
+    from leftturn.scenario.network import build_network
+
+    return build_network(ScenarioSpec(), tmp_path_factory.mktemp("t1")).net
+
+
+@pytest.mark.sumo
+def test_the_opposing_red_lasts_through_the_arrow_on_real_sumo(bay_net) -> None:
+    """During the leader's protected arrow the opposing through lanes face red until
+    their own green: the arrow's rest, its yellow (3 s), the minor road's green (37 s)
+    and yellow (3 s). A phase change is not the red's end."""
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.sim.backend import SumoBackend
+
+    spec = scenario_on(bay_net, "W1C", "C2N", "E1C")
+    files = build_scenario(spec, bay_net.parent / "run", 1, EpisodeRandom.from_seed(1).traffic)
+    r = files.roads
+    links = (r.leader_link, *r.opposing_links)
+    seen = []
+    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
+        while sim.time_s() < 200.0:
+            sim.step()
+            lead, *opp = sim.signal(r.tls, links)
+            if lead.state == "G":
+                seen.append((lead.time_to_change_s, [o.state_left_s for o in opp]))
+    assert seen
+    for left, opp in seen:
+        assert opp == pytest.approx([left + 3.0 + 37.0 + 3.0] * 2)
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base2", "situation-aware", "sumo"])
+def test_a_left_turn_from_a_bay_on_split_approaches_runs_safe(bay_net, strategy) -> None:
+    """Seeds 2 and 3 at 600 veh/h/lane: the corridor starts 300 m before the line, on the
+    edge upstream of the split; opposing cars enter upstream of theirs; the follower turns
+    left behind the leader; both finish, no collision, PET by the bodies at the margin."""
+    spec = scenario_on(bay_net, "W1C", "C2N", "E1C", approach_m=300.0).with_volume(600.0)
+    for seed in (2, 3):
+        res = run_episode(spec, strategy=strategy, seed=seed)
+        s = res.summary
+        assert s["completed"] and s["safety_ok"], (seed, s["safety_violation"])
+        assert s["collisions"] == 0
+        assert s["leader_min_pet_s"] >= spec.safety.pet_margin_s
+        traj = res.trajectories
+        lead, fol = traj[traj.vid == "leader"], traj[traj.vid == "follower"]
+        assert lead["edge"].iloc[0] == "W0W1" and fol["edge"].iloc[0] == "W0W1"
+        assert "C2N" in set(fol["edge"])  # the follower turned left too
+        assert math.isfinite(s["follower_travel_time_s"])
+        assert s["stop_line_route_m"] == pytest.approx(300.0)
+        assert set(res.opposing.drop_duplicates("vid")["edge"]) >= {"E0E1"}
