@@ -15,13 +15,13 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The default suite (a few minutes on 2 cores); the many-seed statistical checks are
-# marked slow and run by `make test-slow` (CI runs both).
+# The default suite (a few minutes on 2 cores, one pytest worker per core); the many-seed
+# statistical checks are marked slow and run by `make test-slow` (CI runs both).
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" -n auto
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -m slow
+	$(PY) -m pytest -m slow -n auto
 
 reproduce: $(STAMP)
 	$(VENV)/bin/leftturn reproduce --out $(OUT)
