@@ -676,11 +676,20 @@ def bench(
 _ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
 
+MAX_ERROR_CHARS = 400
+"""An error line is cut to this length (a bad value may be a megabyte)."""
+
+
+def _one_line(text: str) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= MAX_ERROR_CHARS else f"{text[: MAX_ERROR_CHARS - 3]}..."
+
+
 def main() -> None:
     try:
         app()
     except InputError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print(f"error: {_one_line(str(err))}", file=sys.stderr)
         sys.exit(2)
     except OSError as err:
         if err.errno not in _ENVIRONMENT_ERRNOS:

@@ -585,7 +585,9 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
     elif first["type"] == "value_error":
         msg = msg.removeprefix("Value error, ")
     got = first.get("input")
-    got_txt = "" if first["type"] == "value_error" or isinstance(got, dict) else f" (got {got!r})"
+    got_txt = (
+        "" if first["type"] == "value_error" or isinstance(got, dict) else f" (got {_short(got)})"
+    )
     more = f" [+{len(err.errors()) - 1} more]" if len(err.errors()) > 1 else ""
     return f"{source}: {loc}: {msg}{got_txt}{more}"
 
@@ -608,9 +610,42 @@ def load_toml(path: Path) -> dict[str, Any]:
     except OSError as err:
         raise InputError(f"{path}: cannot read ({err.strerror})") from None
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise InputError(f"{path}: not valid TOML: {err}") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deeply to be a leftturn TOML") from None
+    if _depth(data) > MAX_TOML_DEPTH:
+        raise InputError(
+            f"{path}: nested deeper than {MAX_TOML_DEPTH} levels; a leftturn TOML needs a few"
+        )
+    return data
+
+
+MAX_TOML_DEPTH = 16
+"""Tables and arrays nested deeper than this are no leftturn spec (a spec needs 3)."""
+
+
+def _depth(value: Any, limit: int = MAX_TOML_DEPTH + 1) -> int:
+    """How deep tables and arrays nest in ``value`` (counted up to ``limit``), iteratively:
+    a hostile file must not exhaust the stack here either."""
+    deepest, stack = 0, [(value, 0)]
+    while stack:
+        v, d = stack.pop()
+        deepest = max(deepest, d)
+        if deepest > limit:
+            return deepest
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+    return deepest
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: an error line stays readable."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
 
 
 def resolve_net_file(data: dict[str, Any], base: Path, source: str) -> dict[str, Any]:
@@ -845,7 +880,13 @@ class SweepSpec(_Spec):
         from leftturn.registry import sweep_dimensions
 
         data = dict(data)
-        dims = dict(data.get("dimensions") or {})
+        given_dims = data.get("dimensions") or {}
+        if not isinstance(given_dims, dict):
+            raise ValueError(
+                "dimensions: must be a table of lists, e.g. dimensions.v2i_delays_s = [0, 1] "
+                f"(got {_short(given_dims)})"
+            )
+        dims = dict(given_dims)
         for name in sweep_dimensions.names():
             if name in data:
                 dims[name] = data.pop(name)
@@ -865,6 +906,9 @@ class SweepSpec(_Spec):
                     f"{name}: is a parameter of the {model!r} follower; followers must be "
                     f"({model!r},) (got {', '.join(given)})"
                 )
+        for name, values in dims.items():
+            if not isinstance(values, list | tuple):
+                raise ValueError(f"{name}: must be a list (got {_short(values)})")
         data["dimensions"] = {k: tuple(v) for k, v in dims.items()}
         return data
 
@@ -928,22 +972,22 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             elif part:
                 parts.append((int(part), int(part)))
     except ValueError:
-        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {text!r})") from None
+        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {_short(text)})") from None
     for lo, hi in parts:
         if lo < 0 or hi > MAX_SEED:
-            raise InputError(f"--seeds: seeds must be in 0..{MAX_SEED} (got {text!r})")
+            raise InputError(f"--seeds: seeds must be in 0..{MAX_SEED} (got {_short(text)})")
     count = sum(hi - lo + 1 for lo, hi in parts)
     if count > MAX_SEEDS:
         raise InputError(f"--seeds: {count} seeds; at most {MAX_SEEDS} per sweep")
     if not parts:
-        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {text!r})")
+        raise InputError(f"--seeds: expected like 1-30 or 1,2,5 (got {_short(text)})")
     return tuple(seed for lo, hi in parts for seed in range(lo, hi + 1))
 
 
 def parse_list(flag: str, text: str) -> tuple[str, ...]:
     items = tuple(x.strip() for x in text.split(",") if x.strip())
     if not items:
-        raise InputError(f"{flag}: expected a comma-separated list (got {text!r})")
+        raise InputError(f"{flag}: expected a comma-separated list (got {_short(text)})")
     return items
 
 
@@ -971,7 +1015,7 @@ def load_sweep(
             continue
         values = data[field]
         if not isinstance(values, list | tuple):
-            raise InputError(f"{source}: {field}: must be a list (got {values!r})")
+            raise InputError(f"{source}: {field}: must be a list (got {_short(values)})")
         if field == "seeds" and len(values) > MAX_SEEDS:
             raise InputError(f"{source}: seeds: {len(values)} seeds; at most {MAX_SEEDS}")
         unique = _unique(values)

@@ -19,7 +19,7 @@ from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
 from leftturn.scenario.geometry import study_corridor, study_roads
 from leftturn.scenario.network import NetworkFiles, build_network
-from leftturn.scenario.roads import Roads
+from leftturn.scenario.roads import Roads, load_net
 from leftturn.scenario.tools import netconvert_version
 
 
@@ -177,7 +177,7 @@ def build_scenario(
         network = build_network(spec, out_dir)
     else:
         network = ensure_network(spec, network_dir)
-    net = sumolib.net.readNet(str(network.net), withInternal=True)
+    net = load_net(network.net)
     roads = study_roads(net, spec)
     entry = study_corridor(net, spec, roads)
     limit = net.getLane(entry.lanes.lanes[0]).getSpeed()

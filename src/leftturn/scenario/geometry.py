@@ -21,7 +21,7 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads
+from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads, load_net
 
 Polyline = np.ndarray  # shape (n, 2), metres
 
@@ -517,7 +517,7 @@ def read_junction_map(
     """The junction map of a network (generated or the user's). ``path_model`` overrides
     the spec's ``conflict.path_model`` (the truth metrics always read the network's own
     path)."""
-    net = sumolib.net.readNet(str(net_path), withInternal=True)
+    net = load_net(Path(net_path))
     roads = study_roads(net, spec)
     entry = study_corridor(net, spec, roads)
     approach_lane = net.getLane(f"{roads.approach_edge}_{roads.approach_lane}")

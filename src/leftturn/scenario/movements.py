@@ -21,6 +21,7 @@ from leftturn.scenario.roads import (
     Roads,
     arrival_angle_deg,
     find_roads,
+    load_net,
     upstream_chain,
 )
 
@@ -74,7 +75,7 @@ def read_net(path: Path) -> sumolib.net.Net:
     if not path.is_file():
         raise InputError(f"{path}: no such file (a SUMO .net.xml is needed)")
     try:
-        return sumolib.net.readNet(str(path), withInternal=True)
+        return load_net(path)
     except (SAXException, ValueError, KeyError, IndexError, AttributeError) as err:
         raise InputError(f"{path}: not a SUMO network ({type(err).__name__})") from None
 

@@ -11,8 +11,11 @@ from the network's connections.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import sumolib
@@ -136,6 +139,20 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
             ):
                 out.append((lane.getIndex(), c))
     return out
+
+
+def load_net(path: Path) -> sumolib.net.Net:
+    """The network file at ``path``, read with its internal lanes, once per content: the
+    episodes of a sweep read one network again and again (6.3 s of an 11.7 s episode on
+    a 5 MB city import was sumolib reading it twice). The parsed network is shared: read
+    it, never change it."""
+    data = path.read_bytes()
+    return _parsed(str(path.resolve()), hashlib.sha256(data).hexdigest())
+
+
+@functools.lru_cache(maxsize=2)
+def _parsed(path: str, sha256: str) -> sumolib.net.Net:
+    return sumolib.net.readNet(path, withInternal=True)
 
 
 FollowerMovement = Literal["auto", "left", "through"]
