@@ -243,3 +243,64 @@ def test_out_of_range_counts_are_refused_before_anything_is_written(tmp_path, ar
     out = tmp_path / "out"
     _one_line_error(run(*args, "--out", str(out)), needle)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("toml", "needles"),
+    [
+        ("x = " + "[" * 5000 + "]" * 5000 + "\n", ("nested",)),
+        ("[network]\napproach_edge = " + "[" * 40 + "]" * 40 + "\n", ("nested deeper than",)),
+    ],
+)
+def test_a_deeply_nested_toml_is_refused_in_one_line(tmp_path: Path, toml, needles) -> None:
+    p = tmp_path / "deep.toml"
+    p.write_text(toml)
+    _one_line_error(run("scenario", "show", str(p)), str(p), *needles)
+
+
+def test_a_huge_bad_value_is_cut_in_the_error_line(tmp_path: Path) -> None:
+    p = tmp_path / "big.toml"
+    p.write_text(f'[network]\napproach_length_m = "{"y" * 1_000_000}"\n')
+    proc = run("scenario", "show", str(p))
+    _one_line_error(proc, "network.approach_length_m")
+    assert len(proc.stderr) < 500
+
+
+@pytest.mark.parametrize(
+    ("toml", "needles"),
+    [
+        ("dimensions = 5\n", ("dimensions", "table of lists")),
+        ("dimensions = {v2i_delays_s = 3}\n", ("v2i_delays_s", "must be a list")),
+    ],
+)
+def test_a_sweep_dimension_that_is_no_list_is_refused(tmp_path: Path, toml, needles) -> None:
+    p = tmp_path / "sweep.toml"
+    p.write_text(toml)
+    db = tmp_path / "r.sqlite"
+    _one_line_error(run("sweep", str(p), "--db", str(db)), *needles)
+    assert not db.exists()
+
+
+@pytest.mark.parametrize("content", ["", "hello", "<net><edge id='a'"])
+def test_a_net_file_that_is_no_network_is_refused_everywhere(tmp_path: Path, content) -> None:
+    """run, scenario build and sweep refuse it in one line naming the field; the sweep
+    before it makes a database (it used to report 0 ok, 0 failed, 1 errors and exit 0)."""
+    (tmp_path / "bad.net.xml").write_text(content)
+    spec = tmp_path / "s.toml"
+    spec.write_text('[network]\nnet_file = "bad.net.xml"\n')
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('seeds = [1]\n[scenario.network]\nnet_file = "bad.net.xml"\n')
+    needles = ("network.net_file", "not a SUMO network")
+    _one_line_error(run("run", "--spec", str(spec)), *needles)
+    _one_line_error(run("scenario", "build", str(spec), "--out", str(tmp_path / "b")), *needles)
+    db = tmp_path / "r.sqlite"
+    _one_line_error(run("sweep", str(sweep), "--db", str(db)), *needles)
+    assert not db.exists()
+
+
+def test_a_sweep_over_edges_the_network_lacks_is_refused_first(tmp_path: Path) -> None:
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('seeds = [1]\n[scenario.network]\napproach_edge = "nope"\n')
+    db = tmp_path / "r.sqlite"
+    _one_line_error(run("sweep", str(sweep), "--db", str(db)), "network.approach_edge", "nope")
+    assert not db.exists()

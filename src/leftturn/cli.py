@@ -463,6 +463,9 @@ def sweep(
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
     resolved = load_sweep(spec, overrides, notes=_notes)
+    from leftturn.experiment.sweep import preflight
+
+    preflight(resolved)  # a network that cannot carry the study: before a database is made
     if scheduler is not None:  # refuse a bad address before a database is made
         from leftturn.experiment.sweep import connect_scheduler
 

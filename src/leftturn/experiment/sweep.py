@@ -77,14 +77,28 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
     return out
 
 
+def network_cache_dir() -> Path:
+    """Where this user's sweeps keep built networks and warm states."""
+    net_dir = Path(tempfile.gettempdir()) / f"leftturn-networks-{os.getuid()}"
+    net_dir.mkdir(exist_ok=True)
+    return net_dir
+
+
+def preflight(spec: SweepSpec) -> None:
+    """Refuse a sweep whose scenario cannot run at all, in one line, before anything is
+    stored (its episodes would each fail the same way: "0 ok, 0 failed, 9 errors")."""
+    from leftturn.scenario.build import check_scenario
+
+    check_scenario(spec.scenario, network_cache_dir())
+
+
 def run_task(task: Task) -> EpisodeRecord:
     """Run one episode in this process; never raises (errors become records)."""
     from leftturn.experiment.episode import run_episode
 
     try:
         spec = ScenarioSpec.model_validate_json(task.scenario_json)
-        net_dir = Path(tempfile.gettempdir()) / f"leftturn-networks-{os.getuid()}"
-        net_dir.mkdir(exist_ok=True)
+        net_dir = network_cache_dir()
         res = run_episode(
             spec,
             strategy=task.strategy,
@@ -153,6 +167,7 @@ def run_sweep(
         Called with (done, to_do) after each finished episode.
     """
     tasks = tasks_of(spec)
+    preflight(spec)
     # Connect before touching the store: a bad address leaves it as it was.
     client = connect_scheduler(scheduler) if scheduler is not None else None
     done = store.done_keys()

@@ -19,7 +19,7 @@ from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
 from leftturn.scenario.geometry import study_corridor, study_roads
 from leftturn.scenario.network import NetworkFiles, build_network
-from leftturn.scenario.roads import Roads, load_net
+from leftturn.scenario.roads import Corridor, Roads, load_net
 from leftturn.scenario.tools import netconvert_version
 
 
@@ -162,6 +162,33 @@ def _relpath(target: Path, start: Path) -> str:
     return os.path.relpath(target.resolve(), start.resolve())
 
 
+def _movement(spec: ScenarioSpec, network: NetworkFiles) -> tuple[Roads, Corridor]:
+    """The study movement on ``network`` and where its vehicles enter; refuses, in one line
+    naming the field, a network file that is no SUMO network or cannot carry the study."""
+    try:
+        net = load_net(network.net)
+    except InputError as err:
+        raise InputError(f"network.net_file: {err}") from None
+    roads = study_roads(net, spec)
+    entry = study_corridor(net, spec, roads)
+    limit = net.getLane(entry.lanes.lanes[0]).getSpeed()
+    if spec.demand.entry_speed_mps > limit:
+        raise InputError(
+            f"demand.entry_speed_mps: {spec.demand.entry_speed_mps:g} exceeds the approach's "
+            f"speed limit {limit:g} m/s"
+        )
+    return roads, entry
+
+
+def check_scenario(spec: ScenarioSpec, network_dir: Path) -> None:
+    """Refuse a scenario whose network cannot carry its study, before anything runs or is
+    stored (a sweep's episodes would each fail the same way): the network file is read,
+    the movement found and the corridor placed; a generated network is built into the
+    cache under ``network_dir``."""
+    network = external_network(spec) if spec.network.net_file else ensure_network(spec, network_dir)
+    _movement(spec, network)
+
+
 def build_scenario(
     spec: ScenarioSpec,
     out_dir: Path,
@@ -177,15 +204,7 @@ def build_scenario(
         network = build_network(spec, out_dir)
     else:
         network = ensure_network(spec, network_dir)
-    net = load_net(network.net)
-    roads = study_roads(net, spec)
-    entry = study_corridor(net, spec, roads)
-    limit = net.getLane(entry.lanes.lanes[0]).getSpeed()
-    if spec.demand.entry_speed_mps > limit:
-        raise InputError(
-            f"demand.entry_speed_mps: {spec.demand.entry_speed_mps:g} exceeds the approach's "
-            f"speed limit {limit:g} m/s"
-        )
+    roads, entry = _movement(spec, network)
     vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
     routes = write_routes(
         spec, vehicles, out_dir / "routes.rou.xml", entry, spec.demand.entry_speed_mps, roads

@@ -7,7 +7,6 @@ import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
-from xml.sax import SAXException
 
 import sumolib
 
@@ -74,10 +73,7 @@ def read_net(path: Path) -> sumolib.net.Net:
     """A SUMO network, or a one-line refusal naming the file."""
     if not path.is_file():
         raise InputError(f"{path}: no such file (a SUMO .net.xml is needed)")
-    try:
-        return load_net(path)
-    except (SAXException, ValueError, KeyError, IndexError, AttributeError) as err:
-        raise InputError(f"{path}: not a SUMO network ({type(err).__name__})") from None
+    return load_net(path)
 
 
 def _head_on(a, o) -> bool:

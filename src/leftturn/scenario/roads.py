@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
+from xml.sax import SAXException
 
 import sumolib
 
@@ -147,7 +148,24 @@ def load_net(path: Path) -> sumolib.net.Net:
     a 5 MB city import was sumolib reading it twice). The parsed network is shared: read
     it, never change it."""
     data = path.read_bytes()
-    return _parsed(str(path.resolve()), hashlib.sha256(data).hexdigest())
+    try:
+        return _parsed(str(path.resolve()), hashlib.sha256(data).hexdigest())
+    except (
+        SAXException,
+        ValueError,
+        KeyError,
+        IndexError,
+        AttributeError,
+        EOFError,
+        OSError,
+    ) as err:
+        kind = type(err).__name__
+        raise InputError(f"{path}: not a SUMO network ({kind}: {_first_line(err)})") from None
+
+
+def _first_line(err: Exception) -> str:
+    text = str(err).splitlines()[0] if str(err) else ""
+    return text[:80]
 
 
 @functools.lru_cache(maxsize=2)
