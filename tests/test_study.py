@@ -83,12 +83,18 @@ def test_bad_sweep_flags(tmp_path: Path, args, needle) -> None:
 
 
 # -- the store refuses what is not its own ---------------------------------------------------
-@pytest.mark.parametrize("kind", ["garbage", "foreign", "truncated"])
+@pytest.mark.parametrize("kind", ["garbage", "foreign", "truncated", "foreign-empty"])
 @pytest.mark.parametrize("command", ["sweep", "export", "report"])
 def test_corrupt_or_foreign_db_is_refused_and_untouched(tmp_path: Path, kind, command) -> None:
     db = tmp_path / "results.sqlite"
     if kind == "garbage":
         db.write_bytes(os.urandom(4096))
+    elif kind == "foreign-empty":
+        # Another program's file with no tables yet: its own user_version says whose.
+        con = sqlite3.connect(db)
+        con.execute("PRAGMA user_version = 5")
+        con.commit()
+        con.close()
     else:
         con = sqlite3.connect(db)
         con.execute("CREATE TABLE invoices (id INTEGER, amount REAL)")
@@ -334,3 +340,31 @@ def test_a_bad_scheduler_address_is_refused_before_any_database(tmp_path: Path) 
     proc = cli("sweep", "--db", str(tmp_path / "x.sqlite"), "--scheduler", "not-an-address")
     assert proc.returncode == 2 and "--scheduler" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "x.sqlite").exists()
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder"])
+@pytest.mark.parametrize("command", ["sweep", "export", "report"])
+def test_a_db_that_is_no_regular_file_is_refused_without_hanging(tmp_path, kind, command):
+    """A FIFO blocked sweep, export and report forever (issue 26 item 7)."""
+    db = tmp_path / "results.sqlite"
+    if kind == "fifo":
+        os.mkfifo(db)
+    else:
+        db.mkdir()
+    args = {
+        "sweep": ("sweep", "--db", str(db), "--seeds", "1", "--strategies", "base1"),
+        "export": ("export", "--db", str(db), "--to", str(tmp_path / "o.csv")),
+        "report": ("report", "--db", str(db), "--out", str(tmp_path / "r")),
+    }[command]
+    proc = subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    line = proc.stderr.strip().splitlines()[-1]
+    assert ("a FIFO" if kind == "fifo" else "a folder") in line and "Traceback" not in proc.stderr
+
+
+def test_export_where_nothing_may_be_written_is_one_line(tmp_path: Path) -> None:
+    db = tmp_path / "r.sqlite"
+    assert cli("sweep", "--db", str(db), "--seeds", "1", "--strategies", "base1").returncode == 0
+    proc = cli("export", "--db", str(db), "--to", "/proc/x.csv")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--to /proc/x.csv: cannot write" in proc.stderr

@@ -590,7 +590,10 @@ def _atomic_write(path: Path, write) -> None:
     (a full disk) leaves neither a partial file nor the temporary behind."""
     import tempfile
 
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    except OSError as err:  # a folder nothing may be written in (/proc, read-only)
+        raise InputError(f"--to {path}: cannot write there ({err.strerror or err})") from None
     os.close(fd)
     tmp = Path(name)
     try:

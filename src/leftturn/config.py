@@ -19,7 +19,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from leftturn.errors import InputError
+from leftturn.errors import InputError, require_regular
 
 # A through lane cannot carry more than about 1800-1900 veh/h (HCM base saturation flow).
 SATURATION_VPHPL = 1800.0
@@ -601,8 +601,7 @@ def validate_scenario(data: dict[str, Any], source: str = "scenario") -> Scenari
 
 
 def load_toml(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
+    require_regular(path, "", "a TOML file")
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as err:
@@ -658,8 +657,7 @@ def resolve_net_file(data: dict[str, Any], base: Path, source: str) -> dict[str,
         return data  # the strict types refuse it with the field's name
     path = Path(net["net_file"])
     path = path if path.is_absolute() else (base / path)
-    if not path.is_file():
-        raise InputError(f"{source}: network.net_file: no such file {path}")
+    require_regular(path, f"{source}: network.net_file:", "a SUMO network")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     return {**data, "network": {**net, "net_file": str(path.resolve()), "net_file_sha256": digest}}
 

@@ -14,7 +14,7 @@ import numpy as np
 import sumolib
 
 from leftturn.config import ScenarioSpec
-from leftturn.errors import InputError
+from leftturn.errors import InputError, require_regular
 from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
 from leftturn.scenario.geometry import study_corridor, study_roads
@@ -46,8 +46,7 @@ def corridor_start_m(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> 
 def external_network(spec: ScenarioSpec) -> NetworkFiles:
     """The user's network file, checked against the content the spec was loaded with."""
     path = Path(spec.network.net_file or "")
-    if not path.is_file():
-        raise InputError(f"network.net_file: no such file {path}")
+    require_regular(path, "network.net_file:", "a SUMO network")
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     if spec.network.net_file_sha256 not in (None, digest):
         raise InputError(

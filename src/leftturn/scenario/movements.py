@@ -11,7 +11,7 @@ from typing import Any, Literal
 import sumolib
 
 from leftturn.config import NetworkSpec, ScenarioSpec
-from leftturn.errors import InputError
+from leftturn.errors import InputError, require_regular
 from leftturn.scenario.roads import (
     _LEFT,
     _STRAIGHT,
@@ -71,8 +71,7 @@ class Movement:
 
 def read_net(path: Path) -> sumolib.net.Net:
     """A SUMO network, or a one-line refusal naming the file."""
-    if not path.is_file():
-        raise InputError(f"{path}: no such file (a SUMO .net.xml is needed)")
+    require_regular(path, "", "a SUMO network (.net.xml)")
     return load_net(path)
 
 

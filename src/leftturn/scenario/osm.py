@@ -7,7 +7,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-from leftturn.errors import InputError
+from leftturn.errors import InputError, require_regular
 from leftturn.scenario.movements import PAPER_APPROACH_M, movements, read_net
 from leftturn.scenario.roads import Roads
 from leftturn.scenario.tools import sumo_binary, sumo_home
@@ -41,8 +41,7 @@ class Candidate:
 
 def convert_osm(osm: Path, out_dir: Path) -> Path:
     """Run netconvert's OSM import; return the network file."""
-    if not osm.is_file():
-        raise InputError(f"{osm}: no such file")
+    require_regular(osm, "", "an OpenStreetMap extract (.osm)")
     out_dir.mkdir(parents=True, exist_ok=True)
     net = out_dir / "net.net.xml"
     env = dict(os.environ)

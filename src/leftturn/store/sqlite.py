@@ -27,7 +27,7 @@ from typing import Any
 
 import pandas as pd
 
-from leftturn.errors import InputError
+from leftturn.errors import InputError, require_regular
 from leftturn.provenance import json_hash, scenario_hash, study_hash
 
 APPLICATION_ID = 0x4C54524E  # "LTRN"
@@ -99,6 +99,7 @@ def _inspect(path: Path, flag: str) -> tuple[int, int, bool]:
     refuses what is not SQLite."""
     if path.is_dir():
         raise InputError(f"{flag} {path}: is a folder, not a results database")
+    require_regular(path, flag, "a results database")
     with path.open("rb") as fh:
         head = fh.read(16)
     if head != _SQLITE_MAGIC:
@@ -107,6 +108,7 @@ def _inspect(path: Path, flag: str) -> tuple[int, int, bool]:
         con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
         try:
             app = con.execute("PRAGMA application_id").fetchone()[0]
+            user_version = con.execute("PRAGMA user_version").fetchone()[0]
             tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
             version = 0
             if "meta" in tables:
@@ -118,10 +120,11 @@ def _inspect(path: Path, flag: str) -> tuple[int, int, bool]:
         raise InputError(
             f"{flag} {path}: corrupt SQLite database ({err}; left untouched)"
         ) from None
-    if app != APPLICATION_ID and tables:
+    if app != APPLICATION_ID and (tables or app != 0 or user_version != 0):
+        # Another program's file, even with no tables yet (it set its own ids).
         raise InputError(
             f"{flag} {path}: a SQLite database of something else, not leftturn results "
-            "(left untouched)"
+            f"(application_id {app}, user_version {user_version}; left untouched)"
         )
     return app, version, bool(tables)
 
@@ -173,6 +176,7 @@ class ResultsStore:
     def _open_read_only(self) -> None:
         if not self.path.exists():
             raise InputError(f"--db {self.path}: no such file")
+        require_regular(self.path, "--db", "a results database")
         if self.path.is_file() and self.path.stat().st_size == 0:
             raise InputError(f"--db {self.path}: an empty file, not a results database")
         app, version, _ = _inspect(self.path, "--db")
@@ -191,6 +195,8 @@ class ResultsStore:
         existed = self.path.exists()
         if not create and not existed:
             raise InputError(f"--db {self.path}: no such file")
+        if existed:
+            require_regular(self.path, "--db", "a results database")
         fresh = not existed or (self.path.is_file() and self.path.stat().st_size == 0)
         if not fresh:
             app, version, has_tables = _inspect(self.path, "--db")
