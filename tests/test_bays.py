@@ -162,3 +162,13 @@ def test_a_left_turn_from_a_bay_on_split_approaches_runs_safe(bay_net, strategy)
         assert math.isfinite(s["follower_travel_time_s"])
         assert s["stop_line_route_m"] == pytest.approx(300.0)
         assert set(res.opposing.drop_duplicates("vid")["edge"]) >= {"E0E1"}
+
+
+@pytest.mark.sumo
+def test_a_follower_turning_from_the_bay_yields_to_cars_inside_the_junction(bay_net) -> None:
+    """Base #2, 900 veh/h/lane, seed 10: with the right of way of foes already inside the
+    junction disregarded (speed mode 41), opposing car opp1_17 hit the follower on its
+    turn. Held (mode 25), it waits for them."""
+    spec = scenario_on(bay_net, "W1C", "C2N", "E1C", approach_m=300.0).with_volume(900.0)
+    s = run_episode(spec, strategy="base2", seed=10).summary
+    assert s["completed"] and s["collisions"] == 0, s["safety_violation"]

@@ -27,9 +27,11 @@ BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
 # checks, and right of way inside the junction disregarded. What the vehicle does is then
 # exactly what its controller commanded.
 SPEED_MODE_UNCHECKED = 32
-# Safe speed (bit 0) and right of way at junctions (bit 3); SUMO's limits on the
-# acceleration stay off, as in the unchecked mode.
-SPEED_MODE_YIELDING = 41
+# Safe speed (bit 0), right of way at junctions (bit 3) and red lights (bit 4), and the
+# right of way of foes already inside the junction (bit 5 clear, as SUMO's drivers have
+# it; with it set, followers turning from a bay drove into opposing cars inside the
+# junction on 3 city networks); SUMO's limits on the acceleration stay off.
+SPEED_MODE_YIELDING = 25
 LANE_CHANGE_MODE_NONE = 0
 
 
