@@ -172,3 +172,47 @@ def test_a_follower_turning_from_the_bay_yields_to_cars_inside_the_junction(bay_
     spec = scenario_on(bay_net, "W1C", "C2N", "E1C", approach_m=300.0).with_volume(900.0)
     s = run_episode(spec, strategy="base2", seed=10).summary
     assert s["completed"] and s["collisions"] == 0, s["safety_violation"]
+
+
+@pytest.fixture(scope="module")
+def signal_upstream_net(tmp_path_factory) -> Path:
+    """The bay network with a signal of its own at the opposing approach's split (E1)."""
+    d = tmp_path_factory.mktemp("bay_tls")
+    nodes = (DATA / "bay.nod.xml").read_text()
+    nodes = nodes.replace('<node id="E1" x="90" y="0" type="priority"/>',
+                          '<node id="E1" x="90" y="0" type="traffic_light"/>')  # fmt: skip
+    assert 'id="E1" x="90" y="0" type="traffic_light"' in nodes
+    (d / "n.nod.xml").write_text(nodes)
+    net = d / "n.net.xml"
+    cmd = [sumo_binary("netconvert"), "-n", str(d / "n.nod.xml"),
+           "-e", str(DATA / "bay.edg.xml"), "-x", str(DATA / "bay.con.xml"),
+           "-o", str(net), "--no-turnarounds", "true", "--no-warnings", "true"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return net
+
+
+def test_the_opposing_stream_comes_through_a_signal_upstream(signal_upstream_net) -> None:
+    net = _net(signal_upstream_net)
+    r = find_roads(net, "W1C", "C2N", "E1C", approach_need_m=300.0, opposing_need_m=300.0)
+    for c in r.opposing_chains:
+        assert c.edges == ("E0E1", "E1C")
+        ahead = dict(zip(c.lanes, c.signals_ahead, strict=True))
+        assert ahead[c.lanes[0]] is not None and ahead[c.lanes[0]][0] == "E1"
+        assert ahead[c.lanes[-1]] is None  # past E1 the next signal is the study junction's
+
+
+@pytest.mark.sumo
+def test_braking_for_a_signal_upstream_is_no_forced_yield(signal_upstream_net) -> None:
+    """Opposing cars stop at E1's red 90 m before the junction: their rows carry E1's
+    state, so that braking is the signal's doing, not the leader's."""
+    spec = scenario_on(signal_upstream_net, "W1C", "C2N", "E1C", approach_m=70.0)
+    res = run_episode(spec.with_volume(600.0), strategy="situation-aware", seed=2)
+    s = res.summary
+    assert s["completed"] and s["safety_ok"], s["safety_violation"]
+    o = res.opposing
+    up = o[o["edge"] == "E0E1"].groupby("time_s")["signal"].first()
+    past = o[o["edge"] == "E1C"].groupby("time_s")["signal"].first()
+    both = up.to_frame("up").join(past.to_frame("past"), how="inner")
+    # E1's own program (82 s green, 3 s yellow, 5 s red) is not the junction's.
+    assert len(both) > 100 and (both["up"] != both["past"]).any()
+    assert s["opposing_forced_yields"] == 0

@@ -78,7 +78,7 @@ def test_a_net_file_takes_no_generation_fields(tmp_path: Path) -> None:
     with pytest.raises(InputError, match='signal.mode "network"'):
         validate_scenario({"signal": {"mode": "network"}})
     toml.write_text('[network]\nnet_file = "missing.net.xml"\n')
-    with pytest.raises(InputError, match="network.net_file: no such file"):
+    with pytest.raises(InputError, match=r"network\.net_file: .*missing\.net\.xml: no such file"):
         load_scenario(toml)
 
 

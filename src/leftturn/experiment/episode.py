@@ -123,6 +123,7 @@ class _Recorder:
         record_range_m: float,
         signals: dict[str, LinkSignal],
         opposing_signal: dict[int, str],
+        lane_signal: dict[str, str] | None = None,
     ) -> None:
         cx, cy = self.center_xy
         hypot = math.hypot
@@ -146,8 +147,12 @@ class _Recorder:
         append, signal_of = self.opp.append, opposing_signal.get
         for vid, s in nearby.items():
             if vid.startswith(OPPOSING_PREFIX) and hypot(s.x_m - cx, s.y_m - cy) <= record_range_m:
-                # time, the state's vid, edge, lane, position, x, y, speed, then signal and angle
-                append((t, *s[:7], signal_of(s.lane_index, "g"), s.angle_deg))
+                # time, the state's vid, edge, lane, position, x, y, speed, then signal and
+                # angle: the signal it comes to next (one upstream, where there is one).
+                sig = signal_of(s.lane_index, "g")
+                if lane_signal:
+                    sig = lane_signal.get(f"{s.edge}_{s.lane_index}", sig)
+                append((t, *s[:7], sig, s.angle_deg))
 
     def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         return (
@@ -342,6 +347,13 @@ def _loop(
     full = nearby_range_m(spec)
     waiting = set(agents)  # not departed yet: where they will see from is not known
     yielding = False
+    # The signals upstream that opposing cars come through: (lanes, links) per light.
+    upstream_signals: dict[str, tuple[list[str], list[int]]] = {}
+    for lane_id, tls, link in truth.opposing_signals_ahead:
+        lane_ids, tls_links = upstream_signals.setdefault(tls, ([], []))
+        lane_ids.append(lane_id)
+        tls_links.append(link)
+    upstream_signals = {k: (ids, tuple(ls)) for k, (ids, ls) in upstream_signals.items()}
     while True:
         sim.step()
         t = sim.time_s()
@@ -369,7 +381,13 @@ def _loop(
         opposing_signal = {
             lane: x.state for lane, x in zip(roads.opposing_lanes, opp_sig, strict=True)
         }
-        rec.record(t, states, nearby, spec.simulation.record_range_m, signals, opposing_signal)
+        lane_signal = {}
+        for tls, (lane_ids, tls_links) in upstream_signals.items():
+            for lane_id, sig in zip(lane_ids, sim.signal(tls, tls_links), strict=True):
+                lane_signal[lane_id] = sig.state
+        rec.record(
+            t, states, nearby, spec.simulation.record_range_m, signals, opposing_signal, lane_signal
+        )
         for c in sim.collisions():
             if c.collider in targets or c.victim in targets:
                 collisions.append(c)

@@ -217,6 +217,9 @@ class JunctionMap:
     internal (empty: the approach lane alone)."""
     follower_turns: bool = False
     """The follower turns left behind the leader (``roads.follower_turns``)."""
+    opposing_signals_ahead: tuple[tuple[str, str, int], ...] = ()
+    """(lane id, traffic light, link index) of each opposing lane whose next signal is
+    one upstream of the study junction (the stream comes through it)."""
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -636,6 +639,16 @@ def read_junction_map(
         opposing_places=tuple(places),
         approach_lanes=frozenset(entry.lanes.lanes),
         follower_turns=roads.follower_turns,
+        opposing_signals_ahead=tuple(
+            sorted(
+                {
+                    (lane, sig[0], sig[1])
+                    for c in roads.opposing_chains
+                    for lane, sig in zip(c.lanes, c.signals_ahead, strict=False)
+                    if sig is not None
+                }
+            )
+        ),
     )
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)

@@ -40,6 +40,9 @@ class Chain:
 
     lanes: tuple[str, ...]
     lengths_m: tuple[float, ...]
+    signals_ahead: tuple[tuple[str, int] | None, ...] = ()
+    """For each lane, the (traffic light, link index) of the next signal on the way when
+    it is one upstream of the study junction, else None (empty: None for all)."""
 
     @property
     def length_m(self) -> float:
@@ -193,12 +196,15 @@ def _via_lanes(net: sumolib.net.Net, conn) -> list[str]:
         chain.append(nxt[0])
 
 
-def _upstream_step(lane):
+def _upstream_step(lane, through_signals: bool = False):
     """The connection by which traffic continues into ``lane`` along its road (None where
-    the road begins, or at a signal, a junction where it is not the major road, or a
-    turn from another road)."""
+    the road begins, or at a junction where it is not the major road, or a turn from
+    another road, or at a signal unless ``through_signals``: SUMO's own drivers, the
+    opposing stream, keep to a signal upstream; the studied vehicles' controllers know only
+    the study junction's)."""
     node = lane.getEdge().getFromNode()
-    if node.getType() in _TLS_NODE_TYPES:
+    signal = node.getType() in _TLS_NODE_TYPES
+    if signal and not through_signals:
         return None
     into = [
         c
@@ -208,28 +214,39 @@ def _upstream_step(lane):
         and c.getDirection() != "t"
     ]
     from_edges = {c.getFrom().getID() for c in into}
-    keep = [
-        c
-        for c in into
-        if c.getState() == "M"
-        and not c.getTLSID()
-        and (c.getDirection() in _STRAIGHT or len(from_edges) == 1)
-    ]
+    if signal:
+        # Through a signal: straight on along the road, whatever the signal shows now.
+        keep = [c for c in into if c.getTLSID() and c.getDirection() in _STRAIGHT]
+    else:
+        keep = [
+            c
+            for c in into
+            if c.getState() == "M"
+            and not c.getTLSID()
+            and (c.getDirection() in _STRAIGHT or len(from_edges) == 1)
+        ]
     if not keep:
         return None
     return max(keep, key=lambda c: c.getFromLane().getIndex())
 
 
-def upstream_chain(net: sumolib.net.Net, lane_id: str, need_m: float, stop_node: str) -> Chain:
+def upstream_chain(
+    net: sumolib.net.Net,
+    lane_id: str,
+    need_m: float,
+    stop_node: str,
+    through_signals: bool = False,
+) -> Chain:
     """The chain of lanes leading into ``lane_id`` (a lane ending at a stop line), walked
     upstream along its road until it is ``need_m`` long or the road begins, meets a
-    signal or a junction where it is not the major road, or comes back to
-    ``stop_node``. Needs a network read with its internal lanes."""
+    signal (unless ``through_signals``) or a junction where it is not the major road, or
+    comes back to ``stop_node``. Needs a network read with its internal lanes."""
     lane = net.getLane(lane_id)
     lanes, lengths = [lane_id], [float(lane.getLength())]
+    ahead: list[tuple[str, int] | None] = [None]
     seen = {lane.getEdge().getID()}
     while sum(lengths) < need_m:
-        c = _upstream_step(lane)
+        c = _upstream_step(lane, through_signals)
         if c is None:
             break
         prev = c.getFromLane()
@@ -239,8 +256,11 @@ def upstream_chain(net: sumolib.net.Net, lane_id: str, need_m: float, stop_node:
         via = _via_lanes(net, c)
         lanes[:0] = [prev.getID(), *via]
         lengths[:0] = [float(prev.getLength()), *(float(net.getLane(v).getLength()) for v in via)]
+        signal = (c.getTLSID(), int(c.getTLLinkIndex())) if c.getTLSID() else ahead[0]
+        ahead[:0] = [signal, *([ahead[0]] * len(via))]
         lane = prev
-    return Chain(tuple(lanes), tuple(lengths))
+    signals = tuple(ahead) if any(x is not None for x in ahead) else ()
+    return Chain(tuple(lanes), tuple(lengths), signals)
 
 
 def _common_chains(chains: list[Chain]) -> tuple[Chain, ...]:
@@ -265,7 +285,7 @@ def _first_lane_at_depth(chain: Chain, depth: int) -> str:
 def _cut(chain: Chain, depth: int) -> Chain:
     """The chain from its ``depth``-th normal lane counted back from the stop line."""
     first = chain.lanes.index(_first_lane_at_depth(chain, depth))
-    return Chain(chain.lanes[first:], chain.lengths_m[first:])
+    return Chain(chain.lanes[first:], chain.lengths_m[first:], chain.signals_ahead[first:])
 
 
 def _straight_exit(edge) -> str | None:
@@ -357,7 +377,8 @@ def find_roads(
     if opposing_need_m > 0.0:
         chains = _common_chains(
             [
-                upstream_chain(net, f"{opposing}_{k}", opposing_need_m, node.getID())
+                # SUMO's drivers keep to signals upstream: the stream comes through them.
+                upstream_chain(net, f"{opposing}_{k}", opposing_need_m, node.getID(), True)
                 for k in opp_lanes
             ]
         )
@@ -432,11 +453,15 @@ def corridor(roads: Roads, approach_lane_length_m: float, approach_m: float) -> 
         # The corridor starts on this lane.
         if not lane.startswith(":"):
             pos = start - approach_m
-            return Corridor(Chain(chain.lanes[k:], chain.lengths_m[k:]), pos, approach_m)
+            return Corridor(
+                Chain(chain.lanes[k:], chain.lengths_m[k:], chain.signals_ahead[k:]),
+                pos,
+                approach_m,
+            )
         # Inside a node: from the end of the normal lane before it (a vehicle enters on a
         # normal lane), a little more than asked.
         j = max(i for i in range(k) if not chain.lanes[i].startswith(":"))
         pos = max(chain.lengths_m[j] - 0.1, 0.0)
-        rest = Chain(chain.lanes[j:], chain.lengths_m[j:])
+        rest = Chain(chain.lanes[j:], chain.lengths_m[j:], chain.signals_ahead[j:])
         return Corridor(rest, pos, to_end[chain.lanes[j]] - pos)
     raise AssertionError("unreachable: the chain is long enough")
