@@ -239,3 +239,22 @@ def test_run_json_reports_signal_metrics() -> None:
     assert proc.returncode == 0, proc.stderr
     s = json.loads(proc.stdout)
     assert s["leader_red_entries"] == 0 and s["stop_line_route_m"] == 337.0
+
+
+@pytest.mark.sumo
+def test_a_refused_import_leaves_an_earlier_one_as_it_was(tmp_path: Path) -> None:
+    """An extract with no left turn the study can run, imported over an earlier import:
+    refused, and the earlier network and template are byte-identical (it used to
+    overwrite net.net.xml and keep the old template, which then named missing edges)."""
+    out = tmp_path / "city"
+    assert cli("scenario", "import-osm", str(OSM), "--out", str(out)).returncode == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    bare = tmp_path / "road.osm"
+    bare.write_text(
+        '<?xml version="1.0"?><osm version="0.6">'
+        '<node id="1" lat="52.0" lon="13.0"/><node id="2" lat="52.0" lon="13.01"/>'
+        '<way id="10"><nd ref="1"/><nd ref="2"/><tag k="highway" v="primary"/></way></osm>'
+    )
+    proc = cli("scenario", "import-osm", str(bare), "--out", str(out))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before

@@ -146,12 +146,24 @@ def scenario_import_osm(
 ) -> None:
     """Import an OSM extract with netconvert: OUT/net.net.xml and OUT/scenario.toml, a
     template naming the left-turn movements the study can run on it."""
+    import shutil
+    import tempfile
+
     from leftturn.scenario.osm import convert_osm, left_turn_candidates, scenario_template
 
     _out_dir("--out", out)
-    net = convert_osm(osm, out)
-    candidates = left_turn_candidates(net)
-    (out / "scenario.toml").write_text(scenario_template(net.name, candidates))
+    # Imported aside and moved into place only once the template is made: a refused
+    # import leaves an earlier one in OUT as it was (network and template together).
+    work = Path(tempfile.mkdtemp(prefix=".import-", dir=out))
+    try:
+        staged = convert_osm(osm, work)
+        candidates = left_turn_candidates(staged)
+        (work / "scenario.toml").write_text(scenario_template(staged.name, candidates))
+        net = out / staged.name
+        os.replace(staged, net)
+        os.replace(work / "scenario.toml", out / "scenario.toml")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     for c in candidates:
         typer.echo(f"  {c.name} (opposing {c.roads.opposing_edge})")
     typer.echo(f"wrote {net} and {out / 'scenario.toml'} ({len(candidates)} movements)")
