@@ -189,12 +189,33 @@ def test_a_collision_of_a_controlled_vehicle_fails_loudly(tmp_path: Path) -> Non
     )
     db = tmp_path / "r.sqlite"
     proc = run("sweep", str(sweep), "--db", str(db), "--workers", "1")
-    assert proc.returncode == 0 and "1 failed" in proc.stdout
+    # A safety failure is a non-zero exit and a count of its own (it exited 0, its red
+    # line lumping safety and time limit together).
+    assert proc.returncode == 1 and "1 failed" in proc.stdout
+    assert "1 episodes broke the safety invariant" in proc.stderr
+    assert "time limit" not in proc.stderr
     from leftturn.store.sqlite import ResultsStore
 
     with ResultsStore(db, create=False) as store:
         row = store.episodes().iloc[0]
     assert row["status"] == "failed" and "SAFETY FAILURE" in row["error"]
+    # Resumed, it is already done, and still counted.
+    again = run("sweep", str(sweep), "--db", str(db), "--workers", "1")
+    assert again.returncode == 1 and "1 already done" in again.stdout
+
+
+def test_a_time_out_is_counted_apart_and_exits_zero(tmp_path: Path) -> None:
+    """A 12 s time limit: the leader cannot reach its road; recorded failed, counted as a
+    time-out, not a safety failure."""
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text(
+        'volumes_vphpl = [600.0]\nseeds = [1]\nstrategies = ["base1"]\n'
+        "[scenario.simulation]\ntime_limit_s = 12.0\n"
+    )
+    proc = run("sweep", str(sweep), "--db", str(tmp_path / "r.sqlite"), "--workers", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "1 episodes reached the time limit" in proc.stderr
+    assert "safety" not in proc.stderr.lower()
 
 
 def test_bench_refuses_bad_input_at_once(tmp_path: Path) -> None:

@@ -266,7 +266,7 @@ def run(
         from leftturn.experiment.sweep import episode_status
 
         typer.secho(episode_status(s)[1] or "", fg="red", err=True, bold=True)
-        raise typer.Exit(1)
+        raise typer.Exit(SAFETY_EXIT)
 
 
 BRISK_VARIANT = "brisk inflow (T_max 7 s behind an aggressive follower)"
@@ -487,12 +487,12 @@ def sweep(
         report = _sweep_with_progress(resolved, store, workers, scheduler)
     typer.echo(describe(report))
     typer.echo(f"results in {db.resolve()}")
-    if report.failed:
-        typer.secho(
-            f"{report.failed} episodes FAILED (safety or time limit): see the database",
-            fg="red",
-            err=True,
-        )
+    from leftturn.experiment.sweep import failure_lines
+
+    for line in failure_lines(report):
+        typer.secho(line, fg="red", err=True)
+    if report.unsafe:
+        raise typer.Exit(SAFETY_EXIT)
 
 
 def _sweep_with_progress(spec, store, workers: int | None, scheduler: str | None):
@@ -693,6 +693,10 @@ def bench(
 # Failures of the machine rather than of the code: a full disk, a read-only or forbidden path.
 _ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM}
 
+
+SAFETY_EXIT = 1
+"""The exit code of a run, or a sweep, with an episode that broke the safety invariant
+(2 is bad input; a sweep still ran and stored every episode)."""
 
 MAX_ERROR_CHARS = 400
 """An error line is cut to this length (a bad value may be a megabyte)."""

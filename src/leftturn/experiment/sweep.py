@@ -121,11 +121,15 @@ def run_task(task: Task) -> EpisodeRecord:
         return error_record(task, msg + "\n" + traceback.format_exc(limit=5))
 
 
+SAFETY_FAILURE = "SAFETY FAILURE"
+"""How a stored episode's error line starts when it broke the safety invariant."""
+
+
 def episode_status(summary: dict[str, Any]) -> tuple[str, str | None]:
     """(status, error) of a finished episode: ``failed`` if it broke the safety invariant
     or ran out of time, else ``ok``."""
     if not summary["safety_ok"]:
-        return "failed", f"SAFETY FAILURE: {summary['safety_violation']}"
+        return "failed", f"{SAFETY_FAILURE}: {summary['safety_violation']}"
     if not summary["completed"]:
         return "failed", "time limit reached before both vehicles reached their target roads"
     return "ok", None
@@ -142,6 +146,10 @@ class SweepReport:
     """Episodes a concurrent sweep on the same database computed meanwhile."""
     keys: tuple[str, ...] = ()
     """Every episode of the sweep (done before, now, or elsewhere)."""
+    unsafe: int = 0
+    """Episodes of the sweep (done before or now) that broke the safety invariant."""
+    timed_out: int = 0
+    """Episodes of the sweep (done before or now) that reached the time limit, safely."""
 
 
 Runner = Callable[[Task], EpisodeRecord]
@@ -212,6 +220,9 @@ def run_sweep(
         store.release(owner)
         if client is not None:
             client.close()
+    keys = tuple(t.key for t in tasks)
+    failures = store.failures(keys).values()
+    unsafe = sum(1 for e in failures if e.startswith(SAFETY_FAILURE))
     return SweepReport(
         len(tasks),
         len(tasks) - len(todo),
@@ -219,7 +230,9 @@ def run_sweep(
         counts["failed"],
         counts["error"],
         counts["elsewhere"],
-        tuple(t.key for t in tasks),
+        keys,
+        unsafe=unsafe,
+        timed_out=len(failures) - unsafe,
     )
 
 
@@ -389,3 +402,17 @@ def describe(report: SweepReport) -> str:
         f"{report.total} episodes: {report.skipped} already done, {report.ok} ok, "
         f"{report.failed} failed, {report.errors} errors{elsewhere}"
     )
+
+
+def failure_lines(report: SweepReport) -> list[str]:
+    """What a sweep's user must see in red: safety failures and time-outs, apart (of all
+    the sweep's episodes, done before or now)."""
+    out = []
+    if report.unsafe:
+        out.append(
+            f"{report.unsafe} episodes broke the safety invariant (SAFETY FAILURE): see the "
+            "database"
+        )
+    if report.timed_out:
+        out.append(f"{report.timed_out} episodes reached the time limit (recorded as failed)")
+    return out

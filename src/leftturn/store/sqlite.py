@@ -372,6 +372,12 @@ class ResultsStore:
         rows = self._con.execute("SELECT key FROM episodes WHERE status != 'error'")
         return {r[0] for r in rows}
 
+    def failures(self, keys: Iterable[str]) -> dict[str, str]:
+        """The error line of each of ``keys`` stored as ``failed``."""
+        wanted = set(keys)
+        rows = self._con.execute("SELECT key, error FROM episodes WHERE status = 'failed'")
+        return {k: str(e or "") for k, e in rows if k in wanted}
+
     def episodes(self) -> pd.DataFrame:
         """One row per episode: the ``run --json`` summary fields plus status, error and
         provenance (``leftturn_version``, ``sumo_version``, ``backend``, ``scenario_hash``,
