@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -325,3 +326,47 @@ def test_a_sweep_over_edges_the_network_lacks_is_refused_first(tmp_path: Path) -
     db = tmp_path / "r.sqlite"
     _one_line_error(run("sweep", str(sweep), "--db", str(db)), "network.approach_edge", "nope")
     assert not db.exists()
+
+
+def test_a_type_error_on_a_flag_is_one_line_not_a_box() -> None:
+    proc = run("run", "--seed", "abc")
+    _one_line_error(proc, "--seed", "run --help")
+    assert "╭" not in proc.stderr
+    _one_line_error(run("nosuch"), "No such command")
+
+
+def test_sigterm_cleans_up_like_ctrl_c(tmp_path: Path) -> None:
+    """A sweep stopped with SIGTERM says so, exits 130 and leaves no episode folder (they
+    were left behind); what finished is in the database."""
+    import os
+    import signal
+    import time
+
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    db = tmp_path / "r.sqlite"
+    args = ["sweep", "--db", str(db), "--seeds", "1-80", "--strategies", "base1", "--workers", "2"]
+    proc = subprocess.Popen([*LEFTTURN, *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while not list(tmp_path.glob("leftturn-ep-*")) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert list(tmp_path.glob("leftturn-ep-*")), "no episode started"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not list(tmp_path.glob("leftturn-ep-*"))
+
+
+def test_the_folders_of_killed_episodes_are_swept(tmp_path: Path) -> None:
+    from leftturn.experiment.episode import TEMP_PREFIX, sweep_leftovers
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = tmp_path / f"{TEMP_PREFIX}{gone.stdout.strip()}-abc"
+    alive = tmp_path / f"{TEMP_PREFIX}{os.getpid()}-def"
+    other = tmp_path / "leftturn-networks-0"
+    for d in (dead, alive, other):
+        d.mkdir()
+    assert sweep_leftovers(tmp_path) == 1
+    assert not dead.exists() and alive.exists() and other.exists()

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -707,9 +709,24 @@ def _one_line(text: str) -> str:
     return text if len(text) <= MAX_ERROR_CHARS else f"{text[: MAX_ERROR_CHARS - 3]}..."
 
 
+INTERRUPTED = 130
+"""The exit code after Ctrl-C or SIGTERM (128 + SIGINT, the shell's convention)."""
+
+
 def main() -> None:
+    # Typer's own (vendored click) exceptions: a usage error is one line here, not a box.
+    from typer._click.exceptions import NoArgsIsHelpError, UsageError
+
     try:
-        app()
+        with _terminate_as_interrupt():
+            code = app(standalone_mode=False)
+    except NoArgsIsHelpError as err:
+        err.show()
+        sys.exit(err.exit_code)
+    except UsageError as err:
+        cmd = err.ctx.command_path if err.ctx is not None else "leftturn"
+        print(f"error: {_one_line(err.format_message())} (see {cmd} --help)", file=sys.stderr)
+        sys.exit(2)
     except InputError as err:
         print(f"error: {_one_line(str(err))}", file=sys.stderr)
         sys.exit(2)
@@ -719,6 +736,33 @@ def main() -> None:
         where = f" ({err.filename})" if err.filename else ""
         print(f"error: {err.strerror}{where}", file=sys.stderr)
         sys.exit(2)
+    if code == INTERRUPTED:
+        # Typer turns Ctrl-C into a silent exit 130: say what was kept.
+        print(
+            "interrupted: episodes that finished are kept in the database (a sweep resumes "
+            "where it stopped)",
+            file=sys.stderr,
+        )
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM (a scheduler's kill, ``timeout``) as Ctrl-C: the same clean-up runs (temp
+    folders removed, claims released, the database closed)."""
+
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, raise_interrupt)
+    except ValueError:  # not the main thread: leave the signal alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

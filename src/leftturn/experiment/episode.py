@@ -198,7 +198,8 @@ def run_episode(
     given, spec = spec, spec.under_weather()
     tmp = None
     if out_dir is None:
-        tmp = Path(tempfile.mkdtemp(prefix="leftturn-"))
+        sweep_leftovers()
+        tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-"))
         work = tmp
     else:
         # SUMO resolves output paths against the sumocfg's folder: hand it absolute ones.
@@ -276,6 +277,40 @@ def run_episode(
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+TEMP_PREFIX = "leftturn-ep-"
+"""An episode's temporary folder: ``leftturn-ep-<pid>-XXXX``."""
+
+
+def sweep_leftovers(root: Path | None = None) -> int:
+    """Remove the temporary folders of episodes whose process is gone (killed with
+    SIGKILL, or the machine went down: nothing ran their clean-up); returns how many. A
+    folder of a live process, or of another user, is left alone."""
+    root = Path(tempfile.gettempdir()) if root is None else root
+    removed = 0
+    for d in root.glob(f"{TEMP_PREFIX}*-*"):
+        pid_text = d.name[len(TEMP_PREFIX) :].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        try:
+            if d.stat().st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def warm_up_until_s(spec: ScenarioSpec) -> float:

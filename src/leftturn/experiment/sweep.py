@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import tempfile
 import time
 import traceback
@@ -202,6 +203,7 @@ def run_sweep(
             else:
                 others.append(t)
 
+    tick()  # the bar knows the count before the first episode ends (it showed "0/?")
     try:
         batch = todo
         while batch:
@@ -306,7 +308,7 @@ def _processes(todo: Iterable[Task], workers: int, runner: Runner) -> Iterator[E
 
     refill()
     while pending:
-        pool = ProcessPoolExecutor(max_workers=workers)
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_signals)
         running: dict[Future, Task] = {}
         suspects: list[Task] = []
         try:
@@ -332,8 +334,18 @@ def _processes(todo: Iterable[Task], workers: int, runner: Runner) -> Iterator[E
         refill()
 
 
+def _worker_signals() -> None:
+    """A worker stopped with SIGTERM cleans up as after Ctrl-C (its episode's temporary
+    folder and SUMO go with it)."""
+
+    def raise_interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, raise_interrupt)
+
+
 def _isolated(task: Task, runner: Runner) -> EpisodeRecord:
-    with ProcessPoolExecutor(max_workers=1) as pool:
+    with ProcessPoolExecutor(max_workers=1, initializer=_worker_signals) as pool:
         try:
             return pool.submit(runner, task).result()
         except BrokenProcessPool:
