@@ -66,3 +66,20 @@ def test_a_file_that_is_not_a_network_is_refused_in_one_line(tmp_path) -> None:
         proc = cli("scenario", "movements", str(path))
         assert proc.returncode == 2
         assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+INGOLSTADT = Path("tools/game/fkk_in/ingolstadt.net.xml.gz")
+
+
+@pytest.mark.sumo
+def test_a_left_turn_green_beside_the_opposing_green_is_refused_for_a_turning_follower():
+    """SUMO's Ingolstadt game network gives the left turn of junction gneJ21 the signal
+    index of its through movement, green beside the opposing through's green. SUMO's
+    drivers then take the turn as priority, and a follower turning behind the leader was
+    hit on 1 of 4 sampled episodes: the movement is listed, not runnable, with why."""
+    from leftturn.scenario.movements import movements, read_net
+
+    found = movements(read_net(sumo_home() / INGOLSTADT))
+    m = next(m for m in found if m.approach_edge == "737320747#4.146")
+    assert m.lane == "bay" and not m.runnable
+    assert "protected green while the opposing through is green" in m.reason

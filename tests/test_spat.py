@@ -42,6 +42,13 @@ def test_queue_under_takes_the_longer_of_the_arrow_and_the_opposing_red() -> Non
     assert queue_under(QUEUE, "G", 6.0).not_before_s == 6.0
     assert queue_under(None, "G", 6.0) is None
     assert queue_under(QUEUE, "g", 30.0, [LinkSignal("G", 9.0, "y")]) is QUEUE
+    # A "G" beside an opposing green (a left turn on its through movement's signal index)
+    # is no protected arrow: the opposing queue may go at any moment.
+    assert queue_under(QUEUE, "G", 6.0, [LinkSignal("G", 30.0, "y")]) is QUEUE
+    assert (
+        queue_under(QUEUE, "G", 6.0, [LinkSignal("r", 9.0, "G"), LinkSignal("g", 5.0, "y")])
+        is QUEUE
+    )
 
 
 def _split_phase_net(directory: Path) -> Path:

@@ -79,7 +79,13 @@ def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, f
     after that, and one that can still stop for its red waits for it."""
     if queue is None:
         return queue
-    hold = time_to_change_s if state in "GO" else 0.0
+    foes = tuple(foes)
+    # A green arrow is protected only if no opposing movement shows green with it (a
+    # network may give a left turn the signal index of its through movement: its "G"
+    # then runs beside the opposing green; 8 of 8 sampled episodes collided on such an
+    # Ingolstadt junction when it was read as protected).
+    arrow = state in "GO" and not any(f.state in "gGoO" for f in foes)
+    hold = time_to_change_s if arrow else 0.0
     hold = max(hold, red_hold_s(foes))
     return queue.held(hold) if hold > 0.0 else queue
 

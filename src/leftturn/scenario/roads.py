@@ -173,7 +173,7 @@ def _first_line(err: Exception) -> str:
 
 @functools.lru_cache(maxsize=2)
 def _parsed(path: str, sha256: str) -> sumolib.net.Net:
-    return sumolib.net.readNet(path, withInternal=True)
+    return sumolib.net.readNet(path, withInternal=True, withPrograms=True)
 
 
 FollowerMovement = Literal["auto", "left", "through"]
@@ -288,6 +288,23 @@ def _cut(chain: Chain, depth: int) -> Chain:
     return Chain(chain.lanes[first:], chain.lengths_m[first:], chain.signals_ahead[first:])
 
 
+def _conflicting_arrow(net: sumolib.net.Net, tls_id: str, link: int, opposing) -> int | None:
+    """The first phase (of any program the network holds) in which link ``link`` shows a
+    protected ``G`` while one of the ``opposing`` connections shows green, or None."""
+    try:
+        tls = net.getTLS(tls_id)
+    except KeyError:
+        return None
+    links = [int(c.getTLLinkIndex()) for c in opposing if c.getTLSID() == tls_id]
+    for program in tls.getPrograms().values():
+        for k, phase in enumerate(program.getPhases()):
+            state = phase.state
+            if link < len(state) and state[link] == "G":
+                if any(i < len(state) and state[i] in "Gg" for i in links):
+                    return k
+    return None
+
+
 def _straight_exit(edge) -> str | None:
     for lane in reversed(edge.getLanes()):
         if not lane.allows(VCLASS):
@@ -370,6 +387,16 @@ def find_roads(
         raise InputError(
             f"network.opposing_edge: no lane of {opposing!r} carries {VCLASS} through traffic"
         )
+    tls_id = left.getTLSID()
+    if follower_turns and tls_id:
+        clash = _conflicting_arrow(net, tls_id, int(left.getTLLinkIndex()), [c for _, c in opp])
+        if clash is not None:
+            raise InputError(
+                f"network.turn_edge: the signal program of {tls_id!r} shows the left turn "
+                f"from {approach!r} a protected green while the opposing through is green "
+                f"(phase {clash}): a human follower turning behind the leader would not "
+                "yield; allowed: a program whose left-turn G runs beside an opposing red"
+            )
     chain = None
     if approach_need_m > 0.0:
         chain = upstream_chain(net, f"{approach}_{lane}", approach_need_m, node.getID())
