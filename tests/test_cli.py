@@ -370,3 +370,27 @@ def test_the_folders_of_killed_episodes_are_swept(tmp_path: Path) -> None:
         d.mkdir()
     assert sweep_leftovers(tmp_path) == 1
     assert not dead.exists() and alive.exists() and other.exists()
+
+
+def test_a_report_is_written_whole_or_not_at_all(tmp_path: Path) -> None:
+    """A report that fails half-way (a full disk) leaves the earlier one as it was, and no
+    staging folder; a folder with the user's own files keeps them."""
+    from leftturn.cli import _written_whole
+    from leftturn.errors import InputError
+
+    out = tmp_path / "report"
+    with _written_whole(out) as d:
+        (d / "index.html").write_text("old page")
+        (d / "fig7.png").write_bytes(b"old figure")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(InputError, match="--out .*report: cannot write the report"):
+        with _written_whole(out) as d:
+            (d / "fig7.png").write_bytes(b"new figure")
+            raise OSError(28, "No space left on device")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report"]
+    (out / "notes.txt").write_text("mine")
+    with _written_whole(out) as d:
+        (d / "index.html").write_text("new page")
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "index.html").read_text() == "new page"

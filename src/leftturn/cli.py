@@ -328,7 +328,9 @@ def reproduce(
             v = store.episodes()
             variants[BRISK_VARIANT] = v[v["key"].isin(set(vrep.keys))]
     episodes = mine
-    page = build_report(episodes, traj, out / "report", variants)
+    with _written_whole(out / "report") as staging:
+        build_report(episodes, traj, staging, variants)
+    page = out / "report" / "index.html"
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")
 
@@ -416,7 +418,9 @@ def study(
     label = "the paper's Table I intersection" if spec_file is None else str(spec_file)
     if net is not None:
         label = str(net)
-    page = build_named_page(spec, done, out / name, label)
+    with _written_whole(out / name) as staging:
+        build_named_page(spec, done, staging, label)
+    page = out / name / "index.html"
     typer.echo(f"results database: {db.resolve()}")
     typer.echo(f"report: {page.resolve()}")
 
@@ -637,7 +641,9 @@ def report(
         episodes = _one_study(episodes, db, study)
         traj = store.trajectories(episodes["key"])
     _out_dir("--out", out)
-    page = build_report(episodes, traj, out)
+    with _written_whole(out) as staging:
+        build_report(episodes, traj, staging)
+    page = out / "index.html"
     typer.echo(f"report written to {page.resolve()}")
 
 
@@ -744,6 +750,60 @@ def main() -> None:
             file=sys.stderr,
         )
     sys.exit(code if isinstance(code, int) else 0)
+
+
+REPORT_MANIFEST = ".leftturn-report"
+"""The names of the files a report wrote into its folder (one per line)."""
+
+
+@contextlib.contextmanager
+def _written_whole(out: Path):
+    """A report folder written whole: the report goes into a fresh folder beside ``out``
+    and is renamed into place, so a failure (a full disk) or a kill leaves the old report
+    as it was, never a mix of old and new files or a truncated figure. A folder that holds
+    more than an earlier report's files (the user's own) is not swapped: the new files
+    are moved in one by one, each whole, the page last; nothing else in it is touched."""
+    import shutil
+    import tempfile
+
+    parent = out.parent
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=parent))
+    except OSError as err:
+        raise InputError(f"--out {out}: cannot write there ({err.strerror or err})") from None
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # a folder like any other the user makes, not mkdtemp's 0700
+    try:
+        yield tmp
+        names = sorted(p.name for p in tmp.iterdir())
+        (tmp / REPORT_MANIFEST).write_text("\n".join(names) + "\n")
+        ours = _report_files(out)
+        if not out.exists() or (ours is not None and set(os.listdir(out)) <= ours):
+            old = parent / f".{out.name}.old-{os.getpid()}"
+            if out.exists():
+                out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            out.mkdir(exist_ok=True)
+            page = [n for n in names if n == "index.html"]
+            for name in [n for n in names if n != "index.html"] + page + [REPORT_MANIFEST]:
+                os.replace(tmp / name, out / name)
+    except OSError as err:
+        raise InputError(f"--out {out}: cannot write the report ({err.strerror or err})") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _report_files(folder: Path) -> set[str] | None:
+    """What an earlier report wrote into ``folder`` (its manifest among them), or None
+    when it has no manifest."""
+    try:
+        names = (folder / REPORT_MANIFEST).read_text().split()
+    except OSError:
+        return None
+    return {*names, REPORT_MANIFEST}
 
 
 @contextlib.contextmanager
