@@ -5,6 +5,7 @@ the SUMO-marked tests run real sweeps."""
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import sqlite3
 import subprocess
@@ -13,6 +14,7 @@ import threading
 import time
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from leftturn.config import ScenarioSpec, SweepSpec
@@ -256,3 +258,86 @@ def test_network_cache_verifies_entries_and_leaks_nothing(tmp_path: Path, monkey
     assert other.parent != net.parent
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("net-")) == []
     assert json.loads((other.parent / "manifest.json").read_text())["net.net.xml"]
+
+
+# -- damage is detected and named, never a silently different number -----------------------
+def _records(n: int):
+    from leftturn.store.sqlite import EpisodeRecord
+
+    traj = pd.DataFrame({"t_s": [0.0, 0.1], "x": [1.0, 2.0]})
+    buf = io.BytesIO()
+    traj.to_parquet(buf, index=False)
+    return [
+        EpisodeRecord(
+            f"key{k:02d}",
+            "base1",
+            "aggressive",
+            600.0,
+            k,
+            "{}",
+            "ok",
+            None,
+            {"leader_travel_time_s": 87.53 + k},
+            buf.getvalue(),
+        )  # fmt: skip
+        for k in range(n)
+    ]
+
+
+def _stored(tmp_path: Path, n: int = 4) -> Path:
+    from leftturn.store.sqlite import ResultsStore
+
+    db = tmp_path / "r.sqlite"
+    with ResultsStore(db) as store:
+        sid = store.add_sweep("{}")
+        for rec in _records(n):
+            store.put(sid, rec)
+    return db
+
+
+def _patch(db: Path, sql: str, *params) -> None:
+    con = sqlite3.connect(db)
+    con.execute(sql, params)
+    con.commit()
+    con.close()
+
+
+def test_a_changed_summary_is_named_and_left_out(tmp_path: Path) -> None:
+    """One flipped digit: 87.53 became 97.53 and export and report said nothing."""
+    from leftturn.store.sqlite import ResultsStore
+
+    db = _stored(tmp_path)
+    _patch(
+        db, "UPDATE episodes SET summary = replace(summary, '88.53', '98.53') WHERE key = 'key01'"
+    )
+    with ResultsStore(db, read_only=True) as store:
+        eps = store.episodes()
+        assert "key01" in store.damaged and "checksum" in store.damaged["key01"]
+    assert set(eps["key"]) == {"key00", "key02", "key03"}
+
+
+def test_a_lost_record_and_a_changed_trajectory_are_named(tmp_path: Path) -> None:
+    from leftturn.store.sqlite import ResultsStore
+
+    db = _stored(tmp_path)
+    _patch(db, "DELETE FROM episodes WHERE key = 'key02'")
+    _patch(db, "UPDATE trajectories SET data = X'00' WHERE key = 'key03'")
+    with ResultsStore(db, read_only=True) as store:
+        eps = store.episodes()
+        store.trajectories(eps["key"])
+        assert "(ledger)" in store.damaged  # a record went missing
+        assert "key03" in store.damaged and "trajectories" in store.damaged["key03"]
+
+
+def test_export_names_damage_and_strict_refuses_it(tmp_path: Path) -> None:
+    db = _stored(tmp_path)
+    _patch(db, "UPDATE episodes SET summary = 'not json' WHERE key = 'key00'")
+    out = tmp_path / "o.csv"
+    proc = cli("export", "--db", str(db), "--to", str(out))
+    assert proc.returncode == 0 and "1 damaged episode records: key00" in proc.stderr
+    assert len(pd.read_csv(out)) == 3
+    before = out.read_bytes()
+    strict = cli("export", "--db", str(db), "--to", str(out), "--strict")
+    assert strict.returncode == 2 and "Traceback" not in strict.stderr
+    assert "damaged episode records" in strict.stderr.strip().splitlines()[-1]
+    assert out.read_bytes() == before  # a refused export leaves the earlier file alone

@@ -77,6 +77,16 @@ def _fresh_db(path: Path, new_db: bool) -> None:
             _notes(f"kept the old database as {kept}")
 
 
+StrictOpt = Annotated[
+    bool,
+    typer.Option(
+        "--strict",
+        help="Refuse a database with any damaged episode record (default: leave "
+        "them out, counted and named).",
+    ),
+]
+
+
 NewDbOpt = typer.Option(
     "--new-db",
     help="Keep an existing database under a dated name and start a new one (for a file an "
@@ -582,6 +592,7 @@ def _one_study(episodes, db: Path, study: str | None):
 def export(
     db: Annotated[Path, typer.Option(help="Results database.")],
     to: Annotated[Path, typer.Option(help="runs.parquet or runs.csv")],
+    strict: StrictOpt = False,
 ) -> None:
     """One row per episode, with the field names of `run --json` and each episode's
     provenance (leftturn_version, sumo_version, scenario_hash, sweep_id, study_id). The
@@ -596,11 +607,31 @@ def export(
         raise InputError(f"--to {to}: folder {to.parent} does not exist")
     with ResultsStore(db, read_only=True) as store:
         frame = store.episodes()
+        _damage_check(store, strict)
     if to.suffix == ".parquet":
         _atomic_write(to, lambda tmp: frame.to_parquet(tmp, index=False))
     else:
         _atomic_write(to, lambda tmp: frame.to_csv(tmp, index=False))
     typer.echo(f"{len(frame)} episodes written to {to}")
+
+
+def pd_empty():
+    import pandas as pd
+
+    return pd.DataFrame()
+
+
+def _damage_check(store, strict: bool) -> None:
+    """Damaged episode records (failed checksum, undecodable data, lost records): refused
+    with --strict, else left out, counted and named on stderr."""
+    if not store.damaged:
+        return
+    names = ", ".join(f"{k[:12]} ({why})" for k, why in list(store.damaged.items())[:5])
+    more = f" and {len(store.damaged) - 5} more" if len(store.damaged) > 5 else ""
+    text = f"--db {store.path}: {len(store.damaged)} damaged episode records: {names}{more}"
+    if strict:
+        raise InputError(text)
+    _notes(f"{text}; left out (--strict refuses the file)")
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -628,6 +659,7 @@ def report(
     db: Annotated[Path, typer.Option(help="Results database.")] = Path("results.sqlite"),
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("report"),
     study: StudyOpt = None,
+    strict: StrictOpt = False,
 ) -> None:
     """Write an HTML page with the paper's Figs. 7-9 and its headline table beside ours.
     The database is opened read-only; one study is reported at a time."""
@@ -636,10 +668,18 @@ def report(
 
     with ResultsStore(db, read_only=True) as store:
         episodes = store.episodes()
-        if episodes.empty:
+        if episodes.empty and not store.damaged:
             raise InputError(f"--db {db}: no episodes yet (run `leftturn sweep` first)")
-        episodes = _one_study(episodes, db, study)
-        traj = store.trajectories(episodes["key"])
+        episodes = _one_study(episodes, db, study) if not episodes.empty else episodes
+        traj = store.trajectories(episodes["key"]) if not episodes.empty else pd_empty()
+        _damage_check(store, strict)
+        # An episode whose trajectory is damaged is left out whole.
+        if not episodes.empty:
+            episodes = episodes[~episodes["key"].isin(set(store.damaged))]
+        if episodes.empty:
+            raise InputError(f"--db {db}: no undamaged episodes to report")
+        if not traj.empty:
+            traj = traj[traj["key"].isin(set(episodes["key"]))]
     _out_dir("--out", out)
     with _written_whole(out) as staging:
         build_report(episodes, traj, staging)

@@ -13,6 +13,7 @@ untouched; read-only commands open it read-only.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import os
@@ -31,8 +32,8 @@ from leftturn.errors import InputError, require_regular
 from leftturn.provenance import json_hash, scenario_hash, study_hash
 
 APPLICATION_ID = 0x4C54524E  # "LTRN"
-SCHEMA_VERSION = 2
-READABLE_SCHEMAS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_SCHEMAS = (1, 2, 3)
 """Read-only commands also read files of these schemas (older ones lack provenance)."""
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 STALE_CLAIM_S = 600.0
@@ -58,7 +59,10 @@ CREATE TABLE IF NOT EXISTS episodes (
     leftturn_version TEXT NOT NULL,
     sumo_version TEXT NOT NULL,
     backend TEXT NOT NULL,
-    scenario_hash TEXT NOT NULL
+    scenario_hash TEXT NOT NULL,
+    checksum TEXT,
+    traj_sha256 TEXT,
+    intent_sha256 TEXT
 );
 CREATE TABLE IF NOT EXISTS trajectories (
     key TEXT PRIMARY KEY REFERENCES episodes(key), data BLOB NOT NULL
@@ -168,6 +172,9 @@ class ResultsStore:
     def __init__(self, path: Path, create: bool = True, read_only: bool = False) -> None:
         self.path = Path(path)
         self.read_only = read_only
+        self.damaged: dict[str, str] = {}
+        """Episode records found damaged by the reads so far: key -> what is wrong."""
+        self._blob_sha: dict[str, tuple[str | None, str | None]] = {}
         if read_only:
             self._open_read_only()
         else:
@@ -288,29 +295,60 @@ class ResultsStore:
 
     def put(self, sweep_id: int, rec: EpisodeRecord, owner: str | None = None) -> None:
         """Record one finished episode, in one transaction of its own (its claim, if any,
-        ends with it)."""
+        ends with it), with its checksum, and the file's running count and digest of its
+        episode records updated with it."""
+        summary = None if rec.summary is None else json.dumps(rec.summary, default=_json)
+        traj_sha = _sha(rec.trajectories)
+        intent_sha = _sha(rec.intent)
+        fields = (
+            rec.key,
+            sweep_id,
+            rec.strategy,
+            rec.follower,
+            float(rec.volume_vphpl),
+            int(rec.seed),
+            rec.scenario,
+            rec.status,
+            rec.error,
+            summary,
+            rec.leftturn_version,
+            rec.sumo_version,
+            rec.backend,
+            scenario_hash(rec.scenario),
+            traj_sha,
+            intent_sha,
+        )
+        checksum = record_checksum(fields)
         try:
             with self._con:
+                # The write lock first: the running digest is read and written in one go.
+                self._con.execute("BEGIN IMMEDIATE")
+                old = self._con.execute(
+                    "SELECT checksum FROM episodes WHERE key = ?", (rec.key,)
+                ).fetchone()
                 self._con.execute(
-                    "INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                    "INSERT OR REPLACE INTO episodes VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
                     (
-                        rec.key,
-                        sweep_id,
-                        rec.strategy,
-                        rec.follower,
-                        rec.volume_vphpl,
-                        rec.seed,
-                        rec.scenario,
-                        rec.status,
-                        rec.error,
-                        None if rec.summary is None else json.dumps(rec.summary, default=_json),
+                        *fields[:10],
                         datetime.now(UTC).isoformat(timespec="seconds"),
-                        rec.leftturn_version,
-                        rec.sumo_version,
-                        rec.backend,
-                        scenario_hash(rec.scenario),
+                        *fields[10:14],
+                        checksum,
+                        traj_sha,
+                        intent_sha,
                     ),
                 )
+                count, digest = self._ledger()
+                if old is None:
+                    count += 1
+                elif old[0]:
+                    digest ^= int(old[0], 16)
+                digest ^= int(checksum, 16)
+                self._con.executemany(
+                    "INSERT OR REPLACE INTO meta VALUES (?, ?)",
+                    [("episode_count", str(count)), ("episode_digest", f"{digest:064x}")],
+                )
+                for table in ("trajectories", "intent"):
+                    self._con.execute(f"DELETE FROM {table} WHERE key = ?", (rec.key,))
                 for table, blob in (("trajectories", rec.trajectories), ("intent", rec.intent)):
                     if blob is not None:
                         self._con.execute(
@@ -378,26 +416,67 @@ class ResultsStore:
         rows = self._con.execute("SELECT key, error FROM episodes WHERE status = 'failed'")
         return {k: str(e or "") for k, e in rows if k in wanted}
 
+    def _ledger(self) -> tuple[int, int]:
+        """(episode records, XOR of their checksums) as the file says it holds."""
+        got = dict(
+            self._con.execute(
+                "SELECT key, value FROM meta WHERE key IN ('episode_count', 'episode_digest')"
+            ).fetchall()
+        )
+        return int(got.get("episode_count", 0)), int(got.get("episode_digest", "0"), 16)
+
+    def _damage(self, key: str, why: str) -> None:
+        self.damaged.setdefault(key, why)
+
     def episodes(self) -> pd.DataFrame:
         """One row per episode: the ``run --json`` summary fields plus status, error and
         provenance (``leftturn_version``, ``sumo_version``, ``backend``, ``scenario_hash``,
-        ``sweep_id``, ``study_id``)."""
+        ``sweep_id``, ``study_id``). A record that fails its checksum, or whose summary is
+        not JSON, is left out and named in :attr:`damaged`; so is the file's ledger when
+        the records it holds are not the ones it recorded (lost or added)."""
+        try:
+            return self._episodes()
+        except sqlite3.DatabaseError as err:
+            raise InputError(f"--db {self.path}: damaged database ({err})") from None
+
+    def _episodes(self) -> pd.DataFrame:
+        v3 = self.schema_version >= 3
         prov = (
             "leftturn_version, sumo_version, backend, scenario_hash"
             if self.schema_version >= 2
             else "'unknown', 'unknown', 'libsumo', ''"
         )
+        check = "checksum, traj_sha256, intent_sha256" if v3 else "NULL, NULL, NULL"
         rows = self._con.execute(
             "SELECT key, strategy, follower, volume_vphpl, seed, status, error, summary, "
-            f"sweep_id, scenario, {prov} "
+            f"sweep_id, scenario, {prov}, {check} "
             "FROM episodes ORDER BY volume_vphpl, strategy, follower, seed"
         ).fetchall()
         out = []
+        count, digest = 0, 0
         for (
             key, strategy, follower, volume, seed, status, error, summary,
             sweep_id, scenario, lt_version, sumo_v, backend, scen_hash,
+            checksum, traj_sha, intent_sha,
         ) in rows:  # fmt: skip
-            row: dict[str, Any] = json.loads(summary) if summary else {}
+            if v3:
+                count += 1
+                digest ^= int(checksum, 16) if _is_hex(checksum) else 0
+                fields = (
+                    key, sweep_id, strategy, follower, volume, seed, scenario, status, error,
+                    summary, lt_version, sumo_v, backend, scen_hash, traj_sha, intent_sha,
+                )  # fmt: skip
+                if checksum != record_checksum(fields):
+                    self._damage(str(key), "fails its checksum")
+                    continue
+                self._blob_sha[str(key)] = (traj_sha, intent_sha)
+            try:
+                row: dict[str, Any] = json.loads(summary) if summary else {}
+                if not isinstance(row, dict):
+                    raise ValueError("not an object")
+            except (ValueError, TypeError):
+                self._damage(str(key), "its summary is not JSON")
+                continue
             row.update(
                 key=key,
                 strategy=strategy,
@@ -414,6 +493,12 @@ class ResultsStore:
                 study_id=study_id(scenario, lt_version, sumo_v),
             )
             out.append(row)
+        if v3 and (count, digest) != self._ledger():
+            self._damage(
+                "(ledger)",
+                f"the file holds {count} episode records, its ledger says {self._ledger()[0]}, "
+                "or their digest differs: records were lost, added or altered",
+            )
         return pd.DataFrame(out)
 
     def trajectories(self, keys: Iterable[str] | None = None) -> pd.DataFrame:
@@ -425,6 +510,14 @@ class ResultsStore:
         return self._blobs("intent", keys)
 
     def _blobs(self, table: str, keys: Iterable[str] | None) -> pd.DataFrame:
+        try:
+            return self._read_blobs(table, keys)
+        except sqlite3.DatabaseError as err:
+            raise InputError(f"--db {self.path}: damaged database ({err})") from None
+
+    def _read_blobs(self, table: str, keys: Iterable[str] | None) -> pd.DataFrame:
+        if self.schema_version >= 3 and not self._blob_sha and not self.damaged:
+            self._episodes()  # the blobs' digests come from their verified records
         if keys is None:
             rows = self._con.execute(f"SELECT key, data FROM {table}").fetchall()
         else:
@@ -437,10 +530,26 @@ class ResultsStore:
                     f"SELECT key, data FROM {table} WHERE key IN ({marks})", chunk
                 ).fetchall()
         frames = []
+        which = 0 if table == "trajectories" else 1
+        seen = set()
         for key, blob in rows:
-            df = pd.read_parquet(io.BytesIO(blob))
+            seen.add(key)
+            want = self._blob_sha.get(key, (None, None))[which]
+            if self.schema_version >= 3 and key in self._blob_sha and _sha(blob) != want:
+                self._damage(key, f"its {table} fail their checksum")
+                continue
+            try:
+                df = pd.read_parquet(io.BytesIO(blob))
+            except Exception:  # noqa: BLE001 - any decoding failure is damage
+                self._damage(key, f"its {table} are not readable")
+                continue
             df.insert(0, "key", key)
             frames.append(df)
+        if keys is not None and self.schema_version >= 3:
+            for key in keys:
+                want = self._blob_sha.get(key, (None, None))[which]
+                if want is not None and key not in seen:
+                    self._damage(key, f"its {table} are missing")
         return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
     def sweeps(self) -> list[dict[str, Any]]:
@@ -448,6 +557,24 @@ class ResultsStore:
             {"id": i, "created": c, "spec": json.loads(s)}
             for i, c, s in self._con.execute("SELECT id, created, spec FROM sweeps")
         ]
+
+
+def record_checksum(fields: tuple) -> str:
+    """SHA-256 of an episode record's stored fields (its blobs by their own digests)."""
+    blob = json.dumps(list(fields), separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _sha(blob: bytes | None) -> str | None:
+    return None if blob is None else hashlib.sha256(blob).hexdigest()
+
+
+def _is_hex(text: Any) -> bool:
+    try:
+        int(str(text), 16)
+    except ValueError:
+        return False
+    return text is not None
 
 
 def study_id(scenario_json: str, leftturn_version: str, sumo_version: str) -> str:
