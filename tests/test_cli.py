@@ -40,6 +40,8 @@ def _one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
         ("[network]\nmajor_lanes = true\n", ("network.major_lanes", "valid integer")),
         ('[cav]\nplan_beyond_coverage = "yes"\n', ("cav.plan_beyond_coverage", "boolean")),
         ("[simulation]\nstep_length_s = 1e-9\n", ("step_length_s", "0.001")),
+        # Beyond 0.5 s the envelope is not shown to hold (a 1.0 s step kept 0.96 s of PET).
+        ("[simulation]\nstep_length_s = 1.0\n", ("step_length_s", "0.5")),
         ("[demand]\nwarmup_s = nan\n", ("demand.warmup_s",)),
     ],
 )

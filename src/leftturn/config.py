@@ -168,7 +168,9 @@ class VehicleSpec(_Spec):
 
 
 class SimulationSpec(_Spec):
-    step_length_s: float = Field(0.1, ge=0.001, le=1.0)
+    step_length_s: float = Field(0.1, ge=0.001, le=0.5)
+    """SUMO's step and the controllers' period, s. Allowed up to where the envelope is
+    measured to hold (interpretation.md: at 1.0 s a turn kept 0.96 s of PET)."""
     """SUMO's step; its smallest is 1 ms."""
     time_limit_s: float = Field(900.0, gt=10.0, le=36000.0)
     """Episode ends this long after the leader's departure if not completed before."""
