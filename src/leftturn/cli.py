@@ -119,6 +119,35 @@ def _net_scenario(net: Path):
     return validate_scenario(data, source="--net")
 
 
+cache_app = typer.Typer(help="The cache of built networks and warm states.", no_args_is_help=True)
+app.add_typer(cache_app, name="cache")
+
+
+@cache_app.command("info")
+def cache_info() -> None:
+    """Where the cache is, what it holds and its size bound (LEFTTURN_CACHE_MB)."""
+    from leftturn.experiment import cache
+
+    root = cache.cache_dir()
+    found = cache.entries(root)
+    nets = sum(1 for e in found if e.path.is_dir())
+    size = sum(e.size_bytes for e in found)
+    typer.echo(f"cache: {root}")
+    typer.echo(
+        f"{nets} networks, {len(found) - nets} warm states, {size / 1e6:.1f} MB of "
+        f"{cache.limit_bytes() / 1e6:.0f} MB (least recently used entries go first)"
+    )
+
+
+@cache_app.command("clear")
+def cache_clear() -> None:
+    """Remove every cached network and warm state (they are rebuilt when needed)."""
+    from leftturn.experiment import cache
+
+    root = cache.cache_dir()
+    typer.echo(f"removed {cache.clear(root)} entries from {root}")
+
+
 @scenario_app.command("show")
 def scenario_show(
     spec: Annotated[Path | None, typer.Argument(help="Scenario TOML.")] = None,

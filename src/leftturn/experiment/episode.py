@@ -18,6 +18,7 @@ import pandas as pd
 
 from leftturn.config import MAX_SEED, ScenarioSpec
 from leftturn.errors import InputError
+from leftturn.experiment import cache
 from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_agents, make_fleet
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
@@ -360,6 +361,10 @@ def warm_state(
             os.replace(part, state)
         finally:
             part.unlink(missing_ok=True)
+        if cache_dir is not None:
+            cache.trim(cache_dir, keep=state)  # within its bound, least recently used out
+    elif cache_dir is not None:
+        cache.touch(state)
     return state
 
 

@@ -12,7 +12,6 @@ import hashlib
 import json
 import os
 import signal
-import tempfile
 import time
 import traceback
 import uuid
@@ -80,9 +79,9 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
 
 def network_cache_dir() -> Path:
     """Where this user's sweeps keep built networks and warm states."""
-    net_dir = Path(tempfile.gettempdir()) / f"leftturn-networks-{os.getuid()}"
-    net_dir.mkdir(exist_ok=True)
-    return net_dir
+    from leftturn.experiment.cache import cache_dir
+
+    return cache_dir()
 
 
 def preflight(spec: SweepSpec) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -89,6 +90,9 @@ def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
             shutil.rmtree(tmp, ignore_errors=True)
         if not _verified(directory):
             raise InputError(f"network cache {directory}: entry fails its checksum after rebuild")
+    else:
+        with contextlib.suppress(OSError):
+            os.utime(directory)  # used now: the cache's bound evicts the least recent first
     return NetworkFiles.in_dir(directory)
 
 
