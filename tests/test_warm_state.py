@@ -59,11 +59,13 @@ def test_strategies_of_a_seed_share_one_warm_state(spec, network_dir) -> None:
     made = set(folder.glob("state-*.xml")) - before
     assert len(made) == 1
     (state,) = made
-    stamp = state.stat().st_mtime_ns
+    # Never written again (a rewrite renames a new file into place: a new inode); its
+    # time is touched on each use, for the cache's least-recently-used bound.
+    stamp = (state.stat().st_ino, state.read_bytes())
     b = run_episode(scen, strategy="situation-aware", seed=4242, network_dir=network_dir)
     c = run_episode(scen, strategy="base2", follower="normal", seed=4242, network_dir=network_dir)
     assert set(folder.glob("state-*.xml")) - before == made
-    assert state.stat().st_mtime_ns == stamp
+    assert (state.stat().st_ino, state.read_bytes()) == stamp
     run_episode(scen, strategy="base1", seed=4243, network_dir=network_dir)
     assert len(set(folder.glob("state-*.xml")) - before) == 2
     # The same opposing stream far upstream, whatever each leader does.
