@@ -172,7 +172,8 @@ def run_sweep(
     scheduler
         Address of a Dask distributed scheduler; the episodes run on its workers.
     progress
-        Called with (done, to_do) after each finished episode.
+        Called with (done, of the sweep's episodes) at the start and after each finished
+        episode (those already in the store count as done).
     """
     tasks = tasks_of(spec)
     preflight(spec)
@@ -187,7 +188,8 @@ def run_sweep(
 
     def tick() -> None:
         if progress is not None:
-            progress(sum(counts.values()), len(todo))
+            # Of the whole sweep: the episodes already done count as done.
+            progress(len(tasks) - len(todo) + sum(counts.values()), len(tasks))
 
     def record(rec: EpisodeRecord) -> None:
         rec = _checked(rec, by_key[rec.key])
