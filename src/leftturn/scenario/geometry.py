@@ -21,7 +21,7 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads, load_net
+from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads, load_net, via_lanes
 
 Polyline = np.ndarray  # shape (n, 2), metres
 
@@ -461,19 +461,7 @@ def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
     lane = net.getLane(from_lane)
     for c in lane.getOutgoing():
         if c.getTo().getID() == to_edge:
-            chain = [c.getViaLaneID()]
-            # An internal junction splits a path in two: the first part's connection to
-            # the target edge goes via the second part.
-            while True:
-                nxt = [
-                    cc.getViaLaneID()
-                    for cc in net.getLane(chain[-1]).getOutgoing()
-                    if cc.getViaLaneID()
-                ]
-                if not nxt:
-                    break
-                chain.append(nxt[0])
-            return chain
+            return via_lanes(net, c)
     raise ValueError(f"no connection {from_lane} -> {to_edge}")
 
 

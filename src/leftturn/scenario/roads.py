@@ -182,7 +182,7 @@ FollowerMovement = Literal["auto", "left", "through"]
 _TLS_NODE_TYPES = ("traffic_light", "traffic_light_right_on_red", "traffic_light_unregulated")
 
 
-def _via_lanes(net: sumolib.net.Net, conn) -> list[str]:
+def via_lanes(net: sumolib.net.Net, conn) -> list[str]:
     """The internal lanes of a connection, in driving order (an internal junction splits
     one in two)."""
     via = conn.getViaLaneID()
@@ -253,7 +253,7 @@ def upstream_chain(
         if prev.getEdge().getID() in seen or prev.getEdge().getFromNode().getID() == stop_node:
             break
         seen.add(prev.getEdge().getID())
-        via = _via_lanes(net, c)
+        via = via_lanes(net, c)
         lanes[:0] = [prev.getID(), *via]
         lengths[:0] = [float(prev.getLength()), *(float(net.getLane(v).getLength()) for v in via)]
         signal = (c.getTLSID(), int(c.getTLLinkIndex())) if c.getTLSID() else ahead[0]
