@@ -76,7 +76,7 @@ def test_a_left_turn_green_beside_the_opposing_green_is_refused_for_a_turning_fo
     """SUMO's Ingolstadt game network gives the left turn of junction gneJ21 the signal
     index of its through movement, green beside the opposing through's green. SUMO's
     drivers then take the turn as priority, and a follower turning behind the leader was
-    hit on 1 of 4 sampled episodes: the movement is listed, not runnable, with why."""
+    hit on 1 of 16 re-run episodes: the movement is listed, not runnable, with why."""
     from leftturn.scenario.movements import movements, read_net
 
     found = movements(read_net(sumo_home() / INGOLSTADT))

@@ -353,6 +353,9 @@ def reproduce(
         mine = store.episodes()
         mine = mine[mine["key"].isin(set(rep.keys))]
         traj = store.trajectories(mine["key"])
+        _damage_check(store, strict=False)  # a resumed file's damaged records: named
+        # An episode whose trajectory is damaged is left out whole, as in `report`.
+        mine = mine[~mine["key"].isin(set(store.damaged))]
     typer.echo(describe(rep))
     variants = {}
     if variant_seeds:
@@ -365,6 +368,7 @@ def reproduce(
             vrep = _sweep_with_progress(brisk, store, workers, None)
             typer.echo(describe(vrep))
             v = store.episodes()
+            _damage_check(store, strict=False)
             variants[BRISK_VARIANT] = v[v["key"].isin(set(vrep.keys))]
     episodes = mine
     with _written_whole(out / "report") as staging:
@@ -454,6 +458,7 @@ def study(
             typer.echo(f"{part.title}: {describe(rep)}")
             mine = store.episodes()
             done.append((part, mine[mine["key"].isin(set(rep.keys))]))
+        _damage_check(store, strict=False)  # a resumed file's damaged records: named
     label = "the paper's Table I intersection" if spec_file is None else str(spec_file)
     if net is not None:
         label = str(net)
@@ -644,12 +649,6 @@ def export(
     typer.echo(f"{len(frame)} episodes written to {to}")
 
 
-def pd_empty():
-    import pandas as pd
-
-    return pd.DataFrame()
-
-
 def _damage_check(store, strict: bool) -> None:
     """Damaged episode records (failed checksum, undecodable data, lost records): refused
     with --strict, else left out, counted and named on stderr."""
@@ -700,7 +699,7 @@ def report(
         if episodes.empty and not store.damaged:
             raise InputError(f"--db {db}: no episodes yet (run `leftturn sweep` first)")
         episodes = _one_study(episodes, db, study) if not episodes.empty else episodes
-        traj = store.trajectories(episodes["key"]) if not episodes.empty else pd_empty()
+        traj = store.trajectories(list(episodes.get("key", ())))
         _damage_check(store, strict)
         # An episode whose trajectory is damaged is left out whole.
         if not episodes.empty:

@@ -82,5 +82,4 @@ def trim(root: Path, limit: int | None = None, keep: Path | None = None) -> int:
 
 def clear(root: Path) -> int:
     """Remove every entry; returns how many."""
-    found = entries(root)
-    return trim(root, limit=-1) if found else 0
+    return trim(root, limit=-1)

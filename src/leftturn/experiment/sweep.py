@@ -19,11 +19,11 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.errors import InputError
+from leftturn.experiment.cache import cache_dir
 from leftturn.provenance import leftturn_version
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore, frame_to_parquet
 
@@ -77,19 +77,12 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
     return out
 
 
-def network_cache_dir() -> Path:
-    """Where this user's sweeps keep built networks and warm states."""
-    from leftturn.experiment.cache import cache_dir
-
-    return cache_dir()
-
-
 def preflight(spec: SweepSpec) -> None:
     """Refuse a sweep whose scenario cannot run at all, in one line, before anything is
     stored (its episodes would each fail the same way: "0 ok, 0 failed, 9 errors")."""
     from leftturn.scenario.build import check_scenario
 
-    check_scenario(spec.scenario, network_cache_dir())
+    check_scenario(spec.scenario, cache_dir())
 
 
 def run_task(task: Task) -> EpisodeRecord:
@@ -98,7 +91,7 @@ def run_task(task: Task) -> EpisodeRecord:
 
     try:
         spec = ScenarioSpec.model_validate_json(task.scenario_json)
-        net_dir = network_cache_dir()
+        net_dir = cache_dir()
         res = run_episode(
             spec,
             strategy=task.strategy,

@@ -82,8 +82,8 @@ def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, f
     foes = tuple(foes)
     # A green arrow is protected only if no opposing movement shows green with it (a
     # network may give a left turn the signal index of its through movement: its "G"
-    # then runs beside the opposing green; 8 of 8 sampled episodes collided on such an
-    # Ingolstadt junction when it was read as protected).
+    # then runs beside the opposing green; read as protected, 8 of 12 sampled episodes
+    # on such an Ingolstadt junction broke the envelope, 7 of them in a collision).
     arrow = state in "GO" and not any(f.state in "gGoO" for f in foes)
     hold = time_to_change_s if arrow else 0.0
     hold = max(hold, red_hold_s(foes))

@@ -539,12 +539,12 @@ def read_junction_map(
     for lane in roads.opposing_lanes:
         via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
         opposing_via.append((lane, via[0]))
-        inside = 0.0
+        inside = 0.0  # of the through path inside the junction, before each part
         for part in via:
             if part != via[0]:
                 places.append((part, lane, 1, inside))
             inside += net.getLane(part).getLength()
-        places.append((f"{_EXIT}{lane}", lane, 2, sum(net.getLane(v).getLength() for v in via)))
+        places.append((f"{_EXIT}{lane}", lane, 2, inside))
         path = _shape(net, via)
         stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
         hits = _crossings(turn, path)

@@ -12,6 +12,7 @@ import sumolib
 
 from leftturn.config import NetworkSpec, ScenarioSpec
 from leftturn.errors import InputError, require_regular
+from leftturn.scenario.geometry import opposing_need_m
 from leftturn.scenario.roads import (
     _LEFT,
     _STRAIGHT,
@@ -28,12 +29,8 @@ APPROACH_MARGIN_M = 10.0
 """The study approach stops this short of the upstream end of the approach's lanes, m."""
 LONGEST_LISTED_M = 1000.0
 """The approach's lanes are followed upstream this far at most, m."""
-OPPOSING_NEED_M = max(
-    ScenarioSpec.model_fields["v2i"].default.coverage_m,
-    ScenarioSpec.model_fields["sensors"].default.front_camera_range_m,
-)
-"""How far upstream the default scenario inserts the opposing stream, m
-(``scenario.geometry.opposing_need_m``)."""
+OPPOSING_NEED_M = opposing_need_m(ScenarioSpec())
+"""How far upstream the default scenario inserts the opposing stream, m."""
 MIN_APPROACH_M = 50.0
 """The study needs more room than this to approach, m."""
 PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default

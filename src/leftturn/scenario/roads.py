@@ -54,6 +54,10 @@ class Chain:
         """The normal edges of the chain, in driving order (a route's first edges)."""
         return tuple(lane.rsplit("_", 1)[0] for lane in self.lanes if not lane.startswith(":"))
 
+    def tail(self, k: int) -> Chain:
+        """The chain from its ``k``-th lane on."""
+        return Chain(self.lanes[k:], self.lengths_m[k:], self.signals_ahead[k:])
+
     @property
     def first_lane_index(self) -> int:
         return int(self.lanes[0].rsplit("_", 1)[1])
@@ -146,10 +150,10 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
 
 
 def load_net(path: Path) -> sumolib.net.Net:
-    """The network file at ``path``, read with its internal lanes, once per content: the
-    episodes of a sweep read one network again and again (6.3 s of an 11.7 s episode on
-    a 5 MB city import was sumolib reading it twice). The parsed network is shared: read
-    it, never change it."""
+    """The network file at ``path``, read with its internal lanes and signal programs,
+    once per content: the episodes of a sweep read one network again and again (an
+    episode on a 5 MB city import took 3.0 s parsing it twice, 1.0 s with it parsed once,
+    its warm state cached). The parsed network is shared: read it, never change it."""
     data = path.read_bytes()
     try:
         return _parsed(str(path.resolve()), hashlib.sha256(data).hexdigest())
@@ -284,8 +288,7 @@ def _first_lane_at_depth(chain: Chain, depth: int) -> str:
 
 def _cut(chain: Chain, depth: int) -> Chain:
     """The chain from its ``depth``-th normal lane counted back from the stop line."""
-    first = chain.lanes.index(_first_lane_at_depth(chain, depth))
-    return Chain(chain.lanes[first:], chain.lengths_m[first:], chain.signals_ahead[first:])
+    return chain.tail(chain.lanes.index(_first_lane_at_depth(chain, depth)))
 
 
 def _conflicting_arrow(net: sumolib.net.Net, tls_id: str, link: int, opposing) -> int | None:
@@ -387,12 +390,12 @@ def find_roads(
         raise InputError(
             f"network.opposing_edge: no lane of {opposing!r} carries {VCLASS} through traffic"
         )
-    tls_id = left.getTLSID()
-    if follower_turns and tls_id:
-        clash = _conflicting_arrow(net, tls_id, int(left.getTLLinkIndex()), [c for _, c in opp])
+    tls = left.getTLSID() or None
+    if follower_turns and tls:
+        clash = _conflicting_arrow(net, tls, int(left.getTLLinkIndex()), [c for _, c in opp])
         if clash is not None:
             raise InputError(
-                f"network.turn_edge: the signal program of {tls_id!r} shows the left turn "
+                f"network.turn_edge: the signal program of {tls!r} shows the left turn "
                 f"from {approach!r} a protected green while the opposing through is green "
                 f"(phase {clash}): a human follower turning behind the leader would not "
                 "yield; allowed: a program whose left-turn G runs beside an opposing red"
@@ -409,7 +412,6 @@ def find_roads(
                 for k in opp_lanes
             ]
         )
-    tls = left.getTLSID() or None
     return Roads(
         junction=node.getID(),
         approach_edge=approach,
@@ -480,15 +482,10 @@ def corridor(roads: Roads, approach_lane_length_m: float, approach_m: float) -> 
         # The corridor starts on this lane.
         if not lane.startswith(":"):
             pos = start - approach_m
-            return Corridor(
-                Chain(chain.lanes[k:], chain.lengths_m[k:], chain.signals_ahead[k:]),
-                pos,
-                approach_m,
-            )
+            return Corridor(chain.tail(k), pos, approach_m)
         # Inside a node: from the end of the normal lane before it (a vehicle enters on a
         # normal lane), a little more than asked.
         j = max(i for i in range(k) if not chain.lanes[i].startswith(":"))
         pos = max(chain.lengths_m[j] - 0.1, 0.0)
-        rest = Chain(chain.lanes[j:], chain.lengths_m[j:], chain.signals_ahead[j:])
-        return Corridor(rest, pos, to_end[chain.lanes[j]] - pos)
+        return Corridor(chain.tail(j), pos, to_end[chain.lanes[j]] - pos)
     raise AssertionError("unreachable: the chain is long enough")

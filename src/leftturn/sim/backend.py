@@ -245,6 +245,7 @@ class SumoBackend:
         self._min_durations: dict[str, list[float]] = {}
         self._durations: dict[str, list[float]] = {}
         """Each phase's duration (its minimum, for an actuated program), s."""
+        self._rests: dict[tuple[str, int, int, str], tuple[float, ...] | None] = {}
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
@@ -391,18 +392,31 @@ class SumoBackend:
         if len(program) == 1:
             left = float("inf")
             return tuple(LinkSignal(state[i], left, after[i], (), left) for i in links)
-        durations = self._durations[tls]
         out = []
         for i in links:
-            # The movement's state lasts while the next phases show it too.
-            until, k = left, (phase + 1) % len(program)
-            while program[k][i] == state[i] and k != phase:
-                until += durations[k]
-                k = (k + 1) % len(program)
-            if k == phase:
+            rest = self._state_rest(tls, phase, i, state[i])
+            until = left
+            if rest is None:
                 until = float("inf")
+            else:
+                for d in rest:  # one by one, as the program runs: the same bits every step
+                    until += d
             out.append(LinkSignal(state[i], left, after[i], (), until))
         return tuple(out)
+
+    def _state_rest(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
+        """The durations of the phases after ``phase`` of ``tls`` in which ``link`` keeps
+        showing ``state`` (None: all of them, it never changes), s. A function of the
+        program alone, so worked out once per (phase, link) rather than every step."""
+        key = (tls, phase, link, state)
+        if key not in self._rests:
+            program, durations = self._programs[tls], self._durations[tls]
+            rest, k = [], (phase + 1) % len(program)
+            while program[k][link] == state and k != phase:
+                rest.append(durations[k])
+                k = (k + 1) % len(program)
+            self._rests[key] = None if k == phase else tuple(rest)
+        return self._rests[key]
 
     def collisions(self) -> list[Collision]:
         if self._step.get(self._tc.VAR_COLLIDING_VEHICLES_NUMBER, 1) == 0:

@@ -571,10 +571,10 @@ def _sha(blob: bytes | None) -> str | None:
 
 def _is_hex(text: Any) -> bool:
     try:
-        int(str(text), 16)
-    except ValueError:
+        int(text, 16)
+    except (TypeError, ValueError):
         return False
-    return text is not None
+    return True
 
 
 def study_id(scenario_json: str, leftturn_version: str, sumo_version: str) -> str:
