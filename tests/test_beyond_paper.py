@@ -297,7 +297,7 @@ def test_a_kept_promise_delays_the_prediction_and_never_advances_it(hand_junctio
     from leftturn.planning.gaps import keep_promises, predicted_occupations
     from leftturn.sensing.v2v import YieldPromise
 
-    seen = [(1, 60.0, 12.0), (1, 120.0, 12.0), (0, 61.0, 12.0)]
+    seen = [(1, 60.0, 12.0, 0.0), (1, 120.0, 12.0, 0.0), (0, 61.0, 12.0, 0.0)]
     promise = YieldPromise(1, 61.2, 12.0, 10.0, 20.0)  # 0.1 s old: 1.2 m further then
     kept = keep_promises(seen, 10.1, [promise], hand_junction, 2.7, 6.0)
     assert kept[1:] == seen[1:]  # only the vehicle that promised

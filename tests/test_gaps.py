@@ -33,7 +33,7 @@ BUF = (2.7, 1.5)
 
 def test_predicted_occupation_known_answer(junction) -> None:
     c = junction.conflict(1)
-    occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0)], 100.0, junction, *BUF)
+    occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0, 0.0)], 100.0, junction, *BUF)
     (iv,) = occ[c.opposing_lane]
     # From its front 2.7 m before the area's entry to its rear 1.5 m past its exit.
     assert iv.start_s == pytest.approx(100.0 + (50.0 + c.opposing_in_m - 2.7) / 10.0)
@@ -127,18 +127,20 @@ def test_v2i_delay_and_loss() -> None:
     assert lossy.lost / 2000 == pytest.approx(0.3, abs=0.04)
 
 
-# Up to 30 (lane, distance to the stop line m, speed m/s): past, near and far, standing.
+# Up to 30 (lane, distance to the stop line m, speed m/s, acceleration m/s^2): past, near
+# and far, standing, braking, cruising and speeding up.
 _SEEN = st.lists(
     st.tuples(
         st.sampled_from([0, 1]),
         st.floats(-60.0, 400.0, allow_nan=False),
         st.floats(0.0, 25.0, allow_nan=False),
+        st.one_of(st.just(0.0), st.floats(-4.0, 3.0, allow_nan=False)),
     ),
     max_size=30,
 )
 
 
-def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
+def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue, top=math.inf):
     """predicted_occupations as the composition it is defined by (the loop it runs is
     written out for speed). Exact: occupation_window. With an uncertainty: a standing
     vehicle pulls away (waiting_entry_s; only after the hold if it stops for its red,
@@ -159,7 +161,7 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     nearer, faster = unc.observation_error()
     out = {lane: [] for lane in entry}
-    for lane, to_stop, speed in vehicles:
+    for lane, to_stop, speed, accel in vehicles:
         c = entry[lane]
         exact = unc == EXACT
         w = occupation_window(
@@ -171,6 +173,8 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
             b_out,
             queue if exact else None,
             c,
+            accel,
+            top,
         )
         if w is None:
             continue
@@ -204,17 +208,23 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue):
     queued=st.booleans(),
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
     stop_decel=st.sampled_from([0.0, 1.5]),
+    top=st.sampled_from([None, 16.7]),
 )
 def test_predicted_occupations_are_their_definition_to_the_last_bit(
-    junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel
+    junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel, top
 ) -> None:
     from leftturn.planning.conflicts import QueueStart
     from leftturn.planning.gaps import EXACT, Uncertainty
 
     unc = Uncertainty(std[0], std[1], std[2], drift, band) if any(std) or drift else EXACT
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
-    got = predicted_occupations(vehicles, t_ref, junction, *BUF, uncertainty=unc, queue=queue)
-    assert got == _reference_occupations(vehicles, t_ref, junction, *BUF, unc, queue)
+    got = predicted_occupations(
+        vehicles, t_ref, junction, *BUF, max_speed_mps=top, uncertainty=unc, queue=queue
+    )
+    expected = _reference_occupations(
+        vehicles, t_ref, junction, *BUF, unc, queue, math.inf if top is None else top
+    )
+    assert got == expected
 
 
 @settings(max_examples=300, deadline=None)
@@ -234,12 +244,20 @@ def test_first_occupation_is_its_definition_to_the_last_bit(
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     windows = [
         occupation_window(
-            d + entry[lane], d + exit_[lane], v, junction.vehicle_length_m, *BUF, queue, entry[lane]
+            d + entry[lane],
+            d + exit_[lane],
+            v,
+            junction.vehicle_length_m,
+            *BUF,
+            queue,
+            entry[lane],
+            a,
+            16.7,
         )
-        for lane, d, v in vehicles
+        for lane, d, v, a in vehicles
     ]
     expected = min([w[0] for w in windows if w is not None], default=math.inf)
-    assert first_occupation_s(vehicles, junction, *BUF, queue) == expected
+    assert first_occupation_s(vehicles, junction, *BUF, queue, 16.7) == expected
 
 
 def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
@@ -291,7 +309,7 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
 
     def first(to_stop_m, speed_mps, queue, u=unc):
         (iv,) = predicted_occupations(
-            [(lane, to_stop_m, speed_mps)], 100.0, junction, *BUF, uncertainty=u, queue=queue
+            [(lane, to_stop_m, speed_mps, 0.0)], 100.0, junction, *BUF, uncertainty=u, queue=queue
         )[lane]
         return iv
 
@@ -319,3 +337,46 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
     enter = (26.0 + c.opposing_in_m - BUF[0]) / 12.0
     assert moving.start_s == pytest.approx(100.0 + enter - unc.widen_s(enter, 12.0))
     assert moving.end_s < math.inf
+
+
+def test_a_vehicle_speeding_up_is_predicted_to_go_on_speeding_up(junction) -> None:
+    """Known answer: 80 m from its area at 8 m/s, speeding up at 2.6 m/s^2 to 16 m/s, it
+    enters after (16-8)/2.6 s over 36.9 m, then 43.1 m at 16 m/s: 5.77 s (10 s at
+    constant speed); it leaves no later than at constant speed. A braking one (or one
+    at its top speed) is predicted at constant speed, as before."""
+    from leftturn.planning.conflicts import occupation_window
+
+    to_area = 80.0 + BUF[0]
+    d_acc = (16.0**2 - 8.0**2) / (2 * 2.6)
+    expected = (16.0 - 8.0) / 2.6 + (80.0 - d_acc) / 16.0
+    enter, leave = occupation_window(to_area, to_area, 8.0, 4.8, *BUF, None, None, 2.6, 16.0)
+    assert enter == pytest.approx(expected)
+    assert leave == pytest.approx((to_area + 4.8 + BUF[1]) / 8.0)
+    for a, top in ((-2.0, 16.0), (2.6, 8.0), (0.0, 16.0)):
+        w = occupation_window(to_area, to_area, 8.0, 4.8, *BUF, None, None, a, top)
+        assert w[0] == pytest.approx(10.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    d=st.floats(0.0, 300.0),
+    v0=st.floats(5.0, 15.0),
+    a=st.floats(0.05, 3.0),
+    v_des=st.floats(5.0, 20.0),
+)
+def test_an_accelerating_vehicle_never_arrives_before_its_prediction(d, v0, a, v_des):
+    """Property: a car at v0 speeding up at ``a`` to its own desired speed (at most the top
+    speed, 20 m/s), stepped as SUMO steps it (0.1 s, Euler, the new speed over the step),
+    reaches its area ``d`` m on no more than one step before its predicted entry (at
+    constant speed it was predicted later than it came whenever it kept accelerating)."""
+    from leftturn.planning.conflicts import occupation_window
+
+    to_area = d + BUF[0]
+    enter, _ = occupation_window(to_area, to_area, v0, 4.8, *BUF, None, None, a, 20.0)
+    x, v, t, dt = 0.0, v0, 0.0, 0.1
+    top = max(v_des, v0)
+    while x < d:
+        v = min(v + a * dt, top)
+        x += v * dt
+        t += dt
+    assert t >= enter - dt - 1e-9

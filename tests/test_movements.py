@@ -83,3 +83,32 @@ def test_a_left_turn_green_beside_the_opposing_green_is_refused_for_a_turning_fo
     m = next(m for m in found if m.approach_edge == "737320747#4.146")
     assert m.lane == "bay" and not m.runnable
     assert "protected green while the opposing through is green" in m.reason
+
+
+BRAUNSCHWEIG = Path("tools/game/fokr_bs_demo/fokr_bs.net.xml.gz")
+
+
+@pytest.mark.sumo
+def test_a_chain_over_a_lane_split_keeps_the_studied_vehicles_on_their_chain(tmp_path):
+    """SUMO's Braunschweig game network: the approach to junction 38 (edge -2.10) has two
+    left-turn lanes, and the one lane upstream (-2_6) splits into both. With lane changes
+    off, SUMO's driver took the right-hand one (6) while the envelope was built on the
+    innermost (7): its areas lay 6 m off the truth, and the CAV kept 0.84 s of PET. Each
+    studied and opposing vehicle is now told the lane it ends on: the recorded leader
+    drives the lane the junction map was built for, and every opposing vehicle in the
+    junction is on one of the mapped opposing lanes' paths."""
+    from tests.conftest import scenario_on
+
+    from leftturn.experiment.episode import run_episode
+    from leftturn.scenario.geometry import read_junction_map
+
+    net = sumo_home() / BRAUNSCHWEIG
+    spec = scenario_on(net, "-2.10", "1", "-3.22", approach_m=196.7).with_volume(300.0)
+    junction = read_junction_map(net, spec)
+    assert junction.approach_lane_index == 7  # the innermost of the two left lanes
+    r = run_episode(spec, strategy="sumo", seed=5, network_dir=tmp_path)
+    lead = r.trajectories[r.trajectories["vid"] == "leader"]
+    assert set(lead.loc[lead["edge"] == "-2.10", "lane"]) == {7}
+    assert set(lead.loc[lead["edge"] == "1", "lane"]) == {4}
+    on_exit = r.opposing[r.opposing["edge"] == "2"]
+    assert not on_exit.empty and set(on_exit["lane"]) <= {3, 4}

@@ -127,9 +127,9 @@ def test_uncertainty_only_widens(d, v, pos, spd, drift) -> None:
     """Property: an uncertain prediction's window contains the exact one, and grows with
     every error source."""
     j = toy_junction()
-    exact = predicted_occupations([(1, d, v)], 0.0, j, 2.7, 1.5)[1]
+    exact = predicted_occupations([(1, d, v, 0.0)], 0.0, j, 2.7, 1.5)[1]
     unc = Uncertainty(pos, spd, 3.0, drift)
-    wide = predicted_occupations([(1, d, v)], 0.0, j, 2.7, 1.5, uncertainty=unc)[1]
+    wide = predicted_occupations([(1, d, v, 0.0)], 0.0, j, 2.7, 1.5, uncertainty=unc)[1]
     assert len(exact) == len(wide)
     for a, b in zip(exact, wide, strict=True):
         assert b.start_s <= a.start_s + 1e-12 and b.end_s >= a.end_s - 1e-12

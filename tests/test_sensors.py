@@ -134,8 +134,28 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
         pytest.approx(short.opposing_approach_m - 5.0)
     ]
     # Gone from the range afterwards, it is not announced again.
-    assert rsu.broadcast(30.0, {}).vehicles == ((0, pytest.approx(90.0 + 12.0 * 10.0), 12.0),)
+    assert rsu.broadcast(30.0, {}).vehicles == ((0, pytest.approx(90.0 + 12.0 * 10.0), 12.0, 0.0),)
     long = RoadsideUnit(V2ISpec(coverage_m=300.0), junction, ups)
     assert long.broadcast(10.0, {}).vehicles == () and long.broadcast(10.0, {}).covered_m == 300.0
     # No upstream knowledge: the report ends where the approach begins.
     assert RoadsideUnit(V2ISpec(coverage_m=300.0), short).broadcast(10.0, {}).covered_m == 90.0
+
+
+def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame(junction) -> None:
+    """Known answer: 6.0 then 6.26 m/s 0.1 s apart is 2.6 m/s^2 (SUMO's own acceleration is
+    that step's speed change); a vehicle seen the first time reports 0."""
+    from leftturn.config import V2ISpec
+    from leftturn.sensing.v2i import RoadsideUnit
+
+    rsu = RoadsideUnit(V2ISpec(), junction)
+    first = {"opp0_0": vs("opp0_0", "E2C", 0, 300.0, 0.0, 110.0, -1.6, 6.0)}
+    (r,) = rsu.broadcast(10.0, first).vehicles
+    assert r.accel_mps2 == 0.0
+    second = {
+        "opp0_0": vs("opp0_0", "E2C", 0, 300.6, 0.0, 109.4, -1.6, 6.26),
+        "opp0_1": vs("opp0_1", "E2C", 0, 250.0, 0.0, 160.0, -1.6, 12.0),
+    }
+    got = {round(r.to_stop_line_m, 1): r.accel_mps2 for r in rsu.broadcast(10.1, second).vehicles}
+    to_stop = junction.opposing_approach_m
+    assert got[round(to_stop - 300.6, 1)] == pytest.approx(2.6)
+    assert got[round(to_stop - 250.0, 1)] == 0.0

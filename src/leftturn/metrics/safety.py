@@ -26,7 +26,8 @@ def entry_gap_s(
     """Time until an opposing vehicle occupies its conflict area, seen at the last step
     before the leader crosses its stop line, s (NaN if it never crosses).
 
-    The same quantity the base AVs' 5 s rule compares, here from the simulator's truth.
+    The same quantity the base AVs' 5 s rule compares (their camera gives no
+    acceleration: at constant speed), here from the simulator's truth.
     """
     crossed = leader[leader["route_pos_m"] >= junction.stop_line_route_m]
     if crossed.empty:
@@ -42,7 +43,7 @@ def entry_gap_s(
     ):
         where = junction.opposing_to_stop_line(edge, int(lane), float(pos))
         if where is not None:
-            approaches.append((where[0], where[1], float(speed)))
+            approaches.append((where[0], where[1], float(speed), 0.0))
     return first_occupation_s(approaches, junction, buffer_in_m, buffer_out_m)
 
 

@@ -20,12 +20,15 @@ class Sighting(Protocol):
     def to_stop_line_m(self) -> float: ...
     @property
     def speed_mps(self) -> float: ...
+    @property
+    def accel_mps2(self) -> float: ...
 
 
-def sightings(observed: Iterable[Sighting]) -> Iterator[tuple[int, float, float]]:
-    """(opposing lane, distance of the front to the opposing stop line m, speed m/s) of
-    each observed vehicle: the form every occupation prediction takes."""
-    return ((o.lane, o.to_stop_line_m, o.speed_mps) for o in observed)
+def sightings(observed: Iterable[Sighting]) -> Iterator[tuple[int, float, float, float]]:
+    """(opposing lane, distance of the front to the opposing stop line m, speed m/s,
+    acceleration m/s^2) of each observed vehicle: the form every occupation prediction
+    takes."""
+    return ((o.lane, o.to_stop_line_m, o.speed_mps, o.accel_mps2) for o in observed)
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,8 @@ def occupation_window(
     buffer_out_m: float,
     queue: QueueStart | None = None,
     line_to_entry_m: float | None = None,
+    accel_mps2: float = 0.0,
+    top_speed_mps: float = math.inf,
 ) -> tuple[float, float] | None:
     """(enter, leave), s from now, of one opposing vehicle on its conflict area; None once
     it is past. ``to_entry_m`` is how far its front is from where its body first overlaps
@@ -141,12 +146,16 @@ def occupation_window(
     while the queue is held, one that can stop for its red (:func:`stops_for_red`, with
     ``line_to_entry_m`` from its stop line to the entry) waits: a standing one pulls away
     only after the hold, a moving one enters no earlier than :func:`held_entry_s` says;
-    both stay in the way until seen moving on."""
+    both stay in the way until seen moving on. One seen speeding up (``accel_mps2`` > 0)
+    enters as early as going on at that rate up to ``top_speed_mps`` brings it (a car
+    pulling away from a signal upstream); it leaves no later than at constant speed."""
     v = max(speed_mps, 0.1)
     leave = (to_exit_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
         return None
     enter = max((to_entry_m - buffer_in_m) / v, 0.0)
+    if accel_mps2 > 0.0:
+        enter = time_to_travel_s(to_entry_m - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
     if queue is not None and speed_mps < queue.speed_mps:
         stopping = line_to_entry_m is not None and stops_for_red(
             queue, to_entry_m - line_to_entry_m, speed_mps
@@ -171,11 +180,13 @@ def first_occupation_s(
     buffer_in_m: float,
     buffer_out_m: float,
     queue: QueueStart | None = None,
+    top_speed_mps: float = math.inf,
 ) -> float:
     """Time until the first of ``approaches`` occupies its lane's conflict area, s.
 
     ``approaches`` are (opposing lane, distance of the front to the opposing stop line in
-    m, speed in m/s). 0 when one occupies it now; infinity for none coming.
+    m, speed in m/s, acceleration in m/s^2: :func:`sightings`). 0 when one occupies it
+    now; infinity for none coming.
     """
     best = math.inf
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
@@ -185,12 +196,14 @@ def first_occupation_s(
     held = queue is not None and queue.holds_moving
     # A base AV asks every step about every vehicle it sees: occupation_window's entry
     # written out, the same arithmetic in the same order (tests/test_gaps.py, to the bit).
-    for lane, to_stop_line_m, speed_mps in approaches:
+    for lane, to_stop_line_m, speed_mps, accel_mps2 in approaches:
         to_entry = to_stop_line_m + entry[lane]
         v = max(speed_mps, 0.1)
         if (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v <= 0.0:
             continue  # already past the area
         enter = max((to_entry - buffer_in_m) / v, 0.0)
+        if accel_mps2 > 0.0:
+            enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
         if speed_mps < queue_speed:
             stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
             enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]

@@ -157,7 +157,7 @@ class Interval(NamedTuple):
 
 
 def predicted_occupations(
-    vehicles: Iterable[tuple[int, float, float]],
+    vehicles: Iterable[tuple[int, float, float, float]],
     t_ref_s: float,
     junction: JunctionMap,
     buffer_in_m: float,
@@ -169,10 +169,13 @@ def predicted_occupations(
 ) -> dict[int, list[Interval]]:
     """Absolute occupation intervals of each opposing lane's conflict area.
 
-    ``vehicles`` are (lane, distance of the front to the opposing stop line, speed) seen at
-    ``t_ref_s``. With ``coverage_m`` and ``max_speed_mps`` an unseen vehicle just beyond
-    the coverage is assumed at the top speed: the area is occupied from then on, so no gap
-    is promised beyond what the observer can see. Each interval is widened on both sides
+    ``vehicles`` are (lane, distance of the front to the opposing stop line, speed,
+    acceleration: :func:`~leftturn.planning.conflicts.sightings`) seen at ``t_ref_s``; one
+    speeding up goes on at its rate up to ``max_speed_mps`` (without it, with no bound;
+    :func:`~leftturn.planning.conflicts.occupation_window`). With ``coverage_m`` and
+    ``max_speed_mps`` an unseen vehicle just beyond the coverage is assumed at the top
+    speed: the area is occupied from then on, so no gap is promised beyond what the
+    observer can see. Each interval is widened on both sides
     by ``uncertainty`` over the time from the observation to that side; a standing
     vehicle is predicted by ``queue`` (:func:`occupation_window`). A vehicle predicted to
     wait (standing, or held before its red) is not widened: ``queue`` predicts it from an
@@ -195,13 +198,16 @@ def predicted_occupations(
     queue_speed = queue.speed_mps if queue is not None else -math.inf
     held = queue is not None and queue.holds_moving
     hypot, inf, new = math.hypot, math.inf, Interval
-    for lane, to_stop_line_m, speed_mps in vehicles:
+    top = max_speed_mps if max_speed_mps is not None else inf
+    for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
         to_entry = to_stop_line_m + entry[lane]
         v = speed_mps if speed_mps > 0.1 else 0.1
         leave = (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v
         if leave <= 0.0:
             continue  # already past the area
         enter = max((to_entry - buffer_in_m) / v, 0.0)
+        if accel_mps2 > 0.0:
+            enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top)
         if exact:
             if speed_mps < queue_speed:
                 stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
@@ -255,15 +261,16 @@ def predicted_occupations(
 
 
 def keep_promises(
-    vehicles: Iterable[tuple[int, float, float]],
+    vehicles: Iterable[tuple[int, float, float, float]],
     t_ref_s: float,
     promises: Iterable,
     junction: JunctionMap,
     buffer_in_m: float,
     slowest_mps: float,
     match_m: float = 3.0,
-) -> list[tuple[int, float, float]]:
-    """``vehicles`` (lane, distance to the stop line m, speed m/s, seen at ``t_ref_s``)
+) -> list[tuple[int, float, float, float]]:
+    """``vehicles`` (lane, distance to the stop line m, speed m/s, acceleration m/s^2,
+    seen at ``t_ref_s``)
     with each one that promised over V2V not to enter its area before a time
     (:class:`~leftturn.sensing.v2v.YieldPromise`) replaced by a vehicle at ``slowest_mps``
     placed to enter just then: its occupation starts when promised and, at the slowest
@@ -278,19 +285,19 @@ def keep_promises(
             continue
         expected = p.to_stop_line_m + p.speed_mps * (p.sent_s - t_ref_s)
         best, best_k = match_m, None
-        for k, (lane, to_stop, _) in enumerate(out):
+        for k, (lane, to_stop, _, _) in enumerate(out):
             if lane == p.lane and k not in taken and abs(to_stop - expected) <= best:
                 best, best_k = abs(to_stop - expected), k
         if best_k is None:
             continue
-        lane, to_stop, speed = out[best_k]
+        lane, to_stop, speed, _ = out[best_k]
         taken.add(best_k)
         predicted_entry = (to_stop + entry[lane] - buffer_in_m) / max(speed, 0.1)
         if p.not_before_s - t_ref_s > predicted_entry:
             # The vehicle at the slowest speed that enters just when it promised: entry
             # no earlier, and the longest stay it may have.
             at = (p.not_before_s - t_ref_s) * slowest_mps - entry[lane] + buffer_in_m
-            out[best_k] = (lane, at, slowest_mps)
+            out[best_k] = (lane, at, slowest_mps, 0.0)
     return out
 
 

@@ -110,6 +110,21 @@ def write_routes(
         k: c.first_lane_index
         for k, c in zip(roads.opposing_lanes, roads.opposing_chains, strict=False)
     }
+    # Where a chain runs over several edges, a lane may split into two on the next edge,
+    # and SUMO's driver (lane changes off) takes whichever its route finds best: the lane
+    # it must end on holds each vehicle to its chain (on a Braunschweig dual left turn the
+    # leader took the other left lane, and the envelope's areas were 6 m off the truth).
+    # On one edge (the paper's case) nothing is added.
+    if len(entry.edges) > 1:
+        leader_end = f' arrivalLane="{roads.turn_lane}"'
+        follower_end = f' arrivalLane="{roads.follower_exit_lane}"'
+    else:
+        leader_end = follower_end = ""
+    opposing_end = (
+        dict(zip(roads.opposing_lanes, roads.opposing_exit_lanes, strict=True))
+        if roads.opposing_chains and len(roads.opposing_chains[0].edges) > 1
+        else {}
+    )
     # Strict mode: priority drivers do not give way to a vehicle already in the junction,
     # so a turn that cuts in front of them ends in a collision SUMO detects.
     strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""
@@ -135,13 +150,15 @@ def write_routes(
             leader_depart_s(spec),
             f'    <vehicle id="{LEADER_ID}" type="leader" route="leader_route" '
             f'depart="{leader_depart_s(spec):.2f}" departLane="{inner}" '
-            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"/>',
+            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"'
+            f"{leader_end}/>",
         ),
         (
             follower_depart_s(spec),
             f'    <vehicle id="{FOLLOWER_ID}" type="follower" route="follower_route" '
             f'depart="{follower_depart_s(spec):.2f}" departLane="{inner}" '
-            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"/>',
+            f'departPos="{corridor_start_m:.2f}" departSpeed="{entry_speed_mps:.2f}"'
+            f"{follower_end}/>",
         ),
     ]
     entries = studied + [
@@ -149,7 +166,9 @@ def write_routes(
             o.depart_s,
             f'    <vehicle id="{o.vid}" type="opposing" route="opposing_route" '
             f'depart="{o.depart_s:.3f}" departLane="{head.get(o.lane, o.lane)}" departPos="0" '
-            f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"/>',
+            f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"'
+            + (f' arrivalLane="{opposing_end[o.lane]}"' if o.lane in opposing_end else "")
+            + "/>",
         )
         for o in vehicles
     ]

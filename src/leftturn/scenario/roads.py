@@ -107,6 +107,12 @@ class Roads:
     opposing_chains: tuple[Chain, ...] = ()
     """Each opposing through lane's chain (as ``opposing_lanes``; all over the same edges,
     each starting on a lane of its own); empty: the opposing edge alone."""
+    turn_lane: int = 0
+    """Index of the lane of ``turn_edge`` the leader's turn ends on."""
+    follower_exit_lane: int = 0
+    """Index of the lane of ``follower_edge`` the follower's movement ends on."""
+    opposing_exit_lanes: tuple[int, ...] = ()
+    """Index of the exit lane each opposing through lane leads to (as ``opposing_lanes``)."""
 
 
 HEAD_ON_DEG = 45.0
@@ -429,6 +435,9 @@ def find_roads(
         follower_turns=follower_turns,
         approach_chain=chain,
         opposing_chains=chains,
+        turn_lane=left.getToLane().getIndex(),
+        follower_exit_lane=follower.getToLane().getIndex(),
+        opposing_exit_lanes=tuple(c.getToLane().getIndex() for _, c in opp),
     )
 
 

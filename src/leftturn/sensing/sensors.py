@@ -65,6 +65,9 @@ class Detection(NamedTuple):
     to_stop_line_m: float
     """Distance of its front to the opposing stop line along its lane (negative past it)."""
     speed_mps: float
+    accel_mps2: float = 0.0
+    """Not measured: a frame gives a position and a speed (0, so a camera's prediction is
+    at constant speed)."""
 
 
 @dataclass(frozen=True, slots=True)

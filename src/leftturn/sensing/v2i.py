@@ -26,6 +26,10 @@ class OpposingReport(NamedTuple):
     lane: int
     to_stop_line_m: float
     speed_mps: float
+    accel_mps2: float = 0.0
+    """Its speed change since the unit's previous frame, per second, m/s^2 (0 for a
+    vehicle seen the first time): the unit tracks what its camera sees, as it must to
+    report speeds at all."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,6 +76,8 @@ class RoadsideUnit:
         self._slowest = min((u.speed_mps for u in upstream), default=1.0)
         self._seen: set[str] = set()
         self._looked = False
+        self._last_t_s = math.nan
+        self._last_speed: dict[str, float] = {}
 
     @property
     def reach_m(self) -> float:
@@ -83,11 +89,22 @@ class RoadsideUnit:
 
     def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
         cover = self._spec.coverage_m
-        seen = tuple(
-            OpposingReport(lane, to_stop, s.speed_mps)
-            for s, lane, to_stop in self._junction.opposing_view(nearby)
-            if to_stop <= cover
-        )
+        # Each vehicle's acceleration from its previous frame's speed (one frame back, as
+        # SUMO's own acceleration is: exact under the paper's perfect camera).
+        dt = t_s - self._last_t_s
+        last = self._last_speed if dt > 0.0 else {}
+        speeds: dict[str, float] = {}
+        reports = []
+        for s, lane, to_stop in self._junction.opposing_view(nearby):
+            if to_stop > cover:
+                continue
+            v = s.speed_mps
+            speeds[s.vid] = v
+            before = last.get(s.vid)
+            a = 0.0 if before is None else (v - before) / dt
+            reports.append(OpposingReport(lane, to_stop, v, a))
+        self._last_t_s, self._last_speed = t_s, speeds
+        seen = tuple(reports)
         up = self._upstream
         if not up:
             return V2IMessage(t_s, seen, self._covered_m)
