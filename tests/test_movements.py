@@ -112,3 +112,38 @@ def test_a_chain_over_a_lane_split_keeps_the_studied_vehicles_on_their_chain(tmp
     assert set(lead.loc[lead["edge"] == "1", "lane"]) == {4}
     on_exit = r.opposing[r.opposing["edge"] == "2"]
     assert not on_exit.empty and set(on_exit["lane"]) <= {3, 4}
+
+
+@pytest.mark.sumo
+def test_an_opposing_row_records_the_signal_of_the_lane_whose_path_it_is_on(tmp_path):
+    """Lane indices change along a chain: on the Braunschweig approach -1.23 the opposing
+    through lanes are 5 and 6, and the node upstream (J4, unsignalized) has internal
+    lanes 3 and 4. A row there recorded the signal of the opposing lane with its own index
+    (none: green by default), so a car braking for its red through that node counted as
+    forced to yield. Every opposing row on the chains now records its own lane's signal:
+    the same as on the opposing edge itself at that moment."""
+    from tests.conftest import scenario_on
+
+    from leftturn.experiment.episode import run_episode
+    from leftturn.scenario.geometry import read_junction_map
+
+    net = sumo_home() / BRAUNSCHWEIG
+    spec = scenario_on(net, "-5.5", "2", "-1.23", approach_m=146.6).with_volume(600.0)
+    junction = read_junction_map(net, spec)
+    assert junction.roads.opposing_lanes == (5, 6)
+    assert junction.opposing_lane_at(":J4_0", 4) == 6
+    assert junction.opposing_lane_at(":J4_0", 3) == 5
+    assert junction.opposing_lane_at("-1.23", 5) == 5
+    assert junction.opposing_lane_at("-5.5", 0) is None
+    r = run_episode(spec, strategy="sumo", seed=3, network_dir=tmp_path)
+    o = r.opposing
+    on_edge = o[o["edge"] == "-1.23"].groupby(["time_s", "lane"])["signal"].first()
+    upstream = o[o["edge"] == ":J4_0"]
+    assert not upstream.empty
+    checked = 0
+    for t, lane, sig in upstream[["time_s", "lane", "signal"]].itertuples(index=False):
+        key = (t, junction.opposing_lane_at(":J4_0", int(lane)))
+        if key in on_edge.index:
+            assert sig == on_edge[key]
+            checked += 1
+    assert checked > 0

@@ -10,6 +10,7 @@ import re
 import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,10 +112,14 @@ class EpisodeData:
 
 
 class _Recorder:
-    def __init__(self, center_xy: tuple[float, float]) -> None:
+    def __init__(
+        self, center_xy: tuple[float, float], lane_of: Callable[[str, int], int | None]
+    ) -> None:
         self.rows: list[tuple] = []
         self.opp: list[tuple] = []
         self.center_xy = center_xy
+        self.lane_of = lane_of
+        """The opposing lane whose path an (edge, lane index) is on (None: off them)."""
 
     def record(
         self,
@@ -145,12 +150,14 @@ class _Recorder:
                     s.angle_deg,
                 )
             )
-        append, signal_of = self.opp.append, opposing_signal.get
+        append, signal_of, lane_of = self.opp.append, opposing_signal.get, self.lane_of
         for vid, s in nearby.items():
             if vid.startswith(OPPOSING_PREFIX) and hypot(s.x_m - cx, s.y_m - cy) <= record_range_m:
                 # time, the state's vid, edge, lane, position, x, y, speed, then signal and
-                # angle: the signal it comes to next (one upstream, where there is one).
-                sig = signal_of(s.lane_index, "g")
+                # angle: the signal it comes to next (one upstream, where there is one), that
+                # of the opposing lane whose path it is on (its own lane index names that
+                # lane on the opposing edge alone).
+                sig = signal_of(lane_of(s.edge, s.lane_index), "g")
                 if lane_signal:
                     sig = lane_signal.get(f"{s.edge}_{s.lane_index}", sig)
                 append((t, *s[:7], sig, s.angle_deg))
@@ -375,7 +382,7 @@ def _loop(
     truth: JunctionMap,
     fleet: OpposingFleet | None = None,
 ) -> EpisodeResult:
-    rec = _Recorder(truth.center_xy)
+    rec = _Recorder(truth.center_xy, truth.opposing_lane_at)
     dt = spec.simulation.step_length_s
     t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
     roads = truth.roads

@@ -305,6 +305,18 @@ class JunctionMap:
             out.append((s, place[0], _to_stop(place, s.lane_pos_m)))
         return out
 
+    def opposing_lane_at(self, edge: str, lane_index: int) -> int | None:
+        """The opposing through lane whose path a lane is part of (upstream, inside the
+        junction, or on the exit), or None off every path: lane indices change along a
+        chain, so a vehicle's own index names its opposing lane on the opposing edge
+        alone."""
+        key = (edge, lane_index)
+        memo = self._on_path
+        if key not in memo:
+            memo[key] = self._place(edge, lane_index)
+        place = memo[key]
+        return None if place is None else place[0]
+
     def opposing_to_stop_line(
         self, edge: str, lane_index: int, lane_pos_m: float
     ) -> tuple[int, float] | None:
