@@ -102,6 +102,7 @@ def hand_built_junction():
         opposing_edge_m=402.0,
         opposing_places=(("exit:0", 0, 2, 15.2), ("exit:1", 1, 2, 15.2)),
         approach_lanes=frozenset({"W2C_1"}),
+        opposing_heads_xy=((409.6, 5.4), (409.6, 1.8)),
     )
 
 

@@ -216,3 +216,82 @@ def test_braking_for_a_signal_upstream_is_no_forced_yield(signal_upstream_net) -
     # E1's own program (82 s green, 3 s yellow, 5 s red) is not the junction's.
     assert len(both) > 100 and (both["up"] != both["past"]).any()
     assert s["opposing_forced_yields"] == 0
+
+
+@pytest.fixture(scope="module")
+def close_signal_net(tmp_path_factory) -> Path:
+    """The bay network with a signalized crossroads of its own 45 m before the study
+    junction on the leader's approach (W1, its cycle shifted by half, so the studied
+    vehicles meet its red): the road from it leaves too little room to study."""
+    d = tmp_path_factory.mktemp("close_tls")
+    nodes = (DATA / "bay.nod.xml").read_text()
+    side_nodes = '<node id="W1N" x="-45" y="200"/><node id="W1S" x="-45" y="-200"/>'
+    w1 = '<node id="W1" x="-45" y="0" type="traffic_light"/>'
+    nodes = nodes.replace('<node id="W1" x="-90" y="0" type="priority"/>', w1 + side_nodes)
+    assert 'id="W1" x="-45" y="0" type="traffic_light"' in nodes
+    (d / "n.nod.xml").write_text(nodes)
+    side = "".join(
+        f'<edge id="{a}{b}" from="{a}" to="{b}" numLanes="1" speed="11.11"/>'
+        for a, b in (("W1N", "W1"), ("W1", "W1N"), ("W1S", "W1"), ("W1", "W1S"))
+    )
+    (d / "side.edg.xml").write_text(f"<edges>{side}</edges>")
+    net = d / "n.net.xml"
+    cmd = [sumo_binary("netconvert"), "-n", str(d / "n.nod.xml"),
+           "-e", f"{DATA / 'bay.edg.xml'},{d / 'side.edg.xml'}", "-x", str(DATA / "bay.con.xml"),
+           "-o", str(net), "--no-turnarounds", "true", "--no-warnings", "true",
+           "--tls.half-offset", "W1"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return net
+
+
+def _state_at(net, tls_id: str, link: int, t_s: float) -> str:
+    """A fixed-time program's state of one link at ``t_s`` (a half-cycle offset: the
+    same whichever way SUMO counts it)."""
+    (program,) = net.getTLS(tls_id).getPrograms().values()  # read withPrograms
+    phases = program.getPhases()
+    t = (t_s - float(program.getOffset())) % sum(p.duration for p in phases)
+    for p in phases:
+        if t < p.duration:
+            return p.state[link]
+        t -= p.duration
+    return phases[-1].state[link]
+
+
+@pytest.mark.sumo
+def test_a_signal_close_upstream_is_driven_through_by_sumo_and_then_handed_over(
+    close_signal_net,
+) -> None:
+    """The road from W1's signal to the stop line is 45 m: too short to study, so the
+    approach goes on through W1 (``movements`` says how many signals), SUMO's own driver
+    takes the studied vehicles through it, and their controllers take over past it. The
+    leader never crosses W1's line on its red (a controller that knows only the study
+    junction's signal would), and the turn keeps the envelope."""
+    from leftturn.scenario.geometry import read_junction_map
+    from leftturn.scenario.movements import movements
+
+    net = sumolib.net.readNet(str(close_signal_net), withInternal=True, withPrograms=True)
+    (m,) = [m for m in movements(net) if (m.approach_edge, m.turn_edge) == ("W1C", "C2N")]
+    assert m.runnable and m.upstream_signals == 1 and m.approach_length_m > 300.0
+    spec = scenario_on(close_signal_net, "W1C", "C2N", "E1C", approach_m=300.0)
+    junction = read_junction_map(close_signal_net, spec)
+    assert {"W0W1_1"} <= junction.handover_lanes
+    assert not any(lane.startswith("W1C") for lane in junction.handover_lanes)
+    link = next(
+        c.getTLLinkIndex()
+        for c in net.getLane("W0W1_1").getOutgoing()
+        if c.getToLane().getID() == "W1C_2"
+    )
+    for strategy, seed in (("base2", 1), ("situation-aware", 2), ("situation-aware", 3)):
+        res = run_episode(spec.with_volume(600.0), strategy=strategy, seed=seed)
+        s = res.summary
+        assert s["completed"] and s["safety_ok"], (strategy, seed, s["safety_violation"])
+        lead = res.trajectories[res.trajectories["vid"] == "leader"]
+        on = lead["edge"].to_numpy() == "W0W1"
+        over = [i for i in range(1, len(lead)) if on[i - 1] and not on[i]]
+        assert len(over) == 1
+        t_before = float(lead["time_s"].iloc[over[0] - 1])
+        assert _state_at(net, "W1", link, t_before) in "gGyY", (strategy, seed, t_before)
+        # It met W1's red: it waited at W1's line (not just at its departure).
+        w1 = net.getEdge("W0W1").getLength()
+        waiting = lead[on & (lead["speed_mps"] < 0.1) & (lead["lane_pos_m"] > w1 - 10.0)]
+        assert not waiting.empty, (strategy, seed)

@@ -159,3 +159,35 @@ def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame
     to_stop = junction.opposing_approach_m
     assert got[round(to_stop - 300.6, 1)] == pytest.approx(2.6)
     assert got[round(to_stop - 250.0, 1)] == 0.0
+
+
+def test_a_front_camera_sees_the_road_past_a_network_cut_short(junction) -> None:
+    """Known answer: an opposing approach of 90 m whose lanes begin 100 m from the camera
+    (range 200 m): it sees 100 m of the road beyond the edge, so the frame is complete to
+    190 m before the stop line. A vehicle due in 5 s at 12 m/s is 60 m beyond (seen at
+    150 m, 160 m away at most); one due in 10 s (120 m beyond) is not; one already due
+    is in the network or gone. Lanes beginning out of range: nothing beyond, and the
+    frame says no more than the approach."""
+    from dataclasses import replace
+
+    from leftturn.sensing.v2i import Upstream
+
+    own = leader_at(330.0, junction)
+    head = (own.x_m + 100.0, own.y_m)
+    short = replace(
+        junction, opposing_approach_m=90.0, opposing_edge_m=90.0, opposing_heads_xy=(head,)
+    )
+    ups = (
+        Upstream("opp0_0", 9.0, 0, 12.0),
+        Upstream("opp1_1", 15.0, 1, 12.0),
+        Upstream("opp0_2", 20.0, 0, 12.0),
+    )
+    cam = FrontCamera(SensorSpec(), short, np.random.default_rng(0), ups)
+    r = cam.measure(10.0, own, {})
+    assert r.covered_m == pytest.approx(190.0)
+    assert [(d.lane, d.to_stop_line_m, d.range_m, d.speed_mps) for d in r.detections] == [
+        (1, pytest.approx(150.0), pytest.approx(160.0), 12.0)
+    ]
+    far = replace(short, opposing_heads_xy=((own.x_m + 250.0, own.y_m),))
+    r = FrontCamera(SensorSpec(), far, np.random.default_rng(0), ups).measure(10.0, own, {})
+    assert r.detections == () and r.covered_m == 0.0

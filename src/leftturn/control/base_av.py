@@ -134,7 +134,13 @@ class StopLineRule:
             self.junction,
             b_in,
             b_out,
-            coverage_m=self.junction.opposing_approach_m if self.appear_speed_mps else None,
+            # As far as the frame is complete: the modelled approach, or past the
+            # network's edge as far as the camera sees the road beyond.
+            coverage_m=(
+                max(self.junction.opposing_approach_m, front.covered_m)
+                if self.appear_speed_mps
+                else None
+            ),
             max_speed_mps=self.appear_speed_mps,
             uncertainty=self.camera_uncertainty,
             queue=self._queue_now,

@@ -510,8 +510,9 @@ def make_agents(
 ) -> dict[str, Agent]:
     """The agents of one episode, keyed by vehicle id (absent: SUMO drives it). The
     strategy and the follower model come from their registries. ``upstream``: the opposing
-    vehicles still to enter the network, for a roadside unit whose coverage reaches past
-    the network's edge (:class:`~leftturn.sensing.v2i.RoadsideUnit`)."""
+    vehicles still to enter the network, for a roadside unit or a front camera that sees
+    past the network's edge (:class:`~leftturn.sensing.v2i.RoadsideUnit`,
+    :class:`~leftturn.sensing.sensors.FrontCamera`)."""
     check_names(strategy, follower)
     dt = spec.simulation.step_length_s
     agents: dict[str, Agent] = {}
@@ -535,7 +536,7 @@ def make_agents(
             agents[LEADER_ID] = SituationAwareAgent(
                 **common,
                 rear=RearCamera(sens, junction, rnd.sensors),
-                front=FrontCamera(sens, junction, rnd.sensors),
+                front=FrontCamera(sens, junction, rnd.sensors, upstream),
                 rsu=RoadsideUnit(spec.v2i, junction, upstream),
                 radio=V2IReceiver(spec.v2i, rnd.v2i),
                 center_xy=junction.center_xy,
@@ -543,7 +544,7 @@ def make_agents(
         else:
             agents[LEADER_ID] = BaseAVAgent(
                 **common,
-                front=FrontCamera(sens, junction, rnd.sensors),
+                front=FrontCamera(sens, junction, rnd.sensors, upstream),
                 center_xy=junction.center_xy,
             )
     driver = followers.get(follower)(spec)

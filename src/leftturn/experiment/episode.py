@@ -394,6 +394,10 @@ def _loop(
     full = nearby_range_m(spec)
     waiting = set(agents)  # not departed yet: where they will see from is not known
     yielding = False
+    # Departed, still before the last signal upstream: SUMO's own driver takes them
+    # through it, and their controllers take over on the first lane past it.
+    handover = truth.handover_lanes
+    sumo_driven: set[str] = set()
     # The signals upstream that opposing cars come through: (lanes, links) per light.
     upstream_signals: dict[str, tuple[list[str], list[int]]] = {}
     for lane_id, tls, link in truth.opposing_signals_ahead:
@@ -410,17 +414,29 @@ def _loop(
                 # Neither studied vehicle may change lanes (interpretation.md).
                 sim.forbid_lane_changes(vid)
                 if vid in agents:
-                    sim.take_control(vid)
                     waiting.discard(vid)
+                    if handover:
+                        sumo_driven.add(vid)
+                    else:
+                        sim.take_control(vid)
         states = sim.tracked()
         nearby = sim.nearby()
+        for vid in tuple(sumo_driven):
+            s = states.get(vid)
+            if s is not None and f"{s.edge}_{s.lane_index}" not in handover:
+                sumo_driven.discard(vid)
+                if vid == FOLLOWER_ID and yielding:
+                    sim.yield_at_junctions(vid)
+                else:
+                    sim.take_control(vid)
         if truth.follower_turns and FOLLOWER_ID in agents and FOLLOWER_ID in states:
             lead = states.get(LEADER_ID)
             if not yielding and (lead is None or lead.odometer_m >= truth.stop_line_route_m):
                 # Once the leader is over its stop line, the follower turning behind it
                 # is first at the junction: it yields as SUMO's drivers do (its braking
                 # behind the leader up to then is its own model's).
-                sim.yield_at_junctions(FOLLOWER_ID)
+                if FOLLOWER_ID not in sumo_driven:
+                    sim.yield_at_junctions(FOLLOWER_ID)
                 yielding = True
         lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
         # The leader's SPaT carries the opposing movements' too (the roadside unit's).
@@ -445,7 +461,7 @@ def _loop(
             if vid in targets:
                 reached.add(vid)
         for vid, agent in agents.items():
-            if vid in states:
+            if vid in states and vid not in sumo_driven:
                 cmd = agent.act(t, states, nearby, signals[vid])
                 if cmd is not None:
                     sim.set_speed(vid, cmd)

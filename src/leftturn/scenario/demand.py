@@ -110,21 +110,17 @@ def write_routes(
         k: c.first_lane_index
         for k, c in zip(roads.opposing_lanes, roads.opposing_chains, strict=False)
     }
-    # Where a chain runs over several edges, a lane may split into two on the next edge,
-    # and SUMO's driver (lane changes off) takes whichever its route finds best: the lane
-    # it must end on holds each vehicle to its chain (on a Braunschweig dual left turn the
-    # leader took the other left lane, and the envelope's areas were 6 m off the truth).
-    # On one edge (the paper's case) nothing is added.
-    if len(entry.edges) > 1:
+    # Where a vehicle could take another lane than the junction map's (a chain over
+    # several edges, a lane with two ways into one edge), it is told the lane it ends on
+    # (on a Braunschweig dual left turn the leader took the other left lane, and the
+    # envelope's areas were 6 m off the truth). In the paper's case nothing is added.
+    if roads.pin_lanes:
         leader_end = f' arrivalLane="{roads.turn_lane}"'
         follower_end = f' arrivalLane="{roads.follower_exit_lane}"'
+        opposing_end = dict(zip(roads.opposing_lanes, roads.opposing_exit_lanes, strict=True))
     else:
         leader_end = follower_end = ""
-    opposing_end = (
-        dict(zip(roads.opposing_lanes, roads.opposing_exit_lanes, strict=True))
-        if roads.opposing_chains and len(roads.opposing_chains[0].edges) > 1
-        else {}
-    )
+        opposing_end = {}
     # Strict mode: priority drivers do not give way to a vehicle already in the junction,
     # so a turn that cuts in front of them ends in a collision SUMO detects.
     strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""

@@ -21,7 +21,15 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
-from leftturn.scenario.roads import Corridor, Roads, corridor, find_roads, load_net, via_lanes
+from leftturn.scenario.roads import (
+    Chain,
+    Corridor,
+    Roads,
+    corridor,
+    find_roads,
+    load_net,
+    via_lanes,
+)
 
 Polyline = np.ndarray  # shape (n, 2), metres
 
@@ -215,6 +223,13 @@ class JunctionMap:
     approach_lanes: frozenset[str] = frozenset()
     """The lanes of the studied vehicles' corridor up to the stop line, normal and
     internal (empty: the approach lane alone)."""
+    opposing_heads_xy: tuple[tuple[float, float], ...] = ()
+    """Where each opposing lane's chain begins: the network's edge, beyond which the road
+    goes on unmodelled (empty: unknown), m."""
+    handover_lanes: frozenset[str] = frozenset()
+    """The lanes of the corridor before its last signal upstream of the study junction
+    (empty: none). There SUMO's own driver takes the studied vehicles through the signals;
+    their controllers take over on the first lane past it."""
     follower_turns: bool = False
     """The follower turns left behind the leader (``roads.follower_turns``)."""
     opposing_signals_ahead: tuple[tuple[str, str, int], ...] = ()
@@ -331,6 +346,13 @@ class JunctionMap:
         if place is None:
             return None
         return place[0], _to_stop(place, lane_pos_m)
+
+
+def _before_last_signal(chain: Chain) -> frozenset[str]:
+    """The lanes of ``chain`` that still have a signal upstream of the study junction
+    ahead of them."""
+    ahead = chain.signals_ahead
+    return frozenset(lane for lane, sig in zip(chain.lanes, ahead, strict=False) if sig)
 
 
 _EXIT = "exit:"
@@ -477,6 +499,27 @@ def _via_chain(net: sumolib.net.Net, from_lane: str, to_edge: str) -> list[str]:
     raise ValueError(f"no connection {from_lane} -> {to_edge}")
 
 
+def _uncrossed(roads: Roads, lane: int) -> str:
+    return (
+        f"network.opposing_edge: the left-turn path does not cross opposing lane "
+        f"{roads.opposing_edge}_{lane}"
+    )
+
+
+def path_problem(net: sumolib.net.Net, roads: Roads) -> str | None:
+    """Why the junction map of ``roads`` cannot be built (one line), or None: the leader's
+    turn path must cross every opposing through lane's path (``leftturn scenario
+    movements`` lists a movement as runnable only if it does)."""
+    turn = _shape(
+        net, _via_chain(net, f"{roads.approach_edge}_{roads.approach_lane}", roads.turn_edge)
+    )
+    for lane in roads.opposing_lanes:
+        via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
+        if not _crossings(turn, _shape(net, via)):
+            return _uncrossed(roads, lane)
+    return None
+
+
 def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
     pts: list[tuple[float, float]] = []
     for lid in lanes:
@@ -561,10 +604,7 @@ def read_junction_map(
         stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
         hits = _crossings(turn, path)
         if not hits:
-            raise InputError(
-                f"network.opposing_edge: the left-turn path does not cross opposing lane "
-                f"{roads.opposing_edge}_{lane}"
-            )
+            raise InputError(_uncrossed(roads, lane))
         s_l, s_o, sin = hits[0]
         into = f"{roads.opposing_edge}_{lane}"
         exit_lane = net.getLane(via[-1]).getOutgoing()[0].getToLane().getID()
@@ -638,6 +678,14 @@ def read_junction_map(
         opposing_edge_m=edge_m,
         opposing_places=tuple(places),
         approach_lanes=frozenset(entry.lanes.lanes),
+        handover_lanes=_before_last_signal(entry.lanes),
+        opposing_heads_xy=tuple(
+            tuple(float(v) for v in net.getLane(lane).getShape()[0])  # type: ignore[misc]
+            for lane in (
+                [c.lanes[0] for c in roads.opposing_chains]
+                or [f"{roads.opposing_edge}_{k}" for k in roads.opposing_lanes]
+            )
+        ),
         follower_turns=roads.follower_turns,
         opposing_signals_ahead=tuple(
             sorted(

@@ -12,7 +12,7 @@ import sumolib
 
 from leftturn.config import NetworkSpec, ScenarioSpec
 from leftturn.errors import InputError, require_regular
-from leftturn.scenario.geometry import opposing_need_m
+from leftturn.scenario.geometry import opposing_need_m, path_problem
 from leftturn.scenario.roads import (
     _LEFT,
     _STRAIGHT,
@@ -53,6 +53,11 @@ class Movement:
     """The longest study approach the lanes up to the stop line have room for (across
     split edges and unsignalized priority nodes, up to 1000 m), m."""
     signalized: bool
+    upstream_signals: int
+    """Signals the listed approach runs through before the junction: 0 where the road to
+    the first signal upstream has more than ``MIN_APPROACH_M`` of room (the controllers
+    drive it all); else the approach goes on through them, and SUMO's own driver takes
+    the studied vehicles through them before their controllers take over."""
     runnable: bool
     reason: str | None
     """Why the study cannot run it (one line), or None."""
@@ -109,6 +114,23 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                 )
                 chain = upstream_chain(net, lane.getID(), LONGEST_LISTED_M, node.getID())
                 length = max(chain.length_m - APPROACH_MARGIN_M, 0.0)
+                signals = 0
+                if length <= MIN_APPROACH_M:
+                    # A signal close upstream (or the road begins): on through the signals.
+                    chain = upstream_chain(net, lane.getID(), LONGEST_LISTED_M, node.getID(), True)
+                    length = max(chain.length_m - APPROACH_MARGIN_M, 0.0)
+                    # Those on the template's approach: a lane that ends within it has
+                    # its next signal within it too.
+                    use_m, to_end = min(PAPER_APPROACH_M, length), chain.to_stop_line_m()
+                    signals = len(
+                        {
+                            sig
+                            for ln, n, sig in zip(
+                                chain.lanes, chain.lengths_m, chain.signals_ahead, strict=False
+                            )
+                            if sig and to_end[ln] - n < use_m
+                        }
+                    )
                 street = a.getName() or a.getID()
                 name = f"{street}: left from {a.getID()} into {turn} at {node.getID()}"
                 common = dict(
@@ -118,6 +140,7 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                     lane="shared" if shared else "bay",
                     approach_length_m=length,
                     signalized=signalized,
+                    upstream_signals=signals,
                     name=name,
                 )
                 opposing = [o for o in incoming if o.getID() != a.getID() and _head_on(a, o)]
@@ -144,6 +167,8 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                         )
                     except InputError as err:
                         reason = str(err)
+                    if roads is not None and reason is None:
+                        reason = path_problem(net, roads)
                     if reason is None and length <= MIN_APPROACH_M:
                         reason = (
                             f"network.approach_length_m: the lanes up to {a.getID()!r} leave "

@@ -16,7 +16,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 from xml.sax import SAXException
 
 import sumolib
@@ -113,6 +113,11 @@ class Roads:
     """Index of the lane of ``follower_edge`` the follower's movement ends on."""
     opposing_exit_lanes: tuple[int, ...] = ()
     """Index of the exit lane each opposing through lane leads to (as ``opposing_lanes``)."""
+    pin_lanes: bool = False
+    """Does a vehicle need telling which lane it ends on? Where a chain runs over several
+    edges (a lane may split into two on the next one) or a lane has two ways into the
+    same edge, SUMO's driver, lane changes off, takes whichever its route finds best; the
+    lane it must end on holds it to the lanes the junction map was built for."""
 
 
 HEAD_ON_DEG = 45.0
@@ -391,6 +396,14 @@ def find_roads(
         and c.getDirection() in _STRAIGHT
         and c.getToLane().allows(VCLASS)
     ]
+    # One connection per lane (a lane may lead straight on into two exit lanes): the
+    # first, as the junction map's via path takes it; the vehicles are held to it
+    # (``Roads.pin_lanes``).
+    firsts: dict[int, Any] = {}
+    for i, c in opp:
+        firsts.setdefault(i, c)
+    several = len(firsts) < len(opp)
+    opp = list(firsts.items())
     opp_lanes = tuple(i for i, _ in opp)
     if not opp_lanes:
         raise InputError(
@@ -408,7 +421,9 @@ def find_roads(
             )
     chain = None
     if approach_need_m > 0.0:
-        chain = upstream_chain(net, f"{approach}_{lane}", approach_need_m, node.getID())
+        # Through signals upstream too, where the approach must be that long: SUMO's own
+        # driver takes the studied vehicles through them (``JunctionMap.handover_lanes``).
+        chain = upstream_chain(net, f"{approach}_{lane}", approach_need_m, node.getID(), True)
     chains: tuple[Chain, ...] = ()
     if opposing_need_m > 0.0:
         chains = _common_chains(
@@ -418,6 +433,17 @@ def find_roads(
                 for k in opp_lanes
             ]
         )
+
+    def ways(lane_id: str, to_edge: str) -> int:
+        return sum(1 for c in net.getLane(lane_id).getOutgoing() if c.getTo().getID() == to_edge)
+
+    pin = (
+        several
+        or ways(f"{approach}_{lane}", turn) > 1
+        or ways(f"{approach}_{lane}", follower.getTo().getID()) > 1
+        or (chain is not None and len(chain.edges) > 1)
+        or any(len(c.edges) > 1 for c in chains)
+    )
     return Roads(
         junction=node.getID(),
         approach_edge=approach,
@@ -438,6 +464,7 @@ def find_roads(
         turn_lane=left.getToLane().getIndex(),
         follower_exit_lane=follower.getToLane().getIndex(),
         opposing_exit_lanes=tuple(c.getToLane().getIndex() for _, c in opp),
+        pin_lanes=pin,
     )
 
 

@@ -8,6 +8,7 @@ with a given deviation, drawn from the episode's sensor generator; a deviation o
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -16,6 +17,7 @@ import numpy as np
 
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
+from leftturn.sensing.v2i import Upstream
 from leftturn.sim.backend import VehicleState
 
 
@@ -74,6 +76,9 @@ class Detection(NamedTuple):
 class FrontReading:
     t_s: float
     detections: tuple[Detection, ...]
+    covered_m: float = 0.0
+    """How far before the opposing stop line the frame is complete past the network's
+    edge, m (0: no further than the modelled approach)."""
 
 
 class Gps:
@@ -136,13 +141,31 @@ class RearCamera:
 
 
 class FrontCamera:
-    """Sees opposing vehicles ahead across the intersection within its range."""
+    """Sees opposing vehicles ahead across the intersection within its range.
 
-    def __init__(self, spec: SensorSpec, junction: JunctionMap, rng: np.random.Generator):
+    Where the modelled opposing approach ends within its range (a network cut off short),
+    the road goes on beyond the network's edge and the camera sees it, as the roadside
+    unit does (:class:`~leftturn.sensing.v2i.RoadsideUnit`): a vehicle of ``upstream`` not
+    yet in the network is seen where it is on that road, coming at its entry speed. It
+    sees that far along the road as its range reaches past the farthest lane's head
+    (the triangle inequality: never further than it could), and says so in
+    :attr:`FrontReading.covered_m`."""
+
+    def __init__(
+        self,
+        spec: SensorSpec,
+        junction: JunctionMap,
+        rng: np.random.Generator,
+        upstream: tuple[Upstream, ...] = (),
+    ):
         self.range_m = spec.front_camera_range_m
         self._dist = GaussianNoise(spec.front_camera_distance_std_m, rng)
         self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
         self._junction = junction
+        heads = junction.opposing_heads_xy
+        self._beyond = sorted(upstream, key=lambda u: (u.depart_s, u.vid)) if heads else []
+        self._departs = [u.depart_s for u in self._beyond]
+        self._slowest = min((u.speed_mps for u in self._beyond), default=1.0)
 
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
@@ -167,4 +190,32 @@ class FrontCamera:
                     speed_mps=max(0.0, self._speed(other.speed_mps)),
                 )
             )
-        return FrontReading(t_s, tuple(found))
+        if not self._beyond:
+            return FrontReading(t_s, tuple(found))
+        # Past the network's edge: the road it sees beyond the farthest lane's head.
+        head_m = max(hypot(hx - x0, hy - y0) for hx, hy in self._junction.opposing_heads_xy)
+        extra_m = reach - head_m
+        if extra_m <= 0.0:
+            return FrontReading(t_s, tuple(found))
+        start = self._junction.opposing_approach_m
+        latest = t_s + extra_m / max(self._slowest, 0.1)
+        k = bisect.bisect_right(self._departs, t_s)  # still beyond the edge
+        for u in self._beyond[k:]:
+            if u.depart_s > latest:
+                break
+            ahead_m = u.speed_mps * (u.depart_s - t_s)
+            if ahead_m > extra_m:
+                continue
+            if exact:
+                found.append(Detection(u.lane, head_m + ahead_m, start + ahead_m, u.speed_mps))
+                continue
+            err = self._dist(0.0)
+            found.append(
+                Detection(
+                    lane=u.lane,
+                    range_m=head_m + ahead_m + err,
+                    to_stop_line_m=start + ahead_m + err,
+                    speed_mps=max(0.0, self._speed(u.speed_mps)),
+                )
+            )
+        return FrontReading(t_s, tuple(found), start + extra_m)
