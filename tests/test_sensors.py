@@ -108,7 +108,9 @@ def test_front_camera_contract(junction, std, pos, speed, seed) -> None:
 def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     """Coverage 300 m, an opposing approach of 90 m: a vehicle still beyond the network's
     edge is reported where it is on the road beyond, coming at its entry speed; due but not
-    yet in the network, at the approach's start; once in the network, as it is seen. One
+    yet in the network, standing at the approach's start (held there by the traffic ahead:
+    on a Hamburg approach of 26 m one came 4.6 s late at 5.8 m/s, not at its 11 m/s, into
+    a CAV that had planned behind it); once in the network, as it is seen. One
     due before the unit first looked is in the network or gone. On a longer approach
     (Table I's 402 m) nothing is added."""
     from dataclasses import replace
@@ -128,7 +130,10 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     assert [(r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles] == [
         (1, 90.0 + 12.0 * 5.0, 12.0)
     ]
-    assert [r.to_stop_line_m for r in rsu.broadcast(16.0, {}).vehicles] == [90.0]  # late
+    # Due, not in yet: held at the edge, standing at the approach's start.
+    assert [(r.to_stop_line_m, r.speed_mps) for r in rsu.broadcast(16.0, {}).vehicles] == [
+        (90.0, 0.0)
+    ]
     inside = {"opp1_1": vs("opp1_1", "E2C", 1, 5.0, 0.0, 100.0, 1.8)}
     assert [r.to_stop_line_m for r in rsu.broadcast(16.1, inside).vehicles] == [
         pytest.approx(short.opposing_approach_m - 5.0)

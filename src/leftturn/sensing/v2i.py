@@ -58,8 +58,9 @@ class RoadsideUnit:
     Where the modelled opposing approach is shorter than the coverage (a network cut off
     short of the unit's reach), the road goes on beyond the network's edge and the unit
     sees it: a vehicle not yet in the network (``upstream``) is reported where it is on
-    that road, coming at its entry speed, and until it is in the network no nearer than
-    the approach's start. With a longer approach (Table I) nothing changes."""
+    that road, coming at its entry speed; due but not yet in the network (held at the edge
+    by the traffic ahead), standing at the approach's start. With a longer approach
+    (Table I) nothing changes."""
 
     def __init__(
         self, spec: V2ISpec, junction: JunctionMap, upstream: tuple[Upstream, ...] = ()
@@ -125,7 +126,13 @@ class RoadsideUnit:
                 seen_ids.add(u.vid)
             if u.vid in seen_ids:
                 continue
-            to_stop = start + u.speed_mps * max(u.depart_s - t_s, 0.0)
+            if u.depart_s <= t_s:
+                # Due but not in yet: held at the network's edge by the traffic ahead of
+                # it, it stands there (a queue beyond the edge), and may come on at any
+                # moment or much later, slower than its entry speed.
+                coming.append(OpposingReport(u.lane, start, 0.0))
+                continue
+            to_stop = start + u.speed_mps * (u.depart_s - t_s)
             if to_stop <= cover:
                 coming.append(OpposingReport(u.lane, to_stop, u.speed_mps))
         while up and up[0].vid in seen_ids:  # in the network now: seen directly
