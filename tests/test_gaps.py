@@ -380,3 +380,18 @@ def test_an_accelerating_vehicle_never_arrives_before_its_prediction(d, v0, a, v
         x += v * dt
         t += dt
     assert t >= enter - dt - 1e-9
+
+
+def test_a_vehicle_slowing_down_is_predicted_to_go_on_slowing_down(junction) -> None:
+    """Known answer: its rear 30 m from leaving its area at 7.6 m/s, slowing at 0.26
+    m/s^2, it leaves after (7.6 - sqrt(7.6^2 - 2 0.26 30)) / 0.26 = 4.28 s (3.95 s at
+    constant speed); slowing at 1 m/s^2 it stops first (28.9 m) and never leaves. Its
+    entry is the constant-speed one (no later than it may come)."""
+    from leftturn.planning.conflicts import occupation_window
+
+    to_exit = 30.0 - 4.8 - BUF[1]
+    enter, leave = occupation_window(10.0, to_exit, 7.6, 4.8, *BUF, None, None, -0.26, 16.0)
+    assert leave == pytest.approx((7.6 - math.sqrt(7.6**2 - 2 * 0.26 * 30.0)) / 0.26)
+    assert enter == pytest.approx((10.0 - BUF[0]) / 7.6)
+    _, never = occupation_window(10.0, to_exit, 7.6, 4.8, *BUF, None, None, -1.0, 16.0)
+    assert never == math.inf

@@ -109,6 +109,17 @@ def held_entry_s(
     )
 
 
+def time_to_brake_through_s(distance_m: float, v0_mps: float, decel_mps2: float) -> float:
+    """Time to cover ``distance_m`` from ``v0_mps`` slowing down at ``decel_mps2`` (> 0)
+    all the way, s; infinite if it stops first."""
+    if distance_m <= 0.0:
+        return 0.0
+    disc = v0_mps * v0_mps - 2.0 * decel_mps2 * distance_m
+    if disc < 0.0:
+        return math.inf
+    return (v0_mps - math.sqrt(disc)) / decel_mps2
+
+
 def time_to_travel_s(
     distance_m: float, v0_mps: float, accel_mps2: float, v_top_mps: float
 ) -> float:
@@ -148,7 +159,10 @@ def occupation_window(
     only after the hold, a moving one enters no earlier than :func:`held_entry_s` says;
     both stay in the way until seen moving on. One seen speeding up (``accel_mps2`` > 0)
     enters as early as going on at that rate up to ``top_speed_mps`` brings it (a car
-    pulling away from a signal upstream); it leaves no later than at constant speed."""
+    pulling away from a signal upstream); one seen slowing down leaves as late as going on
+    slowing at that rate brings it, never if it would stop first (a car slowing for a
+    lower speed inside a joined junction). Each enters no later, and leaves no sooner,
+    than at constant speed."""
     v = max(speed_mps, 0.1)
     leave = (to_exit_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
@@ -156,6 +170,8 @@ def occupation_window(
     enter = max((to_entry_m - buffer_in_m) / v, 0.0)
     if accel_mps2 > 0.0:
         enter = time_to_travel_s(to_entry_m - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
+    elif accel_mps2 < 0.0:
+        leave = time_to_brake_through_s(to_exit_m + length_m + buffer_out_m, speed_mps, -accel_mps2)
     if queue is not None and speed_mps < queue.speed_mps:
         stopping = line_to_entry_m is not None and stops_for_red(
             queue, to_entry_m - line_to_entry_m, speed_mps

@@ -20,6 +20,7 @@ from leftturn.planning.conflicts import (
     QueueStart,
     held_entry_s,
     stops_for_red,
+    time_to_brake_through_s,
     time_to_travel_s,
     waiting_entry_s,
 )
@@ -208,6 +209,10 @@ def predicted_occupations(
         enter = max((to_entry - buffer_in_m) / v, 0.0)
         if accel_mps2 > 0.0:
             enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top)
+        elif accel_mps2 < 0.0:
+            leave = time_to_brake_through_s(
+                to_stop_line_m + exit_[lane] + length + buffer_out_m, speed_mps, -accel_mps2
+            )
         if exact:
             if speed_mps < queue_speed:
                 stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
@@ -234,7 +239,9 @@ def predicted_occupations(
         h = max(enter, 0.0)
         wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
         h = max(leave, 0.0)
-        wide_out = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
+        wide_out = (
+            (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v if h < inf else 0.0
+        )
         if held:
             late = held_entry_s(
                 queue,  # type: ignore[arg-type]
