@@ -395,3 +395,15 @@ def test_a_vehicle_slowing_down_is_predicted_to_go_on_slowing_down(junction) -> 
     assert enter == pytest.approx((10.0 - BUF[0]) / 7.6)
     _, never = occupation_window(10.0, to_exit, 7.6, 4.8, *BUF, None, None, -1.0, 16.0)
     assert never == math.inf
+
+
+def test_a_red_without_an_end_ahead_blocks_every_arrival() -> None:
+    """Known answers: a red turning green in 4 s blocks arrivals until then; a red whose
+    change is "now" at every step (an actuated phase waiting for a call) blocks them all
+    until it is seen green, as a red turning red again does."""
+    from leftturn.planning.gaps import Interval, signal_blocks
+
+    assert signal_blocks("r", 4.0, "g", 100.0) == (Interval(-math.inf, 104.0),)
+    assert signal_blocks("r", 0.0, "g", 100.0) == (Interval(-math.inf, math.inf),)
+    assert signal_blocks("r", 4.0, "r", 100.0) == (Interval(-math.inf, math.inf),)
+    assert signal_blocks("g", 4.0, "y", 100.0) == (Interval(104.0, math.inf),)

@@ -414,8 +414,12 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
     change = t_s + time_to_change_s
     if state in green:
         return () if next_state in green else (Interval(change, math.inf),)
-    if next_state in green:
+    if next_state in green and time_to_change_s > 0.0:
         return (Interval(-math.inf, change),)
+    # Red with no end ahead (an actuated phase past its minimum, waiting for a call: the
+    # SPaT's change is "now" at every step) or turning to red again: no arrival until it
+    # shows green (a Hamburg CAV rolled off its line on such a red, taking the change at
+    # "now" for the end of it, and crossed it 1.4 s later on red).
     return (Interval(-math.inf, math.inf),)
 
 
