@@ -205,3 +205,40 @@ def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
     assert abs(crossed - last.arrival_s) <= dt + 1e-6
     occ = cav._v2i_occupations(obs_at(t, pos, v).v2i)
     assert is_gap(occ, cav._offsets(last.outflow), last.arrival_s, cav._margin)
+
+
+def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(junction) -> None:
+    """A mechanism: turning on its outflow it holds the outflow's speed while an area is
+    ahead or under it; once its rear has left the last one it speeds up at its own
+    acceleration to the minor road's limit (on a joined junction's 40-60 m turn path it
+    held 6 m/s all the way, 8.5 s behind base #2 on a Hamburg movement)."""
+    spec = ScenarioSpec()
+    cav = SituationAwareCAV.from_scenario(spec, junction)
+    dt, t, v = 0.1, 100.0, 11.0
+    pos = junction.stop_line_route_m - 30.0
+
+    def obs(t: float, pos: float, v: float) -> CAVObservation:
+        return CAVObservation(
+            ego=EgoReading(t, pos, 0.0, 0.0, v, 0.0),
+            rear=None,
+            front=FrontReading(t, ()),
+            v2i=V2IMessage(t, ()),
+            dt_s=dt,
+        )
+
+    clear = junction.stop_line_route_m + cav._clear_m
+    speeds_before, speeds_after = [], []
+    for _ in range(400):
+        cmd = cav.act(obs(t, pos, v))
+        pos, v, t = pos + cmd * dt, cmd, t + dt
+        if cav.mode == "turn":
+            (speeds_after if pos - cmd * dt >= clear else speeds_before).append(cmd)
+        if pos > clear + 60.0:
+            break
+    assert speeds_before and speeds_after
+    final = cav.outflow.final_speed_mps
+    assert max(speeds_before) <= max(final, junction.minor_speed_mps) + 1e-9
+    assert junction.minor_speed_mps > final + 0.5  # the map leaves room to speed up
+    assert max(speeds_after) == pytest.approx(junction.minor_speed_mps)
+    steps = np.diff(speeds_after)
+    assert (steps <= spec.cav.accel_mps2 * dt + 1e-9).all()

@@ -219,6 +219,13 @@ class SituationAwareCAV:
         own_err = self.safety.noise_sigmas * self.own_position_std_m
         self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
         self._margin = self.safety.pet_margin_s
+        # Past the stop line this far (its own error included), its rear has left every
+        # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
+        self._clear_m = (
+            max(c.leader_out_m for c in self.junction.conflicts)
+            + self.junction.vehicle_length_m
+            + self._own_buffers[1]
+        )
         first = min(c.leader_in_m for c in self.junction.conflicts)
         # Past the stop line unconfirmed, it stops this far on: short of the first area.
         self._hold_m = max(first - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
@@ -500,6 +507,12 @@ class SituationAwareCAV:
             self.mode = "held"
             self.held_in_junction += 1
         if self.mode == "turn":
+            if -d >= self._clear_m:
+                # Every conflict area behind it: on to the road's limit, as any driver
+                # (its outflow's end speed was for the areas; a joined junction's turn
+                # path runs on for 40-60 m past them).
+                cruise = min(v + self.spec.accel_mps2 * dt, self.junction.minor_speed_mps)
+                return self._limit(v, max(cruise, self._turn_speed(t + dt)), dt)
             return self._limit(v, self._turn_speed(t + dt), dt)
         if self.mode == "pulling" and self.outflow is not None:
             # Committed: pulling away from the stop line on the outflow profile.
