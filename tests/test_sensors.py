@@ -130,9 +130,11 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     assert [(r.lane, r.to_stop_line_m, r.speed_mps) for r in msg.vehicles] == [
         (1, 90.0 + 12.0 * 5.0, 12.0)
     ]
-    # Due, not in yet: held at the edge, standing at the approach's start.
+    # Due, not in yet: held at the edge, at the approach's start both at its entry speed
+    # and standing (it may come at once, or much later).
     assert [(r.to_stop_line_m, r.speed_mps) for r in rsu.broadcast(16.0, {}).vehicles] == [
-        (90.0, 0.0)
+        (90.0, 12.0),
+        (90.0, 0.0),
     ]
     inside = {"opp1_1": vs("opp1_1", "E2C", 1, 5.0, 0.0, 100.0, 1.8)}
     assert [r.to_stop_line_m for r in rsu.broadcast(16.1, inside).vehicles] == [
@@ -193,6 +195,16 @@ def test_a_front_camera_sees_the_road_past_a_network_cut_short(junction) -> None
     assert [(d.lane, d.to_stop_line_m, d.range_m, d.speed_mps) for d in r.detections] == [
         (1, pytest.approx(150.0), pytest.approx(160.0), 12.0)
     ]
+    # Due but not in the network yet (held at the edge): both at its entry speed and
+    # standing, at the approach's start; once seen in the network, as it is seen.
+    r = cam.measure(15.0, own, {})
+    assert [(d.to_stop_line_m, d.speed_mps) for d in r.detections if d.lane == 1] == [
+        (90.0, 12.0),
+        (90.0, 0.0),
+    ]
+    inside = {"opp1_1": vs("opp1_1", "E2C", 1, 5.0, 0.0, 100.0, 1.8)}
+    r = cam.measure(15.1, own, inside)
+    assert not [d for d in r.detections if d.to_stop_line_m == pytest.approx(90.0)]
     far = replace(short, opposing_heads_xy=((own.x_m + 250.0, own.y_m),))
     r = FrontCamera(SensorSpec(), far, np.random.default_rng(0), ups).measure(10.0, own, {})
     assert r.detections == () and r.covered_m == 0.0

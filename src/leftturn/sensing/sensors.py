@@ -8,8 +8,8 @@ with a given deviation, drawn from the episode's sensor generator; a deviation o
 
 from __future__ import annotations
 
-import bisect
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -163,9 +163,12 @@ class FrontCamera:
         self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
         self._junction = junction
         heads = junction.opposing_heads_xy
-        self._beyond = sorted(upstream, key=lambda u: (u.depart_s, u.vid)) if heads else []
-        self._departs = [u.depart_s for u in self._beyond]
+        self._beyond = (
+            deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid))) if heads else deque()
+        )
         self._slowest = min((u.speed_mps for u in self._beyond), default=1.0)
+        self._seen: set[str] = set()
+        self._looked = False
 
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
@@ -199,23 +202,40 @@ class FrontCamera:
             return FrontReading(t_s, tuple(found))
         start = self._junction.opposing_approach_m
         latest = t_s + extra_m / max(self._slowest, 0.1)
-        k = bisect.bisect_right(self._departs, t_s)  # still beyond the edge
-        for u in self._beyond[k:]:
+        beyond, seen = self._beyond, self._seen
+        if not self._looked:
+            # Whoever was due before it first saw the road beyond is in the network or gone.
+            self._looked = True
+            while beyond and beyond[0].depart_s < t_s:
+                beyond.popleft()
+        for u in beyond:
             if u.depart_s > latest:
                 break
-            ahead_m = u.speed_mps * (u.depart_s - t_s)
+            if u.vid in others:
+                seen.add(u.vid)
+            if u.vid in seen:
+                continue
+            # Due but not in yet (held at the edge by the traffic ahead of it), as the
+            # roadside unit reports it: a frame without it let a base AV take the step
+            # before its insertion (at 13 m/s, 30 m out) for a gap.
+            ahead_m = u.speed_mps * max(u.depart_s - t_s, 0.0)
             if ahead_m > extra_m:
                 continue
-            if exact:
-                found.append(Detection(u.lane, head_m + ahead_m, start + ahead_m, u.speed_mps))
-                continue
-            err = self._dist(0.0)
-            found.append(
-                Detection(
-                    lane=u.lane,
-                    range_m=head_m + ahead_m + err,
-                    to_stop_line_m=start + ahead_m + err,
-                    speed_mps=max(0.0, self._speed(u.speed_mps)),
+            # Held: it may come at its entry speed at once, or much later (both, as the
+            # roadside unit reports it).
+            for speed in (u.speed_mps, 0.0) if u.depart_s <= t_s else (u.speed_mps,):
+                if exact:
+                    found.append(Detection(u.lane, head_m + ahead_m, start + ahead_m, speed))
+                    continue
+                err = self._dist(0.0)
+                found.append(
+                    Detection(
+                        lane=u.lane,
+                        range_m=head_m + ahead_m + err,
+                        to_stop_line_m=start + ahead_m + err,
+                        speed_mps=max(0.0, self._speed(speed)),
+                    )
                 )
-            )
+        while beyond and beyond[0].vid in seen:  # in the network now: seen directly
+            seen.discard(beyond.popleft().vid)
         return FrontReading(t_s, tuple(found), start + extra_m)

@@ -59,8 +59,9 @@ class RoadsideUnit:
     short of the unit's reach), the road goes on beyond the network's edge and the unit
     sees it: a vehicle not yet in the network (``upstream``) is reported where it is on
     that road, coming at its entry speed; due but not yet in the network (held at the edge
-    by the traffic ahead), standing at the approach's start. With a longer approach
-    (Table I) nothing changes."""
+    by the traffic ahead), at the approach's start both at its entry speed and standing
+    (it may come at once or much later). With a longer approach (Table I) nothing
+    changes."""
 
     def __init__(
         self, spec: V2ISpec, junction: JunctionMap, upstream: tuple[Upstream, ...] = ()
@@ -128,8 +129,10 @@ class RoadsideUnit:
                 continue
             if u.depart_s <= t_s:
                 # Due but not in yet: held at the network's edge by the traffic ahead of
-                # it, it stands there (a queue beyond the edge), and may come on at any
-                # moment or much later, slower than its entry speed.
+                # it, it may come on at its entry speed at any moment, or much later and
+                # slower: reported both ways, at its entry speed and standing there (in
+                # the way until seen moving).
+                coming.append(OpposingReport(u.lane, start, u.speed_mps))
                 coming.append(OpposingReport(u.lane, start, 0.0))
                 continue
             to_stop = start + u.speed_mps * (u.depart_s - t_s)
