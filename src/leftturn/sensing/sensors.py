@@ -9,7 +9,6 @@ with a given deviation, drawn from the episode's sensor generator; a deviation o
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -17,7 +16,7 @@ import numpy as np
 
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.sensing.v2i import Upstream
+from leftturn.sensing.v2i import RoadBeyond, Upstream
 from leftturn.sim.backend import VehicleState
 
 
@@ -162,13 +161,7 @@ class FrontCamera:
         self._dist = GaussianNoise(spec.front_camera_distance_std_m, rng)
         self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
         self._junction = junction
-        heads = junction.opposing_heads_xy
-        self._beyond = (
-            deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid))) if heads else deque()
-        )
-        self._slowest = min((u.speed_mps for u in self._beyond), default=1.0)
-        self._seen: set[str] = set()
-        self._looked = False
+        self._beyond = RoadBeyond(upstream if junction.opposing_heads_xy else ())
 
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
@@ -201,41 +194,19 @@ class FrontCamera:
         if extra_m <= 0.0:
             return FrontReading(t_s, tuple(found))
         start = self._junction.opposing_approach_m
-        latest = t_s + extra_m / max(self._slowest, 0.1)
-        beyond, seen = self._beyond, self._seen
-        if not self._looked:
-            # Whoever was due before it first saw the road beyond is in the network or gone.
-            self._looked = True
-            while beyond and beyond[0].depart_s < t_s:
-                beyond.popleft()
-        for u in beyond:
-            if u.depart_s > latest:
-                break
-            if u.vid in others:
-                seen.add(u.vid)
-            if u.vid in seen:
+        # As the roadside unit reports it (a frame without a car held at the edge let a
+        # base AV take the step before its insertion, at 13 m/s 30 m out, for a gap).
+        for lane, ahead_m, speed in self._beyond.coming(t_s, others, extra_m):
+            if exact:
+                found.append(Detection(lane, head_m + ahead_m, start + ahead_m, speed))
                 continue
-            # Due but not in yet (held at the edge by the traffic ahead of it), as the
-            # roadside unit reports it: a frame without it let a base AV take the step
-            # before its insertion (at 13 m/s, 30 m out) for a gap.
-            ahead_m = u.speed_mps * max(u.depart_s - t_s, 0.0)
-            if ahead_m > extra_m:
-                continue
-            # Held: it may come at its entry speed at once, or much later (both, as the
-            # roadside unit reports it).
-            for speed in (u.speed_mps, 0.0) if u.depart_s <= t_s else (u.speed_mps,):
-                if exact:
-                    found.append(Detection(u.lane, head_m + ahead_m, start + ahead_m, speed))
-                    continue
-                err = self._dist(0.0)
-                found.append(
-                    Detection(
-                        lane=u.lane,
-                        range_m=head_m + ahead_m + err,
-                        to_stop_line_m=start + ahead_m + err,
-                        speed_mps=max(0.0, self._speed(speed)),
-                    )
+            err = self._dist(0.0)
+            found.append(
+                Detection(
+                    lane=lane,
+                    range_m=head_m + ahead_m + err,
+                    to_stop_line_m=start + ahead_m + err,
+                    speed_mps=max(0.0, self._speed(speed)),
                 )
-        while beyond and beyond[0].vid in seen:  # in the network now: seen directly
-            seen.discard(beyond.popleft().vid)
+            )
         return FrontReading(t_s, tuple(found), start + extra_m)

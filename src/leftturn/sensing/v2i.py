@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -52,6 +53,56 @@ class Upstream(NamedTuple):
     speed_mps: float
 
 
+class RoadBeyond:
+    """The road past a network cut off short, as an observer that sees it knows it: the
+    vehicles of ``upstream`` still to enter the modelled approach, each once, until it is
+    seen in the network. One per observer (the roadside unit, a front camera)."""
+
+    def __init__(self, upstream: tuple[Upstream, ...]) -> None:
+        self._up = deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid)))
+        self._slowest = min((u.speed_mps for u in upstream), default=1.0)
+        self._seen: set[str] = set()
+        self._looked = False
+
+    def __bool__(self) -> bool:
+        return bool(self._up)
+
+    def coming(
+        self, t_s: float, present: Mapping[str, object], reach_m: float
+    ) -> list[tuple[int, float, float]]:
+        """(lane, distance beyond the approach's start m, speed m/s) of each vehicle on the
+        road within ``reach_m`` past the approach's start at ``t_s``; ``present``: what is
+        in the network now (a vehicle in it is seen there, not here). One due but not in
+        yet (held at the edge by the traffic ahead of it) may come on at its entry speed at
+        any moment, or much later and slower: it is listed both ways, at the start, at its
+        entry speed and standing (in the way until seen moving)."""
+        up, seen = self._up, self._seen
+        if not self._looked:
+            # Whoever was due before it first looked is in the network (seen) or gone.
+            self._looked = True
+            while up and up[0].depart_s < t_s:
+                up.popleft()
+        out: list[tuple[int, float, float]] = []
+        horizon = t_s + reach_m / max(self._slowest, 0.1)
+        for u in up:
+            if u.depart_s > horizon:
+                break
+            if u.vid in present:
+                seen.add(u.vid)
+            if u.vid in seen:
+                continue
+            if u.depart_s <= t_s:
+                out.append((u.lane, 0.0, u.speed_mps))
+                out.append((u.lane, 0.0, 0.0))
+                continue
+            ahead_m = u.speed_mps * (u.depart_s - t_s)
+            if ahead_m <= reach_m:
+                out.append((u.lane, ahead_m, u.speed_mps))
+        while up and up[0].vid in seen:  # in the network now: seen directly
+            seen.discard(up.popleft().vid)
+        return out
+
+
 class RoadsideUnit:
     """Observes the opposing approach (within its camera coverage) and builds messages.
 
@@ -72,12 +123,7 @@ class RoadsideUnit:
         # It sees past the network's edge only where it is told what comes (``upstream``).
         beyond = spec.coverage_m > start and bool(upstream)
         self._covered_m = spec.coverage_m if beyond else min(spec.coverage_m, start)
-        self._upstream = (
-            deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid))) if beyond else deque()
-        )
-        self._slowest = min((u.speed_mps for u in upstream), default=1.0)
-        self._seen: set[str] = set()
-        self._looked = False
+        self._beyond = RoadBeyond(upstream if beyond else ())
         self._last_t_s = math.nan
         self._last_speed: dict[str, float] = {}
 
@@ -107,40 +153,14 @@ class RoadsideUnit:
             reports.append(OpposingReport(lane, to_stop, v, a))
         self._last_t_s, self._last_speed = t_s, speeds
         seen = tuple(reports)
-        up = self._upstream
-        if not up:
+        if not self._beyond:
             return V2IMessage(t_s, seen, self._covered_m)
-        if not self._looked:
-            # Whoever was due before the unit looked first is in the network (seen) or
-            # through and gone.
-            self._looked = True
-            while up and up[0].depart_s < t_s:
-                up.popleft()
-        seen_ids = self._seen
         start = self._junction.opposing_approach_m
-        coming = []
-        horizon = t_s + (cover - start) / max(self._slowest, 0.1)
-        for u in up:
-            if u.depart_s > horizon:
-                break
-            if u.vid in nearby:
-                seen_ids.add(u.vid)
-            if u.vid in seen_ids:
-                continue
-            if u.depart_s <= t_s:
-                # Due but not in yet: held at the network's edge by the traffic ahead of
-                # it, it may come on at its entry speed at any moment, or much later and
-                # slower: reported both ways, at its entry speed and standing there (in
-                # the way until seen moving).
-                coming.append(OpposingReport(u.lane, start, u.speed_mps))
-                coming.append(OpposingReport(u.lane, start, 0.0))
-                continue
-            to_stop = start + u.speed_mps * (u.depart_s - t_s)
-            if to_stop <= cover:
-                coming.append(OpposingReport(u.lane, to_stop, u.speed_mps))
-        while up and up[0].vid in seen_ids:  # in the network now: seen directly
-            seen_ids.discard(up.popleft().vid)
-        return V2IMessage(t_s, seen + tuple(coming), self._covered_m)
+        coming = tuple(
+            OpposingReport(lane, start + ahead_m, speed)
+            for lane, ahead_m, speed in self._beyond.coming(t_s, nearby, cover - start)
+        )
+        return V2IMessage(t_s, seen + coming, self._covered_m)
 
 
 @dataclass
