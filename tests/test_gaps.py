@@ -407,3 +407,61 @@ def test_a_red_without_an_end_ahead_blocks_every_arrival() -> None:
     assert signal_blocks("r", 0.0, "g", 100.0) == (Interval(-math.inf, math.inf),)
     assert signal_blocks("r", 4.0, "r", 100.0) == (Interval(-math.inf, math.inf),)
     assert signal_blocks("g", 4.0, "y", 100.0) == (Interval(104.0, math.inf),)
+
+
+def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(junction) -> None:
+    """Known answer: on one lane a car at 60 m doing 15 m/s behind one at 30 m doing 5 m/s
+    would, alone, leave its area first; no driver passes the one ahead in its lane, so it
+    leaves ``follow_step_s`` after it. Its start is untouched (it may still come as early
+    as it alone would), and a car on another lane is not bound by either."""
+    c1, c2 = junction.conflict(1), junction.conflict(2)
+    seen = [(c1.opposing_lane, 30.0, 5.0, 0.0), (c1.opposing_lane, 60.0, 15.0, 0.0)]
+    seen.append((c2.opposing_lane, 60.0, 15.0, 0.0))
+    alone = predicted_occupations(seen, 0.0, junction, *BUF)
+    bound = predicted_occupations(seen, 0.0, junction, *BUF, follow_step_s=1.5)
+    slow_end = (30.0 + c1.opposing_out_m + 4.8 + BUF[1]) / 5.0
+    fast = (60.0 + c1.opposing_in_m - BUF[0]) / 15.0
+    assert sorted(alone[c1.opposing_lane])[0].end_s < slow_end  # the fast one, alone
+    got = sorted(bound[c1.opposing_lane], key=lambda iv: iv.end_s)
+    slow_start = (30.0 + c1.opposing_in_m - BUF[0]) / 5.0
+    assert [tuple(iv) for iv in got] == [
+        (pytest.approx(slow_start), pytest.approx(slow_end)),
+        (pytest.approx(fast), pytest.approx(slow_end + 1.5)),
+    ]
+    assert bound[c2.opposing_lane] == alone[c2.opposing_lane]
+
+
+def test_one_vehicle_reported_two_ways_does_not_bound_itself() -> None:
+    """A car held at the network's edge is reported at its entry speed and standing, at
+    one place: the standing report's endless occupation must not close the other's."""
+    from leftturn.planning.gaps import no_overtaking
+
+    out = no_overtaking([0.0, 0.0], [Interval(2.0, 3.0), Interval(5.0, math.inf)], 1.5)
+    assert out == [Interval(2.0, 3.0), Interval(5.0, math.inf)]
+    # Behind both, a third is bound by the later end of the two.
+    out = no_overtaking([0.0, 0.0, 20.0], [Interval(2, 3), Interval(1, 4), Interval(1, 2)], 1.5)
+    assert out[2] == Interval(1, 5.5)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    cars=st.lists(
+        st.tuples(st.floats(-20.0, 300.0), st.floats(0.0, 60.0), st.floats(0.0, 20.0)),
+        max_size=12,
+    ),
+    step=st.floats(0.0, 5.0),
+)
+def test_no_overtaking_only_delays_ends(cars, step) -> None:
+    """Property: starts never move, no end moves earlier, and along the lane each end is at
+    least ``step`` after every end of a car more than a metre ahead."""
+    from leftturn.planning.gaps import no_overtaking
+
+    where = [d for d, _, _ in cars]
+    given_ = [Interval(s, s + w) for _, s, w in cars]
+    out = no_overtaking(where, given_, step)
+    for a, b in zip(given_, out, strict=True):
+        assert b.start_s == a.start_s and b.end_s >= a.end_s
+    for i, di in enumerate(where):
+        for j, dj in enumerate(where):
+            if dj < di - 1.0:
+                assert out[i].end_s >= out[j].end_s + step - 1e-9

@@ -231,16 +231,22 @@ def test_every_controller_keeps_the_envelope_with_strict_opposing(tmp_path, nois
     assert (eps["leader_min_pet_s"] >= base.safety.pet_margin_s).all()
 
 
-def test_strict_mode_is_written_into_the_opposing_type(tmp_path) -> None:
+def test_strict_mode_is_written_into_every_opposing_vehicle(tmp_path) -> None:
+    """Strict opposing drivers ignore the leader alone (SUMO reads the ignore list from
+    each vehicle, not from its type): they still give way to the human follower."""
     from leftturn.config import SafetySpec, ScenarioSpec
-    from leftturn.scenario.demand import write_routes
+    from leftturn.scenario.demand import LEADER_ID, OpposingVehicle, write_routes
     from leftturn.scenario.roads import Chain, Corridor
 
+    fleet = [OpposingVehicle(f"opp{k}_1", 5.0 + k, k, 1.0) for k in (0, 1)]
+    ignore = f'<param key="junctionModel.ignoreIDs" value="{LEADER_ID}"/>'
     for strict in (False, True):
         spec = ScenarioSpec(safety=SafetySpec(strict_opposing=strict))
         roads = Roads("C", "W2C", "C2N", "C2E", "E2C", "C2W", 1, (0, 1), "C", 3, 2)
         entry = Corridor(Chain(("W2C_1",), (347.0,)), 10.0, 337.0)
-        text = write_routes(spec, [], tmp_path / "r.rou.xml", entry, 0.0, roads).read_text()
-        opposing = next(line for line in text.splitlines() if 'vType id="opposing"' in line)
-        assert ('jmIgnoreJunctionFoeProb="1"' in opposing) is strict
-        assert "jmIgnoreJunctionFoeProb" not in text.replace(opposing, "")
+        text = write_routes(spec, fleet, tmp_path / "r.rou.xml", entry, 0.0, roads).read_text()
+        assert text.count(ignore) == (len(fleet) if strict else 0)
+        blocks = text.split("<vehicle ")[1:]
+        for block in blocks:
+            assert (ignore in block) is (strict and block.startswith('id="opp'))
+        assert "jmIgnoreJunctionFoeProb" not in text

@@ -223,11 +223,19 @@ class SafetySpec(_Spec):
     line no earlier than at its present speed (by default what a human driver brakes for a
     yellow; SUMO's drivers brake harder for a red when they must). 0: at constant speed,
     through its red."""
+    follow_headway_s: float = Field(1.0, ge=0.0, le=5.0)
+    """The time gap an opposing driver keeps at least to the one ahead of it in its lane
+    (SUMO's default ``tau``, and about the least human drivers keep), s: a vehicle behind
+    a slower one leaves its conflict area no sooner than this, plus its length and minimum
+    gap at the top speed, after it (planning.gaps.no_overtaking). 0: each vehicle is
+    predicted as if alone on its road."""
     strict_opposing: bool = True
-    """Strict mode (the default): opposing SUMO drivers do not yield to a vehicle already
-    inside the junction (``jmIgnoreJunctionFoeProb = 1``), so a bad gap becomes a collision
-    that SUMO's junction collision check detects instead of being rescued by them. False:
-    courteous opposing drivers, who brake for it (counted as forced yields)."""
+    """Strict mode (the default): opposing SUMO drivers do not yield to the controlled
+    leader, not even when it is already inside the junction (SUMO's
+    ``junctionModel.ignoreIDs``), so a bad gap becomes a collision that SUMO's junction
+    collision check detects instead of being rescued by them. They still yield to the human
+    follower. False: courteous opposing drivers, who brake for the leader too (counted as
+    forced yields)."""
 
 
 class SensorSpec(_Spec):

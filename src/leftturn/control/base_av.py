@@ -19,6 +19,7 @@ from leftturn.planning.gaps import (
     EXACT,
     Uncertainty,
     camera_uncertainty,
+    following_step_s,
     is_gap,
     kinematic_offsets,
     opposing_top_speed_mps,
@@ -83,6 +84,9 @@ class StopLineRule:
     """The fastest an opposing vehicle may come from where the opposing approach begins
     (``junction.opposing_approach_m`` before its stop line), where one can appear before
     the camera could have seen it; None: none is reckoned with."""
+    follow_step_s: float | None = None
+    """The least time between two opposing vehicles of a lane leaving its conflict area
+    (planning.gaps.following_step_s); None: each predicted as if alone."""
     committed: bool = False
     entry_gap_s: float | None = None
     forced_commits: int = 0
@@ -144,6 +148,7 @@ class StopLineRule:
             max_speed_mps=self.appear_speed_mps,
             uncertainty=self.camera_uncertainty,
             queue=self._queue_now,
+            follow_step_s=self.follow_step_s,
         )
         return is_gap(occ, offsets, front.t_s + to_line_s, self.safety.pet_margin_s)
 
@@ -267,6 +272,7 @@ def stop_line_rule(
         decision=decision,
         queue=queue_start(spec, junction),
         appear_speed_mps=opposing_top_speed_mps(spec, junction),
+        follow_step_s=following_step_s(spec, junction),
     )
 
 

@@ -51,6 +51,7 @@ from leftturn.planning.gaps import (
     Uncertainty,
     camera_uncertainty,
     earliest_gap_s,
+    following_step_s,
     is_gap,
     keep_promises,
     occupation_offsets,
@@ -123,6 +124,9 @@ class SituationAwareCAV:
     """Error of its own position estimate (after the localiser), m."""
     queue: QueueStart | None = None
     """How it predicts standing opposing vehicles (a queue pulling away)."""
+    follow_step_s: float | None = None
+    """The least time between two opposing vehicles of a lane leaving its conflict area
+    (planning.gaps.following_step_s); None: each predicted as if alone."""
     recogniser: Recogniser = field(init=False)
     level: LevelEstimator = field(init=False)
     """Its estimate of the follower's aggressiveness level (``intent.level``)."""
@@ -192,6 +196,7 @@ class SituationAwareCAV:
             camera_uncertainty=camera_uncertainty(safety, spec.sensors, camera_std),
             own_position_std_m=own_position_std_m,
             queue=queue_start(spec, junction),
+            follow_step_s=following_step_s(spec, junction),
             request_gaps=spec.cooperation.cav_share > 0.0,
             cooperator_min_speed_mps=spec.cooperation.min_speed_mps,
         )
@@ -313,6 +318,7 @@ class SituationAwareCAV:
                 max_speed_mps=self.opposing_max_speed_mps,
                 uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
                 queue=self._queue_now,
+                follow_step_s=self.follow_step_s,
             ),
         )
 
@@ -331,6 +337,7 @@ class SituationAwareCAV:
                 *self._buffers,
                 uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
                 queue=self._queue_now,
+                follow_step_s=self.follow_step_s,
             ),
         )
 

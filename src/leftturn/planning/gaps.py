@@ -115,6 +115,18 @@ def opposing_top_speed_mps(spec: ScenarioSpec, junction: JunctionMap) -> float:
     return junction.major_speed_mps * spec.demand.speed_factor_max
 
 
+def following_step_s(spec: ScenarioSpec, junction: JunctionMap) -> float | None:
+    """The least time between two opposing vehicles of one lane leaving a conflict area,
+    s: the drivers' time gap (``safety.follow_headway_s``) plus the time a vehicle's length
+    and minimum gap take at the top opposing speed. None: no bound (time gap 0)."""
+    if spec.safety.follow_headway_s <= 0.0:
+        return None
+    v = spec.vehicle
+    return spec.safety.follow_headway_s + (v.length_m + v.min_gap_m) / opposing_top_speed_mps(
+        spec, junction
+    )
+
+
 def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
     """How the scenario predicts standing opposing vehicles (None: at constant speed)."""
     if spec.safety.queue_speed_mps <= 0.0:
@@ -167,6 +179,7 @@ def predicted_occupations(
     max_speed_mps: float | None = None,
     uncertainty: Uncertainty = EXACT,
     queue: QueueStart | None = None,
+    follow_step_s: float | None = None,
 ) -> dict[int, list[Interval]]:
     """Absolute occupation intervals of each opposing lane's conflict area.
 
@@ -182,9 +195,15 @@ def predicted_occupations(
     wait (standing, or held before its red) is not widened: ``queue`` predicts it from an
     observation moved by :meth:`Uncertainty.observation_error` (nearer, faster), and one
     held at its line enters no earlier than the widened constant-speed prediction.
+
+    With ``follow_step_s`` (s), no vehicle passes the one ahead of it in its lane: its
+    rear leaves the area no sooner than that after that one's (:func:`no_overtaking`,
+    :func:`following_step_s`).
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
+    # Where each prediction starts from, by lane (for no_overtaking).
+    where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     # The loop runs for every vehicle of every message, several times a step:
@@ -223,6 +242,7 @@ def predicted_occupations(
                 if late is not None and late > enter:
                     enter, leave = late, inf
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
+            where[lane].append(to_stop_line_m)
             continue
         if speed_mps < queue_speed:
             # At a walking pace it can stop anywhere: whether it waits for its red is
@@ -235,6 +255,7 @@ def predicted_occupations(
                 stopping,
             )
             out[lane].append(new(t_ref_s + early, inf))
+            where[lane].append(to_stop_line_m)
             continue
         h = max(enter, 0.0)
         wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
@@ -251,8 +272,10 @@ def predicted_occupations(
             )
             if late is not None and late > enter - wide_in:
                 out[lane].append(new(t_ref_s + late, inf))
+                where[lane].append(to_stop_line_m)
                 continue
         out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
+        where[lane].append(to_stop_line_m)
     if coverage_m is not None and max_speed_mps is not None:
         # One that can still stop for a held red (it comes at the top speed from where it
         # is first seen) crosses its line at the end of the hold, at the earliest.
@@ -262,8 +285,39 @@ def predicted_occupations(
             if unseen_waits:
                 t_unseen = max(t_unseen, queue.not_before_s + (s_o - buffer_in_m) / max_speed_mps)  # type: ignore[union-attr]
             out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
+            where[lane].append(coverage_m)
+    if follow_step_s is not None:
+        for lane, ivs in out.items():
+            out[lane] = no_overtaking(where[lane], ivs, follow_step_s)
     for ivs in out.values():
         ivs.sort()  # by start (then end): tuples
+    return out
+
+
+def no_overtaking(
+    to_stop_line_m: list[float], intervals: list[Interval], step_s: float
+) -> list[Interval]:
+    """One lane's occupations (``intervals``, of vehicles ``to_stop_line_m`` from their
+    stop line), each ending no sooner than ``step_s`` after the end of every one of a
+    vehicle ahead of it: a driver keeps to its lane and does not pass the one ahead.
+
+    Each prediction on its own is of a vehicle alone on its road; a fast one closing on a
+    slower one ahead (a queue pulling away, traffic inserted behind it) leaves later than
+    that, and only the end moves (it may still come as early as it alone would). Reports
+    less than a metre apart (one vehicle reported two ways) do not bound each other.
+    """
+    order = sorted(range(len(intervals)), key=lambda k: to_stop_line_m[k])
+    out = list(intervals)
+    bound = ahead_end = -math.inf
+    group_m = -math.inf
+    for k in order:
+        if to_stop_line_m[k] > group_m + 1.0:
+            # Every vehicle so far is ahead of this one.
+            bound, group_m = max(bound, ahead_end + step_s), to_stop_line_m[k]
+        start, end = out[k]
+        if bound > end:
+            out[k] = Interval(start, bound)
+        ahead_end = max(ahead_end, out[k].end_s)
     return out
 
 

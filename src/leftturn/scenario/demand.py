@@ -121,9 +121,15 @@ def write_routes(
     else:
         leader_end = follower_end = ""
         opposing_end = {}
-    # Strict mode: priority drivers do not give way to a vehicle already in the junction,
-    # so a turn that cuts in front of them ends in a collision SUMO detects.
-    strict = ' jmIgnoreJunctionFoeProb="1"' if spec.safety.strict_opposing else ""
+    # Strict mode: priority drivers do not give way to the controlled leader, not even
+    # inside the junction, so a turn that cuts in front of them ends in a collision SUMO
+    # detects. Towards everyone else (the human follower) they drive as SUMO's drivers do.
+    # (A vehicle's own parameter: SUMO reads the ignore list from the vehicle, not its type.)
+    close = (
+        f'>\n        <param key="junctionModel.ignoreIDs" value="{LEADER_ID}"/>\n    </vehicle>'
+        if spec.safety.strict_opposing
+        else "/>"
+    )
     common = (
         f'length="{v.length_m}" width="{v.width_m}" minGap="{v.min_gap_m}" '
         f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
@@ -136,7 +142,7 @@ def write_routes(
         f'    <vType id="follower" vClass="passenger" color="255,60,60" speedFactor="1" {common}/>',
         # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
         f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
-        f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"{strict}/>',
+        f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"/>',
         f'    <route id="leader_route" edges="{approach} {roads.turn_edge}"/>',
         f'    <route id="follower_route" edges="{approach} {roads.follower_edge}"/>',
         f'    <route id="opposing_route" edges="{opposing} {roads.opposing_exit_edge}"/>',
@@ -164,7 +170,7 @@ def write_routes(
             f'depart="{o.depart_s:.3f}" departLane="{head.get(o.lane, o.lane)}" departPos="0" '
             f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"'
             + (f' arrivalLane="{opposing_end[o.lane]}"' if o.lane in opposing_end else "")
-            + "/>",
+            + close,
         )
         for o in vehicles
     ]
