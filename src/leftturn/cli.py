@@ -328,12 +328,12 @@ def reproduce(
 ) -> None:
     """The paper's whole study: the default sweep into OUT/results.sqlite, the brisk-inflow
     variant of the CAV into OUT/variant-brisk-inflow.sqlite, then the report."""
-    from leftturn.config import CAVSpec, ScenarioSpec, SweepSpec
+    from leftturn.config import MAX_SEEDS, CAVSpec, ScenarioSpec, SweepSpec
 
-    if not 1 <= seeds <= 100_000:
-        raise InputError(f"--seeds: must be in 1..100000 (got {seeds})")
-    if not 0 <= variant_seeds <= 100_000:
-        raise InputError(f"--variant-seeds: must be in 0..100000 (got {variant_seeds})")
+    if not 1 <= seeds <= MAX_SEEDS:
+        raise InputError(f"--seeds: must be in 1..{MAX_SEEDS} (got {seeds})")
+    if not 0 <= variant_seeds <= MAX_SEEDS:
+        raise InputError(f"--variant-seeds: must be in 0..{MAX_SEEDS} (got {variant_seeds})")
     if workers is not None and workers < 1:
         raise InputError(f"--workers: must be at least 1 (got {workers})")
     from leftturn.experiment.sweep import describe
@@ -420,9 +420,10 @@ def study(
     named_studies.check(name, "study")
     spec = named_studies.get(name)
     n = spec.seeds if seeds is None else seeds
-    if not 1 <= n <= 100_000:
-        raise InputError(f"--seeds: must be in 1..100000 (got {n})")
-    from leftturn.config import MAX_SEED
+    from leftturn.config import MAX_SEED, MAX_SEEDS
+
+    if not 1 <= n <= MAX_SEEDS:
+        raise InputError(f"--seeds: must be in 1..{MAX_SEEDS} (got {n})")
 
     if not 0 <= first_seed <= MAX_SEED - n + 1:
         raise InputError(f"--first-seed: must be in 0..{MAX_SEED - n + 1} (got {first_seed})")

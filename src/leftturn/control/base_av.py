@@ -94,9 +94,9 @@ class StopLineRule:
     """Steps at which the 5 s rule said go and the safety envelope said wait."""
     _last_gap_s: float = field(default=math.inf, init=False)
     _passing: bool | None = field(default=None, init=False)
+    """The d_stop decision: None before d_stop, True to pass, False to stop."""
     _queue_now: QueueStart | None = field(default=None, init=False)
     """``queue`` under this step's signal (:func:`~leftturn.planning.gaps.queue_under`)."""
-    """The d_stop decision: None before d_stop, True to pass, False to stop."""
 
     def summary(self) -> dict[str, Any]:
         return {

@@ -12,7 +12,7 @@ import contextlib
 import functools
 import itertools
 import math
-import sys
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, NamedTuple, Protocol
@@ -112,10 +112,7 @@ class Backend(Protocol):
     def take_control(self, vid: str) -> None: ...
     def yield_at_junctions(self, vid: str) -> None: ...
     def forbid_lane_changes(self, vid: str) -> None: ...
-    def release(self, vid: str) -> None:
-        """Hand a vehicle's speed back to SUMO's own driver."""
-        self._conn.vehicle.setSpeed(vid, -1.0)
-
+    def release(self, vid: str) -> None: ...
     def signal(self, tls: str | None, links: tuple[int, ...]) -> tuple[LinkSignal, ...]: ...
     def collisions(self) -> list[Collision]: ...
     def close(self) -> None: ...
@@ -143,8 +140,9 @@ def _start(cmd: list[str], backend: BackendName) -> tuple[str | None, Any]:
     import traci
 
     label = f"leftturn-{next(_labels)}"
-    # traci reports its connection retries on stdout, which is --json's channel.
-    with contextlib.redirect_stdout(sys.stderr):
+    # traci prints "Retrying in 1 seconds" on stdout while SUMO starts listening: noise on
+    # --json's channel and in the bench's table. A connection that never comes raises.
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
         traci.start(cmd, label=label)
     return label, traci.getConnection(label)
 
