@@ -465,3 +465,23 @@ def test_no_overtaking_only_delays_ends(cars, step) -> None:
         for j, dj in enumerate(where):
             if dj < di - 1.0:
                 assert out[i].end_s >= out[j].end_s + step - 1e-9
+
+
+def test_the_following_bound_is_off_by_default_and_reaches_both_controllers(junction) -> None:
+    """``safety.follow_headway_s`` 0 (the default) predicts every vehicle alone; set, the
+    step is that time gap plus a length and a minimum gap at the top opposing speed, and
+    the base AVs' envelope and the CAV both carry it."""
+    from leftturn.config import SafetySpec, ScenarioSpec
+    from leftturn.control.base_av import stop_line_rule
+    from leftturn.control.situation_aware import SituationAwareCAV
+    from leftturn.planning.gaps import following_step_s, opposing_top_speed_mps
+
+    assert following_step_s(ScenarioSpec(), junction) is None
+    spec = ScenarioSpec(safety=SafetySpec(follow_headway_s=1.0))
+    step = following_step_s(spec, junction)
+    v = spec.vehicle
+    assert step == pytest.approx(
+        1.0 + (v.length_m + v.min_gap_m) / opposing_top_speed_mps(spec, junction)
+    )
+    assert stop_line_rule(spec, junction).follow_step_s == step
+    assert SituationAwareCAV.from_scenario(spec, junction).follow_step_s == step

@@ -223,12 +223,13 @@ class SafetySpec(_Spec):
     line no earlier than at its present speed (by default what a human driver brakes for a
     yellow; SUMO's drivers brake harder for a red when they must). 0: at constant speed,
     through its red."""
-    follow_headway_s: float = Field(1.0, ge=0.0, le=5.0)
-    """The time gap an opposing driver keeps at least to the one ahead of it in its lane
-    (SUMO's default ``tau``, and about the least human drivers keep), s: a vehicle behind
-    a slower one leaves its conflict area no sooner than this, plus its length and minimum
-    gap at the top speed, after it (planning.gaps.no_overtaking). 0: each vehicle is
-    predicted as if alone on its road."""
+    follow_headway_s: float = Field(0.0, ge=0.0, le=5.0)
+    """The time gap an opposing driver is taken to keep at least to the one ahead of it in
+    its lane, s: a vehicle behind a slower one leaves its conflict area no sooner than this,
+    plus its length and minimum gap at the top speed, after it
+    (planning.gaps.no_overtaking). 0 (the default): each vehicle is predicted as if alone
+    on its road. 1.0 (SUMO's default tau) lifted one CAV turn's PET from 0.23 to 0.93 s and
+    stalled 5 of 213 others that had turned safely (docs/interpretation.md, issue 21)."""
     strict_opposing: bool = True
     """Strict mode (the default): opposing SUMO drivers do not yield to the controlled
     leader, not even when it is already inside the junction (SUMO's
