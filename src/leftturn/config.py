@@ -229,7 +229,7 @@ class SafetySpec(_Spec):
     plus its length and minimum gap at the top speed, after it
     (planning.gaps.no_overtaking). 0 (the default): each vehicle is predicted as if alone
     on its road. 1.0 (SUMO's default tau) lifted one CAV turn's PET from 0.23 to 0.93 s and
-    stalled 5 of 213 others that had turned safely (docs/interpretation.md, issue 21)."""
+    stalled 5 of 249 others that had turned safely (docs/interpretation.md, issue 21)."""
     strict_opposing: bool = True
     """Strict mode (the default): opposing SUMO drivers do not yield to the controlled
     leader, not even when it is already inside the junction (SUMO's
