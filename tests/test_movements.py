@@ -147,3 +147,58 @@ def test_an_opposing_row_records_the_signal_of_the_lane_whose_path_it_is_on(tmp_
             assert sig == on_edge[key]
             checked += 1
     assert checked > 0
+
+
+HIKING = Path("tools/game/hiking/hiking.net.xml")
+
+
+@pytest.mark.sumo
+def test_a_sumo_driver_waits_clear_of_the_opposing_lane_where_its_waiting_point_is_not(
+    tmp_path, spec, network_dir
+):
+    """SUMO's hiking game network: the left turn WC -> CN waits for the opposing stream at
+    the end of its first internal lane, where a waiting car's corner lies in the opposing
+    lane's path; SUMO's drivers do not see it there, and with SUMO's own driver leading 3
+    to 9 collisions an episode followed. A SUMO-driven turner now waits the set-back short
+    of it (jmStoplineGapMinor; the follower too where it turns from a bay): its recorded
+    body where it stands is clear of every opposing body. On the paper's right-angle
+    junction there is nothing to set back."""
+    import numpy as np
+    import shapely
+    from tests.conftest import scenario_on
+
+    from leftturn.experiment.episode import run_episode
+    from leftturn.metrics.bodies import corners
+    from leftturn.scenario import geometry as G
+    from leftturn.scenario.build import ensure_network
+    from leftturn.scenario.roads import load_net
+
+    car = (spec.vehicle.length_m, spec.vehicle.width_m)
+    paper = ensure_network(spec, network_dir)
+    junction = G.read_junction_map(paper.net, spec)
+    assert G.waiting_setback_m(load_net(paper.net), junction.roads, *car) == 0.0
+
+    net_file = sumo_home() / HIKING
+    case = scenario_on(net_file, "WC", "CN", "EC", approach_m=76.1).with_volume(600.0)
+    net = load_net(net_file)
+    roads = G.read_junction_map(net_file, case).roads
+    setback = G.waiting_setback_m(net, roads, *car)
+    assert setback > G.WAITING_CLEARANCE_M  # its waiting point overlaps
+    r = run_episode(case, strategy="sumo", seed=8101, out_dir=tmp_path / "run")
+    routes = (tmp_path / "run" / "routes.rou.xml").read_text()
+    types = {line.split('"')[1]: line for line in routes.splitlines() if "<vType" in line}
+    assert f'jmStoplineGapMinor="{setback:.2f}"' in types["leader"]
+    assert "jmStoplineGapMinor" not in types["follower"]  # it goes straight on
+    via = G._via_chain(net, f"{roads.approach_edge}_{roads.approach_lane}", roads.turn_edge)
+    lead = r.trajectories[r.trajectories["vid"] == "leader"]
+    standing = lead[(lead["edge"] == via[0].rsplit("_", 1)[0]) & (lead["speed_mps"] < 0.01)]
+    assert not standing.empty  # it did wait inside the junction
+    assert standing["lane_pos_m"].max() <= net.getLane(via[0]).getLength() - setback + 0.05
+    x, y, a = (standing[c].to_numpy() for c in ("x_m", "y_m", "angle_deg"))
+    bodies = shapely.polygons(corners(x, y, a, *car))
+    for lane in roads.opposing_lanes:
+        start = f"{roads.opposing_edge}_{lane}"
+        path = G._shape(net, [start, *G._via_chain(net, start, roads.opposing_exit_edge)])
+        s = np.arange(net.getLane(start).getLength(), G.polyline_length(path), 0.25)
+        foes = shapely.union_all(G._bodies_along(path, s, *car))
+        assert shapely.area(shapely.intersection(bodies, foes)).max() < 1e-6

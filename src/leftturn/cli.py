@@ -234,6 +234,10 @@ def scenario_movements(
             typer.echo(json.dumps(m.as_dict()))
         else:
             mark = "runnable" if m.runnable else f"not runnable: {m.reason}"
+            if m.waiting_setback_m > 0:
+                mark += (
+                    f" (SUMO's drivers wait {m.waiting_setback_m:.1f} m short of its waiting point)"
+                )
             typer.echo(
                 f"  {m.approach_edge} -> {m.turn_edge} (opposing {m.opposing_edge}, "
                 f"{m.lane} lane, {m.approach_length_m:.0f} m): {mark}"

@@ -18,7 +18,7 @@ from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError, require_regular
 from leftturn.provenance import json_hash
 from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
-from leftturn.scenario.geometry import study_corridor, study_roads
+from leftturn.scenario.geometry import study_corridor, study_roads, waiting_setback_m
 from leftturn.scenario.network import NetworkFiles, build_network
 from leftturn.scenario.roads import Corridor, Roads, load_net
 from leftturn.scenario.tools import netconvert_version
@@ -209,8 +209,17 @@ def build_scenario(
         network = ensure_network(spec, network_dir)
     roads, entry = _movement(spec, network)
     vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
+    setback = waiting_setback_m(
+        load_net(network.net), roads, spec.vehicle.length_m, spec.vehicle.width_m
+    )
     routes = write_routes(
-        spec, vehicles, out_dir / "routes.rou.xml", entry, spec.demand.entry_speed_mps, roads
+        spec,
+        vehicles,
+        out_dir / "routes.rou.xml",
+        entry,
+        spec.demand.entry_speed_mps,
+        roads,
+        waiting_setback_m=setback,
     )
     cfg = write_sumocfg(spec, out_dir / "scenario.sumocfg", network.net, routes, seed)
     return ScenarioFiles(network, routes, cfg, entry.depart_pos_m, tuple(vehicles), roads)

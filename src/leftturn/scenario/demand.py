@@ -93,12 +93,17 @@ def write_routes(
     entry: Corridor,
     entry_speed_mps: float,
     roads: Roads,
+    waiting_setback_m: float = 0.0,
 ) -> Path:
     """Write the route file: vehicle types, routes, and every vehicle sorted by departure.
 
     The studied vehicles enter at ``entry``; the opposing stream at the start of its lanes'
     chains (``roads.opposing_chains``; the opposing edge when there are none), each vehicle
-    on the lane that leads to its own opposing lane."""
+    on the lane that leads to its own opposing lane. Where SUMO's waiting point for the
+    left turn leaves a waiting car in an opposing lane (``waiting_setback_m`` > 0,
+    :func:`~leftturn.scenario.geometry.waiting_setback_m`), the SUMO-driven turners (the
+    leader under SUMO's driver, a follower turning from a bay) wait that much short of it
+    (SUMO's ``jmStoplineGapMinor``)."""
     v = spec.vehicle
     inner = entry.depart_lane
     corridor_start_m = entry.depart_pos_m
@@ -135,11 +140,16 @@ def write_routes(
         f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
         f'emergencyDecel="{v.emergency_decel_mps2}" sigma="0"'
     )
+    # Read only while SUMO drives a vehicle: a controlled leader's own speed mode passes
+    # SUMO's junction logic by.
+    setback = f' jmStoplineGapMinor="{waiting_setback_m:.2f}"' if waiting_setback_m > 0 else ""
     lines = [
         "<routes>",
         # Automated and studied vehicles: no dawdling, exact speed limit.
-        f'    <vType id="leader" vClass="passenger" color="0,160,255" speedFactor="1" {common}/>',
-        f'    <vType id="follower" vClass="passenger" color="255,60,60" speedFactor="1" {common}/>',
+        f'    <vType id="leader" vClass="passenger" color="0,160,255" speedFactor="1" '
+        f"{common}{setback}/>",
+        f'    <vType id="follower" vClass="passenger" color="255,60,60" speedFactor="1" '
+        f"{common}{setback if roads.follower_turns else ''}/>",
         # Opposing drivers: their speed factor is drawn per vehicle; they keep their lane.
         f'    <vType id="opposing" vClass="passenger" color="200,200,200" {common} '
         f'lcStrategic="-1" lcSpeedGain="0" lcKeepRight="0" lcCooperative="-1"/>',

@@ -520,6 +520,51 @@ def path_problem(net: sumolib.net.Net, roads: Roads) -> str | None:
     return None
 
 
+WAITING_CLEARANCE_M = 3.0
+"""How far short of touching an opposing body a car waits, m: the set-back puts the
+waiting front this far behind the last position at which its body is clear. A SUMO driver
+that pulls away into a gap and then stops again (its gap closed) stops as soon as it can,
+up to a metre on: at 0.5 m, 2 of 6 episodes on Hamburg ``144911428#0`` still ended in a
+collision that way; at 1.5 m none did."""
+
+
+def waiting_setback_m(net: sumolib.net.Net, roads: Roads, length_m: float, width_m: float) -> float:
+    """How far short of SUMO's waiting point for the left turn a SUMO-driven car must stop
+    to stand clear of every opposing through body, m (0: it is clear there).
+
+    SUMO's drivers wait for the opposing stream with their front at the end of the turn's
+    first internal lane (the internal junction). netconvert places it for a body at a right
+    angle; on a joined cluster's skewed or curved paths a standing car's corner can lie in
+    an opposing lane, and SUMO's drivers, which do not see it there, drive into it (Hamburg
+    ``144911428#0``). The car's body (``length_m`` by ``width_m``, headed along the path as
+    SUMO heads it) is placed along the first internal lane; the set-back brings its front
+    back to ``WAITING_CLEARANCE_M`` behind the last place it is clear.
+    """
+    approach = f"{roads.approach_edge}_{roads.approach_lane}"
+    via = _via_chain(net, approach, roads.turn_edge)
+    if len(via) < 2:
+        return 0.0  # no internal junction: it waits at its stop line
+    path = _shape(net, [approach, *via, f"{roads.turn_edge}_{roads.turn_lane}"])
+    line_m = net.getLane(approach).getLength()
+    first_m = net.getLane(via[0]).getLength()
+    bodies = []
+    for lane in roads.opposing_lanes:
+        start = f"{roads.opposing_edge}_{lane}"
+        opp = _shape(net, [start, *_via_chain(net, start, roads.opposing_exit_edge)])
+        s = np.arange(net.getLane(start).getLength(), polyline_length(opp) + 1e-9, _GRID_M)
+        bodies.append(shapely.union_all(_bodies_along(opp, s, length_m, width_m)))
+    foes = shapely.union_all(bodies)
+    fronts = np.arange(first_m, -1e-9, -0.05)
+    waiting = _bodies_along(path, line_m + fronts, length_m, width_m)
+    hit = shapely.area(shapely.intersection(waiting, foes)) > _OVERLAP_M2
+    if not hit[0]:
+        return 0.0
+    clear = np.flatnonzero(~hit)
+    if clear.size == 0:
+        return first_m  # nowhere inside: at its stop line
+    return float(min(first_m, first_m - fronts[clear[0]] + WAITING_CLEARANCE_M))
+
+
 def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:
     pts: list[tuple[float, float]] = []
     for lid in lanes:

@@ -10,9 +10,9 @@ from typing import Any, Literal
 
 import sumolib
 
-from leftturn.config import NetworkSpec, ScenarioSpec
+from leftturn.config import NetworkSpec, ScenarioSpec, VehicleSpec
 from leftturn.errors import InputError, require_regular
-from leftturn.scenario.geometry import opposing_need_m, path_problem
+from leftturn.scenario.geometry import opposing_need_m, path_problem, waiting_setback_m
 from leftturn.scenario.roads import (
     _LEFT,
     _STRAIGHT,
@@ -33,6 +33,8 @@ OPPOSING_NEED_M = opposing_need_m(ScenarioSpec())
 """How far upstream the default scenario inserts the opposing stream, m."""
 MIN_APPROACH_M = 50.0
 """The study needs more room than this to approach, m."""
+_CAR = VehicleSpec()
+"""The car a movement's waiting point is checked for (the study's default vehicle)."""
 PAPER_APPROACH_M = NetworkSpec.model_fields["approach_length_m"].default
 """The paper's study approach; a template takes it where the network has room, m."""
 
@@ -63,6 +65,10 @@ class Movement:
     """Why the study cannot run it (one line), or None."""
     name: str
     roads: Roads | None = None
+    waiting_setback_m: float = 0.0
+    """How far short of SUMO's waiting point inside the junction a SUMO-driven turner of a
+    runnable movement waits, so that it stands clear of the opposing stream, m (0: it is
+    clear there; :func:`~leftturn.scenario.geometry.waiting_setback_m`)."""
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -181,6 +187,11 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                             runnable=reason is None,
                             reason=reason,
                             roads=roads if reason is None else None,
+                            waiting_setback_m=(
+                                round(waiting_setback_m(net, roads, _CAR.length_m, _CAR.width_m), 2)
+                                if reason is None and roads is not None
+                                else 0.0
+                            ),
                             **common,
                         )
                     )
