@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -146,6 +148,43 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     assert long.broadcast(10.0, {}).vehicles == () and long.broadcast(10.0, {}).covered_m == 300.0
     # No upstream knowledge: the report ends where the approach begins.
     assert RoadsideUnit(V2ISpec(coverage_m=300.0), short).broadcast(10.0, {}).covered_m == 90.0
+
+
+def test_a_vehicle_from_the_road_beyond_comes_in_no_faster_than_it_can_behind_the_one_ahead(
+    junction,
+) -> None:
+    """Known answer: SUMO inserts a vehicle at the largest speed at which it could still
+    stop behind the one ahead (Krauss: -b tau + sqrt((b tau)^2 + v_ahead^2 + 2 b gap)).
+    A car due in 2 s at 14 m/s behind one 10 m past the edge (its rear) at 5 m/s: the gap
+    at its entry is 10 + 5 * 2 - 2.5 = 17.5 m, so it comes at 7.43 m/s, and it is listed at
+    its own speed and at that one (on Berlin-Rudow 414563781 one announced at 13.8 m/s came
+    at 11.1 m/s behind a queue pulling away, into a CAV that had planned behind it: PET
+    0.23 s). The next one on that lane comes in behind it; one on a free lane once."""
+    from dataclasses import replace
+
+    from leftturn.config import V2ISpec
+    from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream
+
+    ins = Insertion(length_m=4.8, min_gap_m=2.5, decel_mps2=1.5)
+    bt = 1.5 * 1.0
+    expected = -bt + math.sqrt(bt * bt + 5.0**2 + 2 * 1.5 * 17.5)
+    assert ins.speed_mps(17.5, 5.0, 14.0) == pytest.approx(expected)
+    assert expected == pytest.approx(7.43, abs=0.01)
+    assert ins.speed_mps(-1.0, 5.0, 14.0) == 0.0 and ins.speed_mps(1e4, 5.0, 14.0) == 14.0
+
+    short = replace(junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
+    ups = (Upstream("opp0_1", 12.0, 0, 14.0), Upstream("opp1_1", 12.0, 1, 14.0))
+    # The one in the network on lane 0: front 90 - 14.8 m before the stop line, so its
+    # rear is 10 m past the approach's start.
+    ahead = {"opp0_0": vs("opp0_0", "E2C", 0, 14.8, 0.0, 200.0, -1.6, 5.0)}
+    for insertion, want in (
+        (None, {(0, 14.0), (1, 14.0)}),
+        (ins, {(0, 14.0), (0, 7.43), (1, 14.0)}),
+    ):
+        rsu = RoadsideUnit(V2ISpec(coverage_m=300.0), short, ups, insertion)
+        beyond = [r for r in rsu.broadcast(10.0, ahead).vehicles if r.to_stop_line_m > 90.0]
+        assert {(r.lane, round(r.speed_mps, 2)) for r in beyond} == want
+        assert all(r.to_stop_line_m == pytest.approx(90.0 + 28.0) for r in beyond)
 
 
 def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame(junction) -> None:

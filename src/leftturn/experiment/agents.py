@@ -34,7 +34,7 @@ from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
-from leftturn.sensing.v2i import RoadsideUnit, Upstream, V2IReceiver
+from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
 from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
 from leftturn.sim.backend import LinkSignal, VehicleState
 
@@ -532,19 +532,22 @@ def make_agents(
             "tracker": tracker,
             "dt_s": dt,
         }
+        # SUMO puts the opposing drivers in from the road beyond as their type lets it.
+        v = spec.vehicle
+        insertion = Insertion(v.length_m, v.min_gap_m, v.comfort_decel_mps2)
         if entry.observation == "cav":
             agents[LEADER_ID] = SituationAwareAgent(
                 **common,
                 rear=RearCamera(sens, junction, rnd.sensors),
-                front=FrontCamera(sens, junction, rnd.sensors, upstream),
-                rsu=RoadsideUnit(spec.v2i, junction, upstream),
+                front=FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
+                rsu=RoadsideUnit(spec.v2i, junction, upstream, insertion),
                 radio=V2IReceiver(spec.v2i, rnd.v2i),
                 center_xy=junction.center_xy,
             )
         else:
             agents[LEADER_ID] = BaseAVAgent(
                 **common,
-                front=FrontCamera(sens, junction, rnd.sensors, upstream),
+                front=FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
                 center_xy=junction.center_xy,
             )
     driver = followers.get(follower)(spec)

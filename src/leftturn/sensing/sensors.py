@@ -16,7 +16,7 @@ import numpy as np
 
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.sensing.v2i import RoadBeyond, Upstream
+from leftturn.sensing.v2i import Insertion, RoadBeyond, Upstream, last_in_network
 from leftturn.sim.backend import VehicleState
 
 
@@ -156,12 +156,13 @@ class FrontCamera:
         junction: JunctionMap,
         rng: np.random.Generator,
         upstream: tuple[Upstream, ...] = (),
+        insertion: Insertion | None = None,
     ):
         self.range_m = spec.front_camera_range_m
         self._dist = GaussianNoise(spec.front_camera_distance_std_m, rng)
         self._speed = GaussianNoise(spec.front_camera_speed_std_mps, rng)
         self._junction = junction
-        self._beyond = RoadBeyond(upstream if junction.opposing_heads_xy else ())
+        self._beyond = RoadBeyond(upstream if junction.opposing_heads_xy else (), insertion)
 
     def measure(
         self, t_s: float, own: VehicleState, others: dict[str, VehicleState]
@@ -196,7 +197,12 @@ class FrontCamera:
         start = self._junction.opposing_approach_m
         # As the roadside unit reports it (a frame without a car held at the edge let a
         # base AV take the step before its insertion, at 13 m/s 30 m out, for a gap).
-        for lane, ahead_m, speed in self._beyond.coming(t_s, others, extra_m):
+        last_in = last_in_network(
+            ((d.lane, d.to_stop_line_m, d.speed_mps) for d in found),
+            start,
+            self._junction.vehicle_length_m,
+        )
+        for lane, ahead_m, speed in self._beyond.coming(t_s, others, extra_m, last_in):
             if exact:
                 found.append(Detection(lane, head_m + ahead_m, start + ahead_m, speed))
                 continue

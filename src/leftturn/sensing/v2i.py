@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -53,29 +53,61 @@ class Upstream(NamedTuple):
     speed_mps: float
 
 
+class Insertion(NamedTuple):
+    """How a vehicle from the road beyond comes into the network: SUMO inserts it at the
+    largest speed up to its own (``departSpeed="max"``) at which it could still stop behind
+    the vehicle ahead, braking at ``decel_mps2`` after its drivers' time gap ``tau_s`` (the
+    Krauss model's safe speed)."""
+
+    length_m: float
+    min_gap_m: float
+    decel_mps2: float
+    tau_s: float = 1.0
+
+    def speed_mps(self, gap_m: float, ahead_mps: float, own_mps: float) -> float:
+        """Its entry speed with ``gap_m`` to the rear of one ahead at ``ahead_mps``, m/s."""
+        if gap_m <= 0.0:
+            return 0.0
+        bt = self.decel_mps2 * self.tau_s
+        safe = -bt + math.sqrt(bt * bt + ahead_mps * ahead_mps + 2.0 * self.decel_mps2 * gap_m)
+        return min(own_mps, max(safe, 0.0))
+
+
 class RoadBeyond:
     """The road past a network cut off short, as an observer that sees it knows it: the
     vehicles of ``upstream`` still to enter the modelled approach, each once, until it is
-    seen in the network. One per observer (the roadside unit, a front camera)."""
+    seen in the network. One per observer (the roadside unit, a front camera).
 
-    def __init__(self, upstream: tuple[Upstream, ...]) -> None:
+    With ``insertion``, a vehicle behind a slower one (the last one in the network on its
+    lane, or one before it on the road beyond) is listed a second time, at the speed it can
+    enter at behind that one (:class:`Insertion`): it may come at its own speed or that
+    much slower, and later."""
+
+    def __init__(self, upstream: tuple[Upstream, ...], insertion: Insertion | None = None) -> None:
         self._up = deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid)))
         self._slowest = min((u.speed_mps for u in upstream), default=1.0)
         self._seen: set[str] = set()
         self._looked = False
+        self._insertion = insertion
 
     def __bool__(self) -> bool:
         return bool(self._up)
 
     def coming(
-        self, t_s: float, present: Mapping[str, object], reach_m: float
+        self,
+        t_s: float,
+        present: Mapping[str, object],
+        reach_m: float,
+        last_in: Mapping[int, tuple[float, float]] | None = None,
     ) -> list[tuple[int, float, float]]:
         """(lane, distance beyond the approach's start m, speed m/s) of each vehicle on the
         road within ``reach_m`` past the approach's start at ``t_s``; ``present``: what is
         in the network now (a vehicle in it is seen there, not here). One due but not in
         yet (held at the edge by the traffic ahead of it) may come on at its entry speed at
         any moment, or much later and slower: it is listed both ways, at the start, at its
-        entry speed and standing (in the way until seen moving)."""
+        entry speed and standing (in the way until seen moving). ``last_in``: by lane, the
+        last vehicle in the network (its rear's distance past the approach's start m, its
+        speed m/s), for ``insertion``."""
         up, seen = self._up, self._seen
         if not self._looked:
             # Whoever was due before it first looked is in the network (seen) or gone.
@@ -83,6 +115,10 @@ class RoadBeyond:
             while up and up[0].depart_s < t_s:
                 up.popleft()
         out: list[tuple[int, float, float]] = []
+        ins = self._insertion
+        # By lane, the vehicle each next one comes in behind: (its rear's distance past the
+        # start at t_s, m; its speed, m/s).
+        ahead: dict[int, tuple[float, float]] = dict(last_in or {}) if ins is not None else {}
         horizon = t_s + reach_m / max(self._slowest, 0.1)
         for u in up:
             if u.depart_s > horizon:
@@ -94,13 +130,41 @@ class RoadBeyond:
             if u.depart_s <= t_s:
                 out.append((u.lane, 0.0, u.speed_mps))
                 out.append((u.lane, 0.0, 0.0))
+                if ins is not None:
+                    ahead[u.lane] = (-ins.length_m, 0.0)
                 continue
             ahead_m = u.speed_mps * (u.depart_s - t_s)
             if ahead_m <= reach_m:
                 out.append((u.lane, ahead_m, u.speed_mps))
+            if ins is None:
+                continue
+            wait_s = u.depart_s - t_s
+            speed = u.speed_mps
+            if u.lane in ahead:
+                rear_m, v_ahead = ahead[u.lane]
+                gap = rear_m + v_ahead * wait_s - ins.min_gap_m
+                speed = ins.speed_mps(gap, v_ahead, u.speed_mps)
+                if speed < u.speed_mps - 0.05 and ahead_m <= reach_m:
+                    out.append((u.lane, ahead_m, speed))
+            # Behind it, the next one comes in behind its rear as it enters.
+            ahead[u.lane] = (-ins.length_m - speed * wait_s, speed)
         while up and up[0].vid in seen:  # in the network now: seen directly
             seen.discard(up.popleft().vid)
         return out
+
+
+def last_in_network(
+    seen: Iterable[tuple[int, float, float]], start_m: float, length_m: float
+) -> dict[int, tuple[float, float]]:
+    """By lane, the vehicle of ``seen`` (lane, distance of its front to the stop line m,
+    speed m/s) nearest the approach's start, ``start_m`` before the stop line: (its rear's
+    distance past the start m, its speed m/s)."""
+    out: dict[int, tuple[float, float]] = {}
+    for lane, to_stop_m, speed in seen:
+        rear_m = start_m - to_stop_m - length_m
+        if lane not in out or rear_m < out[lane][0]:
+            out[lane] = (rear_m, speed)
+    return out
 
 
 class RoadsideUnit:
@@ -115,7 +179,11 @@ class RoadsideUnit:
     changes."""
 
     def __init__(
-        self, spec: V2ISpec, junction: JunctionMap, upstream: tuple[Upstream, ...] = ()
+        self,
+        spec: V2ISpec,
+        junction: JunctionMap,
+        upstream: tuple[Upstream, ...] = (),
+        insertion: Insertion | None = None,
     ) -> None:
         self._spec = spec
         self._junction = junction
@@ -123,7 +191,7 @@ class RoadsideUnit:
         # It sees past the network's edge only where it is told what comes (``upstream``).
         beyond = spec.coverage_m > start and bool(upstream)
         self._covered_m = spec.coverage_m if beyond else min(spec.coverage_m, start)
-        self._beyond = RoadBeyond(upstream if beyond else ())
+        self._beyond = RoadBeyond(upstream if beyond else (), insertion)
         self._last_t_s = math.nan
         self._last_speed: dict[str, float] = {}
 
@@ -156,9 +224,14 @@ class RoadsideUnit:
         if not self._beyond:
             return V2IMessage(t_s, seen, self._covered_m)
         start = self._junction.opposing_approach_m
+        last_in = last_in_network(
+            ((r.lane, r.to_stop_line_m, r.speed_mps) for r in reports),
+            start,
+            self._junction.vehicle_length_m,
+        )
         coming = tuple(
             OpposingReport(lane, start + ahead_m, speed)
-            for lane, ahead_m, speed in self._beyond.coming(t_s, nearby, cover - start)
+            for lane, ahead_m, speed in self._beyond.coming(t_s, nearby, cover - start, last_in)
         )
         return V2IMessage(t_s, seen + coming, self._covered_m)
 
