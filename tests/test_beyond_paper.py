@@ -162,6 +162,7 @@ def _fleet(hand_junction, share: float = 1.0) -> OpposingFleet:
         EpisodeRandom.from_seed(3).connected_draw,
         spec.conflict.buffers_m()[0],
         0.1,
+        spec.safety.queue_speed_mps,
     )
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from leftturn.config import (
     CAVSpec,
     ConflictSpec,
+    CooperationSpec,
     IntentSpec,
     SafetySpec,
     ScenarioSpec,
@@ -153,8 +154,9 @@ class SituationAwareCAV:
     windows: tuple[LaneWindow, ...] = field(default=(), init=False)
     """What it asks for after its latest decision."""
     _wanted: tuple[float, float, ProfileResult] | None = field(default=None, init=False)
-    cooperator_min_speed_mps: float = 6.0
-    """The slowest a connected opposing vehicle drives while it keeps a promise."""
+    cooperator_min_speed_mps: float = CooperationSpec.model_fields["min_speed_mps"].default
+    """The slowest a connected opposing vehicle drives while it keeps a promise
+    (``cooperation.min_speed_mps``), m/s."""
     _promises: tuple[YieldPromise, ...] = field(default=(), init=False)
     _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
         default_factory=dict, init=False

@@ -208,7 +208,8 @@ class FollowerAgent:
     driver: DriverModel
     junction: JunctionMap
     dt_s: float
-    yellow_decel_mps2: float = 3.0
+    yellow_decel_mps2: float
+    """The hardest it brakes for a yellow (``vehicle.yellow_stop_decel_mps2``), m/s^2."""
 
     def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
@@ -256,9 +257,9 @@ class OpposingFleet:
     draw: Callable[[str], float]
     buffer_in_m: float
     dt_s: float
-    queue_speed_mps: float = 5.0
+    queue_speed_mps: float
     """Below this the CAV predicts a vehicle as a queue that may launch at any moment
-    (``safety.queue_speed_mps``)."""
+    (``safety.queue_speed_mps``), m/s."""
     _connected: dict[str, bool] = field(default_factory=dict, init=False)
     _not_before: dict[str, float] = field(default_factory=dict, init=False)
     _free_entry: dict[str, float] = field(default_factory=dict, init=False)
