@@ -38,8 +38,7 @@ def test_turn_and_clearance(junction) -> None:
 
 
 def test_parabolic_path_model(junction) -> None:
-    from leftturn.planning import paper_turn_length_m
-    from leftturn.scenario.geometry import with_parabolic_path
+    from leftturn.scenario.geometry import paper_turn_length_m, with_parabolic_path
 
     p = with_parabolic_path(junction, 3.6)
     assert p.turn_length_m == pytest.approx(paper_turn_length_m(3.6))

@@ -12,11 +12,11 @@ from hypothesis import strategies as st
 from leftturn.planning import (
     inflow_problem,
     outflow_problem,
-    parabolic_arc_length,
     plan_inflow,
     plan_outflow,
 )
 from leftturn.planning.profiles import JerkProfile
+from leftturn.scenario.geometry import parabolic_arc_length
 
 
 def test_eq12_to_eq14_and_eq17_known_answers() -> None:

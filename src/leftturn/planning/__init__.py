@@ -1,6 +1,5 @@
 """Planning: conflict geometry, gaps, speed profiles (problem -> result objects)."""
 
-from leftturn.planning.path import paper_turn_length_m, parabolic_arc_length
 from leftturn.planning.profiles import (
     JerkProblem,
     ProfileResult,
@@ -15,8 +14,6 @@ __all__ = [
     "ProfileResult",
     "inflow_problem",
     "outflow_problem",
-    "paper_turn_length_m",
-    "parabolic_arc_length",
     "plan_inflow",
     "plan_outflow",
 ]
