@@ -1,9 +1,8 @@
 """Frozen, validated specifications, loaded from TOML.
 
 Every physical field carries its unit in its name (``_m``, ``_s``, ``_mps``, ``_mps2``,
-``_vphpl``). Defaults are the paper's Table I read through
-``shared/reference/interpretation.md``. Specs are values: a sweep swaps instances, nothing
-reads class constants.
+``_vphpl``). Defaults are the paper's Table I, read as ``docs/interpretation.md`` says.
+Specs are values: a sweep swaps instances, nothing reads class constants.
 """
 
 from __future__ import annotations
