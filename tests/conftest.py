@@ -1,10 +1,26 @@
 from __future__ import annotations
 
+import hashlib
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from leftturn.config import ScenarioSpec
+
+LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
+"""The command line, as a user runs it (in this interpreter)."""
+
+
+def cli(*args: str, timeout: float = 900, **kw) -> subprocess.CompletedProcess:
+    """``leftturn ARGS`` in a subprocess, its output captured as text."""
+    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def digest(path: Path) -> str:
+    """A file's SHA-256 (to show that nothing stored was touched)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture(scope="session")

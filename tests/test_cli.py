@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
+from tests.conftest import LEFTTURN
 
 
 def run(*args: str) -> subprocess.CompletedProcess:

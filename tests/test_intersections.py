@@ -5,13 +5,12 @@ an OSM crossroads imported by netconvert, a protected-permissive program)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import sumolib
+from tests.conftest import cli
 
 from leftturn.config import load_scenario, validate_scenario, with_noise
 from leftturn.errors import InputError
@@ -19,13 +18,8 @@ from leftturn.experiment.episode import nearby_range_m, run_episode
 from leftturn.scenario.build import ensure_network
 from leftturn.scenario.roads import find_roads
 
-LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
 OSM = Path(__file__).parent / "data" / "crossing.osm"
 GREEN = set("gGoO")
-
-
-def cli(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=900, **kw)
 
 
 @pytest.fixture(scope="module")

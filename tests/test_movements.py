@@ -5,22 +5,16 @@ SUMO's own package (the RiLSA guideline junction: every left turn has a bay)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from tests.conftest import cli
 
 from leftturn.config import load_scenario
 from leftturn.scenario.build import ensure_network
 from leftturn.scenario.tools import sumo_home
 
-LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
 RILSA = Path("tools/sumolib/scenario/scenarios/RiLSA1/rilsa1.net.xml")
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=300)
 
 
 @pytest.mark.sumo

@@ -4,7 +4,6 @@ the SUMO-marked tests run real sweeps."""
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import sqlite3
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from tests.conftest import LEFTTURN, cli, digest
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.errors import InputError
@@ -23,16 +23,7 @@ from leftturn.experiment import sweep as sweep_mod
 from leftturn.experiment.sweep import Task, run_sweep
 from leftturn.store.sqlite import APPLICATION_ID, EpisodeRecord, ResultsStore, set_aside
 
-LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
 SPEC = SweepSpec(volumes_vphpl=(600.0, 800.0), seeds=(1, 2, 3), strategies=("base1", "base2"))
-
-
-def cli(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=900, **kw)
-
-
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 class CountingRunner:
@@ -163,12 +154,12 @@ def test_read_only_open_changes_nothing_and_creates_nothing(tmp_path: Path) -> N
     db = tmp_path / "r.sqlite"
     with ResultsStore(db) as store:
         run_sweep(SPEC, store, workers=1, runner=CountingRunner())
-    before, files = _digest(db), sorted(tmp_path.iterdir())
+    before, files = digest(db), sorted(tmp_path.iterdir())
     with ResultsStore(db, read_only=True) as store:
         assert len(store.episodes()) == SPEC.n_episodes()
         with pytest.raises(sqlite3.OperationalError, match="readonly"):
             store._con.execute("DELETE FROM episodes")
-    assert _digest(db) == before and sorted(tmp_path.iterdir()) == files
+    assert digest(db) == before and sorted(tmp_path.iterdir()) == files
 
 
 @pytest.mark.parametrize("kind", ["zero-bytes", "empty-sqlite", "missing"])
@@ -204,12 +195,12 @@ def _old_schema_db(path: Path) -> None:
 def test_an_older_schema_is_refused_for_writing_and_new_db_keeps_it(tmp_path: Path) -> None:
     db = tmp_path / "results.sqlite"
     _old_schema_db(db)
-    before = _digest(db)
+    before = digest(db)
     with pytest.raises(InputError, match="schema version 1.*--new-db"):
         ResultsStore(db)
-    assert _digest(db) == before
+    assert digest(db) == before
     kept = set_aside(db)
-    assert kept is not None and kept.parent == tmp_path and _digest(kept) == before
+    assert kept is not None and kept.parent == tmp_path and digest(kept) == before
     assert not db.exists()
     ResultsStore(db).close()  # a new one starts where the old one was
 

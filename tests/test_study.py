@@ -2,24 +2,22 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
+from tests.conftest import LEFTTURN, cli, digest
 
 from leftturn.config import SweepSpec, load_sweep
 from leftturn.experiment.sweep import Task, error_record, run_sweep, run_task, tasks_of
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore
 
-LEFTTURN = [sys.executable, "-m", "leftturn.cli"]
 # Fields that measure this machine or this run, not the episode.
 MACHINE = {
     "sweep_id",
@@ -31,18 +29,10 @@ MACHINE = {
 }
 
 
-def cli(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([*LEFTTURN, *args], capture_output=True, text=True, timeout=900, **kw)
-
-
 def _metrics(db: Path) -> pd.DataFrame:
     with ResultsStore(db, create=False) as s:
         df = s.episodes()
     return df.drop(columns=[c for c in df.columns if c in MACHINE]).set_index("key").sort_index()
-
-
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 # -- sweep specs -----------------------------------------------------------------------
@@ -104,7 +94,7 @@ def test_corrupt_or_foreign_db_is_refused_and_untouched(tmp_path: Path, kind, co
         if kind == "truncated":
             data = db.read_bytes()
             db.write_bytes(data[:100] + os.urandom(len(data) - 100))
-    before = _digest(db)
+    before = digest(db)
     args = {
         "sweep": (
             "sweep",
@@ -125,7 +115,7 @@ def test_corrupt_or_foreign_db_is_refused_and_untouched(tmp_path: Path, kind, co
     lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert str(db) in lines[0]
-    assert _digest(db) == before
+    assert digest(db) == before
 
 
 def test_missing_db_for_export(tmp_path: Path) -> None:
