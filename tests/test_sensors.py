@@ -187,6 +187,38 @@ def test_a_vehicle_from_the_road_beyond_comes_in_no_faster_than_it_can_behind_th
         assert all(r.to_stop_line_m == pytest.approx(90.0 + 28.0) for r in beyond)
 
 
+def test_a_car_due_at_the_edge_behind_a_queue_reaching_back_to_it_is_reported_standing(
+    junction,
+) -> None:
+    """A car due but not yet in the network is reported at the edge both at its entry speed
+    and standing; while the queue ahead of it reaches back to the edge (its last car's
+    rear 0.6 m short of it) it cannot come in at all, so only standing. On Hamburg
+    43145235#3 (a 19.8 m opposing approach, 600 veh/h/lane) the entry-speed report of such
+    a car, 2.1 s from the conflict area at 12 m/s and unable to stop for its red, closed
+    every 5 s protected green of the leader: all three controllers waited out the time
+    limit, where SUMO's driver turned in 30 s. With room ahead it is reported both ways."""
+    from dataclasses import replace
+
+    from leftturn.config import V2ISpec
+    from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream
+
+    ins = Insertion(length_m=4.8, min_gap_m=2.5, decel_mps2=1.5)
+    short = replace(junction, opposing_approach_m=19.8, opposing_edge_m=19.8)
+    ups = (Upstream("opp0_9", 9.5, 0, 12.0),)
+    # Its room: none (the queue's last car 15.6 m before the stop line, its rear 0.6 m
+    # short of the edge); 11.5 m (the last one at the line: -1.5 + sqrt(1.5^2 + 2 * 1.5 *
+    # 11.5) = 4.56 m/s); the whole approach (nobody on it).
+    for front_m, want in ((15.6, [0.0]), (1.0, [4.56, 0.0]), (None, [12.0, 0.0])):
+        ahead = {}
+        if front_m is not None:
+            pos = short.opposing_approach_m - front_m
+            ahead = {"opp0_8": vs("opp0_8", "E2C", 0, pos, 0.0, 200.0, -1.6, 0.0)}
+        rsu = RoadsideUnit(V2ISpec(coverage_m=300.0), short, ups, ins)
+        rsu.broadcast(9.0, {})  # it looks before the car is due
+        at_edge = [r for r in rsu.broadcast(10.0, ahead).vehicles if r.to_stop_line_m == 19.8]
+        assert [round(r.speed_mps, 2) for r in at_edge] == want
+
+
 def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame(junction) -> None:
     """Known answer: 6.0 then 6.26 m/s 0.1 s apart is 2.6 m/s^2 (SUMO's own acceleration is
     that step's speed change); a vehicle seen the first time reports 0."""

@@ -81,7 +81,8 @@ class RoadBeyond:
     With ``insertion``, a vehicle behind a slower one (the last one in the network on its
     lane, or one before it on the road beyond) is listed a second time, at the speed it can
     enter at behind that one (:class:`Insertion`): it may come at its own speed or that
-    much slower, and later."""
+    much slower, and later. One due, held at the edge, comes at no more than that speed
+    (standing, while the queue ahead reaches back to the edge)."""
 
     def __init__(self, upstream: tuple[Upstream, ...], insertion: Insertion | None = None) -> None:
         self._up = deque(sorted(upstream, key=lambda u: (u.depart_s, u.vid)))
@@ -128,7 +129,14 @@ class RoadBeyond:
             if u.vid in seen:
                 continue
             if u.depart_s <= t_s:
-                out.append((u.lane, 0.0, u.speed_mps))
+                # Due: it comes in as soon as there is room, as fast as the one ahead lets
+                # it (not at all while a queue reaches back to the edge).
+                speed = u.speed_mps
+                if ins is not None and u.lane in ahead:
+                    rear_m, v_ahead = ahead[u.lane]
+                    speed = ins.speed_mps(rear_m - ins.min_gap_m, v_ahead, u.speed_mps)
+                if speed > 0.05:
+                    out.append((u.lane, 0.0, speed))
                 out.append((u.lane, 0.0, 0.0))
                 if ins is not None:
                     ahead[u.lane] = (-ins.length_m, 0.0)
