@@ -79,3 +79,21 @@ def test_the_readme_example_runs(tmp_path: Path, monkeypatch) -> None:
     runs = scope["runs"]
     assert len(runs) == 8 and (runs["status"] == "ok").all()
     assert set(runs["strategy"]) == {"base2", "situation-aware"}
+
+
+def test_the_reports_draw_a_plug_in_strategy_in_its_own_colour_or_a_spare_one() -> None:
+    """A plug-in strategy may bring its colour; one that brings none gets a spare colour,
+    the same for the same name, never a built-in's (the reports drew an unknown name in
+    black, or failed on it)."""
+    from leftturn.report.study import COLORS, strategy_color
+
+    try:
+        strategies.register("toy-coloured", lambda ctx: None, color="#123456")
+        strategies.register("toy-plain", lambda ctx: None)
+        assert strategy_color("toy-coloured") == "#123456"
+        spare = strategy_color("toy-plain")
+        assert spare == strategy_color("toy-plain") and spare not in COLORS.values()
+        assert strategy_color("base2") == COLORS["base2"]
+    finally:
+        strategies._loaded.pop("toy-coloured", None)
+        strategies._loaded.pop("toy-plain", None)

@@ -101,11 +101,13 @@ class Strategy:
     ``"av"`` (GPS, front camera, its signal: :class:`~leftturn.control.base_av.AVObservation`)
     or ``"cav"`` (also the rear camera and V2I:
     :class:`~leftturn.control.situation_aware.CAVObservation`). ``controller`` None: SUMO
-    drives the leader.
+    drives the leader. ``color``: how the reports draw it (a matplotlib colour; None: one
+    of their own, the same for the same name).
     """
 
     controller: Callable[[Any], Any] | None
     observation: str = "av"
+    color: str | None = None
 
 
 class StrategyRegistry(Registry[Strategy]):
@@ -115,7 +117,7 @@ class StrategyRegistry(Registry[Strategy]):
         observation = options.get("observation", "av")
         if observation not in ("av", "cav"):
             raise InputError(f"strategy observation: {observation!r}; allowed: av, cav")
-        return Strategy(obj, observation)
+        return Strategy(obj, observation, options.get("color"))
 
 
 strategies = StrategyRegistry(

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import html
 import math
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +23,23 @@ PAPER = {
 }
 SA = "situation-aware"
 COLORS = {"base1": "#7f7f7f", "base2": "#1f77b4", SA: "#d62728", "sumo": "#2ca02c"}
+_SPARE = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#ff7f0e")
+"""Colours for plug-in strategies that bring none (matplotlib's tab10 less the above)."""
+
+
+def strategy_color(name: str) -> str:
+    """How the reports draw strategy ``name``: the built-ins' own colours, a plug-in's
+    registered one (``strategies.register(..., color=...)``), else one of ``_SPARE``
+    chosen by the name (the same in every report)."""
+    if name in COLORS:
+        return COLORS[name]
+    from leftturn.registry import strategies
+
+    if name in strategies:
+        color = strategies.get(name).color
+        if color:
+            return color
+    return _SPARE[zlib.crc32(name.encode()) % len(_SPARE)]
 
 
 def studies(episodes: pd.DataFrame) -> pd.DataFrame:
@@ -322,7 +340,7 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
             vals = agg[(agg["volume_vphpl"] == v) & (agg["strategy"] == s)][col].dropna()
             pos.append(i * (len(strategies) + 1) + j)
             data.append(vals.to_numpy())
-            colors.append(COLORS[s])
+            colors.append(strategy_color(s))
     bp = ax1.boxplot(data, positions=pos, widths=0.7, showmeans=True, patch_artist=True)
     for patch, c in zip(bp["boxes"], colors, strict=True):
         patch.set_facecolor(c)
@@ -332,7 +350,7 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
     ax1.set_xlabel("opposing flow (veh/h/lane)")
     ax1.set_ylabel("travel time (s)")
     ax1.set_title(f"{title}: travel time (triangle = mean)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=COLORS[s], alpha=0.6) for s in strategies]
+    handles = [plt.Rectangle((0, 0), 1, 1, color=strategy_color(s), alpha=0.6) for s in strategies]
     ax1.legend(handles, strategies, fontsize=8)
     width = 0.35
     for k, base in enumerate(b for b in ("base1", "base2") if b in strategies):
@@ -381,7 +399,7 @@ def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path) -> Path:
                 f["time_s"] - f["time_s"].iloc[0],
                 f["route_pos_m"],
                 label=s,
-                color=COLORS.get(s, "black"),
+                color=strategy_color(s),
                 ls="--" if s == SA else "-",
             )
         for line_m in sorted(set(at.get("stop_line_route_m", pd.Series([337.0])).dropna())):
