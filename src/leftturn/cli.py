@@ -438,11 +438,11 @@ def study(
         if volumes is None
         else tuple(_number("--volumes", x) for x in parse_list("--volumes", volumes))
     )
-    from leftturn.config import SATURATION_VPHPL
+    from leftturn.config import volume_problem
 
     for v in vols:
-        if not 0.0 < v <= SATURATION_VPHPL:
-            raise InputError(f"--volumes: {v:g} is outside (0, {SATURATION_VPHPL:g}]")
+        if (why := volume_problem(v)) is not None:
+            raise InputError(f"--volumes: {why}")
     base = _spec(spec_file, None)
     if spec.needs_net:
         if net is None:

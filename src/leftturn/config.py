@@ -22,9 +22,18 @@ from leftturn.errors import InputError, require_regular
 
 # A through lane cannot carry more than about 1800-1900 veh/h (HCM base saturation flow).
 SATURATION_VPHPL = 1800.0
+
 MAX_SEED = 2**31 - 1
 MAX_SEEDS = 1_000_000
 """A sweep names at most this many seeds (checked before any range is expanded)."""
+
+
+def volume_problem(volume_vphpl: float) -> str | None:
+    """Why an opposing volume cannot be studied (a message tail), or None: it must be in
+    (0, ``SATURATION_VPHPL``] veh/h/lane, as ``demand.opposing_volume_vphpl`` is."""
+    if 0.0 < volume_vphpl <= SATURATION_VPHPL:
+        return None
+    return f"{volume_vphpl:g} is outside (0, {SATURATION_VPHPL:g}]"
 
 
 class _Spec(BaseModel):
@@ -938,8 +947,8 @@ class SweepSpec(_Spec):
         if not self.volumes_vphpl:
             raise ValueError("volumes_vphpl must name at least one volume")
         for v in self.volumes_vphpl:
-            if not 0.0 < v <= SATURATION_VPHPL:
-                raise ValueError(f"volumes_vphpl: {v} is outside (0, {SATURATION_VPHPL:g}]")
+            if (why := volume_problem(v)) is not None:
+                raise ValueError(f"volumes_vphpl: {why}")
             self.scenario.with_volume(v)  # the volume must fit the rest of the scenario
         for name, values in self.dimensions.items():
             if not values:
