@@ -540,17 +540,41 @@ def waiting_setback_m(net: sumolib.net.Net, roads: Roads, length_m: float, width
     SUMO heads it) is placed along the first internal lane; the set-back brings its front
     back to ``WAITING_CLEARANCE_M`` behind the last place it is clear.
     """
-    approach = f"{roads.approach_edge}_{roads.approach_lane}"
-    via = _via_chain(net, approach, roads.turn_edge)
+    opposing = tuple(f"{roads.opposing_edge}_{lane}" for lane in roads.opposing_lanes)
+    return _setback_of(
+        net,
+        f"{roads.approach_edge}_{roads.approach_lane}",
+        roads.turn_edge,
+        roads.turn_lane,
+        opposing,
+        roads.opposing_exit_edge,
+        float(length_m),
+        float(width_m),
+    )
+
+
+@functools.lru_cache(maxsize=256)
+def _setback_of(
+    net: sumolib.net.Net,
+    approach: str,
+    turn_edge: str,
+    turn_lane: int,
+    opposing: tuple[str, ...],
+    opposing_exit_edge: str,
+    length_m: float,
+    width_m: float,
+) -> float:
+    """:func:`waiting_setback_m`, remembered: every episode of a sweep asks it again of one
+    parsed network (``load_net`` hands out the same one), and it is a pure function of it."""
+    via = _via_chain(net, approach, turn_edge)
     if len(via) < 2:
         return 0.0  # no internal junction: it waits at its stop line
-    path = _shape(net, [approach, *via, f"{roads.turn_edge}_{roads.turn_lane}"])
+    path = _shape(net, [approach, *via, f"{turn_edge}_{turn_lane}"])
     line_m = net.getLane(approach).getLength()
     first_m = net.getLane(via[0]).getLength()
     bodies = []
-    for lane in roads.opposing_lanes:
-        start = f"{roads.opposing_edge}_{lane}"
-        opp = _shape(net, [start, *_via_chain(net, start, roads.opposing_exit_edge)])
+    for start in opposing:
+        opp = _shape(net, [start, *_via_chain(net, start, opposing_exit_edge)])
         s = np.arange(net.getLane(start).getLength(), polyline_length(opp) + 1e-9, _GRID_M)
         bodies.append(shapely.union_all(_bodies_along(opp, s, length_m, width_m)))
     foes = shapely.union_all(bodies)
