@@ -202,7 +202,8 @@ def predicted_occupations(
     """
     length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
-    # Where each prediction starts from, by lane (for no_overtaking).
+    # Where each prediction starts from, by lane (for no_overtaking; kept only for it).
+    track = follow_step_s is not None
     where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
@@ -242,7 +243,8 @@ def predicted_occupations(
                 if late is not None and late > enter:
                     enter, leave = late, inf
             out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
-            where[lane].append(to_stop_line_m)
+            if track:
+                where[lane].append(to_stop_line_m)
             continue
         if speed_mps < queue_speed:
             # At a walking pace it can stop anywhere: whether it waits for its red is
@@ -255,7 +257,8 @@ def predicted_occupations(
                 stopping,
             )
             out[lane].append(new(t_ref_s + early, inf))
-            where[lane].append(to_stop_line_m)
+            if track:
+                where[lane].append(to_stop_line_m)
             continue
         h = max(enter, 0.0)
         wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
@@ -272,10 +275,12 @@ def predicted_occupations(
             )
             if late is not None and late > enter - wide_in:
                 out[lane].append(new(t_ref_s + late, inf))
-                where[lane].append(to_stop_line_m)
+                if track:
+                    where[lane].append(to_stop_line_m)
                 continue
         out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
-        where[lane].append(to_stop_line_m)
+        if track:
+            where[lane].append(to_stop_line_m)
     if coverage_m is not None and max_speed_mps is not None:
         # One that can still stop for a held red (it comes at the top speed from where it
         # is first seen) crosses its line at the end of the hold, at the earliest.
@@ -285,10 +290,11 @@ def predicted_occupations(
             if unseen_waits:
                 t_unseen = max(t_unseen, queue.not_before_s + (s_o - buffer_in_m) / max_speed_mps)  # type: ignore[union-attr]
             out[lane].append(Interval(t_ref_s + t_unseen, math.inf))
-            where[lane].append(coverage_m)
-    if follow_step_s is not None:
+            if track:
+                where[lane].append(coverage_m)
+    if track:
         for lane, ivs in out.items():
-            out[lane] = no_overtaking(where[lane], ivs, follow_step_s)
+            out[lane] = no_overtaking(where[lane], ivs, follow_step_s)  # type: ignore[arg-type]
     for ivs in out.values():
         ivs.sort()  # by start (then end): tuples
     return out

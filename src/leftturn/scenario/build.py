@@ -165,9 +165,10 @@ def _relpath(target: Path, start: Path) -> str:
     return os.path.relpath(target.resolve(), start.resolve())
 
 
-def _movement(spec: ScenarioSpec, network: NetworkFiles) -> tuple[Roads, Corridor]:
-    """The study movement on ``network`` and where its vehicles enter; refuses, in one line
-    naming the field, a network file that is no SUMO network or cannot carry the study."""
+def _movement(spec: ScenarioSpec, network: NetworkFiles) -> tuple[sumolib.net.Net, Roads, Corridor]:
+    """The parsed network, the study movement on it and where its vehicles enter; refuses,
+    in one line naming the field, a network file that is no SUMO network or cannot carry
+    the study."""
     try:
         net = load_net(network.net)
     except InputError as err:
@@ -180,7 +181,7 @@ def _movement(spec: ScenarioSpec, network: NetworkFiles) -> tuple[Roads, Corrido
             f"demand.entry_speed_mps: {spec.demand.entry_speed_mps:g} exceeds the approach's "
             f"speed limit {limit:g} m/s"
         )
-    return roads, entry
+    return net, roads, entry
 
 
 def check_scenario(spec: ScenarioSpec, network_dir: Path) -> None:
@@ -207,11 +208,9 @@ def build_scenario(
         network = build_network(spec, out_dir)
     else:
         network = ensure_network(spec, network_dir)
-    roads, entry = _movement(spec, network)
+    net, roads, entry = _movement(spec, network)
     vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
-    setback = waiting_setback_m(
-        load_net(network.net), roads, spec.vehicle.length_m, spec.vehicle.width_m
-    )
+    setback = waiting_setback_m(net, roads, spec.vehicle.length_m, spec.vehicle.width_m)
     routes = write_routes(
         spec,
         vehicles,

@@ -523,9 +523,11 @@ def path_problem(net: sumolib.net.Net, roads: Roads) -> str | None:
 WAITING_CLEARANCE_M = 3.0
 """How far short of touching an opposing body a car waits, m: the set-back puts the
 waiting front this far behind the last position at which its body is clear. A SUMO driver
-that pulls away into a gap and then stops again (its gap closed) stops as soon as it can,
-up to a metre on: at 0.5 m, 2 of 6 episodes on Hamburg ``144911428#0`` still ended in a
-collision that way; at 1.5 m none did."""
+that pulls away into a gap and then stops again (its gap closed) rolls on 1.7 m at its
+1.5 m/s^2 before it stands: on Hamburg ``144911428#0`` (clear 0.3 m short of SUMO's point)
+set-backs of 1.0 m and 1.8 m left 2 of 6 re-run episodes in a collision that way, 2.0 m
+none of them, and at this clearance (3.3 m) none of the movement's 16. Chosen there; the
+other 38 movements with a set-back are the check (docs/interpretation.md)."""
 
 
 def waiting_setback_m(net: sumolib.net.Net, roads: Roads, length_m: float, width_m: float) -> float:

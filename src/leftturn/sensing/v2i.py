@@ -104,11 +104,12 @@ class RoadBeyond:
         """(lane, distance beyond the approach's start m, speed m/s) of each vehicle on the
         road within ``reach_m`` past the approach's start at ``t_s``; ``present``: what is
         in the network now (a vehicle in it is seen there, not here). One due but not in
-        yet (held at the edge by the traffic ahead of it) may come on at its entry speed at
-        any moment, or much later and slower: it is listed both ways, at the start, at its
-        entry speed and standing (in the way until seen moving). ``last_in``: by lane, the
-        last vehicle in the network (its rear's distance past the approach's start m, its
-        speed m/s), for ``insertion``."""
+        yet (held at the edge by the traffic ahead of it) may come on at any moment, or
+        much later and slower: it is listed both ways, at the start, at its entry speed
+        (with ``insertion``, no faster than the one ahead lets it; not at all if that is
+        0) and standing (in the way until seen moving). ``last_in``: by lane, the last
+        vehicle in the network (its rear's distance past the approach's start m, its speed
+        m/s), for ``insertion``."""
         up, seen = self._up, self._seen
         if not self._looked:
             # Whoever was due before it first looked is in the network (seen) or gone.
@@ -181,10 +182,11 @@ class RoadsideUnit:
     Where the modelled opposing approach is shorter than the coverage (a network cut off
     short of the unit's reach), the road goes on beyond the network's edge and the unit
     sees it: a vehicle not yet in the network (``upstream``) is reported where it is on
-    that road, coming at its entry speed; due but not yet in the network (held at the edge
-    by the traffic ahead), at the approach's start both at its entry speed and standing
-    (it may come at once or much later). With a longer approach (Table I) nothing
-    changes."""
+    that road, coming at its entry speed (and, with ``insertion``, also at the slower speed
+    the vehicle ahead lets it come in at); due but not yet in the network (held at the edge
+    by the traffic ahead), at the approach's start both at the speed it can come in at and
+    standing (it may come at once or much later). With a longer approach (Table I) nothing
+    changes (:class:`RoadBeyond`)."""
 
     def __init__(
         self,
