@@ -463,7 +463,9 @@ def test_no_overtaking_only_delays_ends(cars, step) -> None:
         assert b.start_s == a.start_s and b.end_s >= a.end_s
     for i, di in enumerate(where):
         for j, dj in enumerate(where):
-            if dj < di - 1.0:
+            # The same arithmetic as the function's ("more than a metre"), so a pair
+            # exactly a metre apart in floating point is judged alike by both.
+            if di > dj + 1.0:
                 assert out[i].end_s >= out[j].end_s + step - 1e-9
 
 
