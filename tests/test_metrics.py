@@ -120,6 +120,8 @@ def test_the_safety_words_come_from_the_episodes() -> None:
     text = safety_text(safe)
     assert "All 2 episodes kept" in text and "1.31 s" in text
     assert "typed 2 of the leader's encounters" in text and "in 1 episodes" in text
+    assert "The TTC columns are SUMO's SSM device's" in text  # always said, typed or not
+    assert "typed" not in safety_text(safe.assign(leader_ssm_collision_typed=[0, 0]))
     bad = safe.assign(safety_ok=[True, False], leader_min_pet_s=[1.31, 0.89])
     text = safety_text(bad)
     assert "1 of 2 episodes broke the safety envelope" in text and "0.89 s" in text

@@ -266,6 +266,48 @@ def test_report_has_every_figure_and_the_table(small_db: Path, tmp_path: Path) -
     assert "why they differ" in page
 
 
+@pytest.mark.sumo
+def test_the_savings_bars_carry_the_headline_intervals(small_db: Path) -> None:
+    """Figs. 8 (b) and (d) draw :func:`savings`: every bar has a 95% interval around it,
+    and against base #2 it is the headline table's own interval (3 seeds, 2 volumes)."""
+    from leftturn.report.study import headline_rows, savings
+
+    with ResultsStore(small_db, read_only=True) as store:
+        episodes = store.episodes()
+    rows = {(r.column, r.volume, r.versus): r for r in headline_rows(episodes)}
+    for col in ("leader_travel_time_s", "follower_travel_time_s"):
+        bars = savings(episodes, col)
+        assert set(bars["baseline"]) == {"base1", "base2"}
+        assert set(bars["volume_vphpl"]) == {600.0, 800.0}
+        assert (bars["seeds"] == 3).all()
+        assert (bars["ci_low_pct"] <= bars["ours_pct"]).all()
+        assert (bars["ours_pct"] <= bars["ci_high_pct"]).all()
+        assert (bars["ci_high_pct"] > bars["ci_low_pct"]).all()  # travel times vary by seed
+        for b in bars[bars["baseline"] == "base2"].itertuples():
+            row = rows[(col, b.volume_vphpl, "base2")]
+            assert (b.ours_pct, b.ci_low_pct, b.ci_high_pct) == (row.ours_pct, *row.ci)
+
+
+@pytest.mark.sumo
+def test_fig9_overlays_the_shared_seeds(small_db: Path) -> None:
+    """Fig. 9 draws every strategy on the first seeds all of them ran, up to its count."""
+    from leftturn.report.study import overlay_keys
+
+    with ResultsStore(small_db, read_only=True) as store:
+        episodes = store.episodes()
+    for count, seeds in ((10, [1, 2, 3]), (2, [1, 2])):
+        overlay = overlay_keys(episodes, count)
+        assert set(overlay) == {600.0, 800.0}
+        for v, (chosen, keys) in overlay.items():
+            assert chosen == seeds
+            assert set(keys) == {"base1", "base2", "situation-aware"}
+            for s, ks in keys.items():
+                mine = episodes[(episodes["strategy"] == s) & (episodes["volume_vphpl"] == v)]
+                assert ks == list(mine.set_index("seed").loc[seeds, "key"])
+    fewer = episodes[~((episodes["strategy"] == "base1") & (episodes["seed"] == 1))]
+    assert overlay_keys(fewer)[600.0][0] == [2, 3]  # a seed one strategy lacks is left out
+
+
 # -- one study at a time -----------------------------------------------------------------
 @pytest.mark.sumo
 def test_report_never_pools_two_studies(small_db: Path, tmp_path: Path) -> None:

@@ -290,23 +290,43 @@ def _plt():
     return plt
 
 
+def _yerr(points: list[tuple[float, tuple[float, float]]]) -> np.ndarray:
+    """Matplotlib's asymmetric error bars (2 x n, below and above) of (value, (low, high))
+    points; a missing interval draws none."""
+    out = np.zeros((2, len(points)))
+    for k, (v, (lo, hi)) in enumerate(points):
+        if np.isfinite(v) and np.isfinite(lo) and np.isfinite(hi):
+            out[:, k] = (max(v - lo, 0.0), max(hi - v, 0.0))
+    return out
+
+
+_ERR = {"capsize": 3, "error_kw": {"elinewidth": 0.9, "ecolor": "black"}}
+
+
 def fig7(rows: list[Row], path: Path) -> Path:
+    """The follower's abrupt-braking reduction per volume against each base, with the
+    headline rows' 95% paired-bootstrap intervals, beside the paper's figures."""
     plt = _plt()
     brake = [r for r in rows if r.metric == "follower abrupt braking"]
     vols = sorted({r.volume for r in brake})
     fig, ax = plt.subplots(figsize=(6.5, 4.4))
     width = 0.27
     for k, (label, versus) in enumerate((("vs base #1", "base1"), ("vs base #2", "base2"))):
-        vals = [
-            next((r.ours_pct for r in brake if r.volume == v and r.versus == versus), np.nan)
+        points = [
+            next(
+                ((r.ours_pct, r.ci) for r in brake if r.volume == v and r.versus == versus),
+                (np.nan, (np.nan, np.nan)),
+            )
             for v in vols
         ]
         ax.bar(
             np.arange(len(vols)) + (k - 1) * width,
-            vals,
+            [p[0] for p in points],
             width,
+            yerr=_yerr(points),
             label=f"ours {label}",
             color=COLORS["base1" if versus == "base1" else "base2"],
+            **_ERR,
         )
     ax.bar(
         np.arange(len(vols)) + width,
@@ -319,12 +339,33 @@ def fig7(rows: list[Row], path: Path) -> Path:
     ax.set_xlabel("opposing flow (veh/h/lane)")
     ax.set_ylabel("abrupt braking reduction (%)")
     ax.axhline(0, color="black", lw=0.8)
-    ax.set_title("Fig. 7: follower abrupt braking, situation-aware CAV vs base AVs")
+    ax.set_title("Fig. 7: follower abrupt braking (bars: 95% paired-bootstrap interval)")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def savings(episodes: pd.DataFrame, col: str) -> pd.DataFrame:
+    """The situation-aware CAV's saving in ``col`` against each base at each volume
+    (aggressive follower), paired by seed: ``volume_vphpl``, ``baseline``, ``ours_pct``,
+    ``ci_low_pct``, ``ci_high_pct`` (the 95% paired bootstrap of :func:`bootstrap_ci`, as
+    in the headline table) and ``seeds``. What Figs. 8 (b) and (d) draw."""
+    agg = episodes[(episodes["follower"] == "aggressive") & (episodes["status"] != "error")]
+    out = []
+    for v in sorted(agg["volume_vphpl"].unique()):
+        at = agg[agg["volume_vphpl"] == v]
+        for base in ("base1", "base2"):
+            seeds, x, y = paired(at, col, base)
+            if not len(seeds):
+                continue
+            lo, hi = bootstrap_ci(x, y)
+            out.append((float(v), base, reduction_pct(x, y), lo, hi, len(seeds)))
+    return pd.DataFrame(
+        out,
+        columns=["volume_vphpl", "baseline", "ours_pct", "ci_low_pct", "ci_high_pct", "seeds"],
+    )
 
 
 def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
@@ -353,23 +394,31 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
     handles = [plt.Rectangle((0, 0), 1, 1, color=strategy_color(s), alpha=0.6) for s in strategies]
     ax1.legend(handles, strategies, fontsize=8)
     width = 0.35
+    saved = savings(episodes, col)
     for k, base in enumerate(b for b in ("base1", "base2") if b in strategies):
-        vals = []
-        for v in vols:
-            _, x, y = paired(agg[agg["volume_vphpl"] == v], col, base)
-            vals.append(reduction_pct(x, y) if len(x) else np.nan)
+        mine = saved[saved["baseline"] == base].set_index("volume_vphpl")
+        points = [
+            (
+                (mine.at[v, "ours_pct"], (mine.at[v, "ci_low_pct"], mine.at[v, "ci_high_pct"]))
+                if v in mine.index
+                else (np.nan, (np.nan, np.nan))
+            )
+            for v in vols
+        ]
         ax2.bar(
             np.arange(len(vols)) + (k - 0.5) * width,
-            vals,
+            [p[0] for p in points],
             width,
+            yerr=_yerr(points),
             label=f"vs {base}",
             color=COLORS[base],
+            **_ERR,
         )
     ax2.set_xticks(np.arange(len(vols)), [f"{v:g}" for v in vols])
     ax2.set_xlabel("opposing flow (veh/h/lane)")
     ax2.set_ylabel("saving of the situation-aware CAV (%)")
     ax2.axhline(0, color="black", lw=0.8)
-    ax2.set_title(f"{title}: saving")
+    ax2.set_title(f"{title}: saving (bars: 95% paired-bootstrap interval)")
     ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -377,38 +426,75 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
     return path
 
 
-def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path) -> Path:
+FIG9_SEEDS = 10
+"""How many seeds Fig. 9 overlays (the first ones every strategy ran)."""
+
+
+def overlay_keys(
+    episodes: pd.DataFrame, seeds: int = FIG9_SEEDS
+) -> dict[float, tuple[list[int], dict[str, list[str]]]]:
+    """What Fig. 9 overlays, per volume: (the first ``seeds`` seeds every strategy ran with
+    the aggressive follower, {strategy: its episode keys on them, in seed order})."""
+    agg = episodes[(episodes["follower"] == "aggressive") & (episodes["status"] != "error")]
+    out = {}
+    for v in sorted(agg["volume_vphpl"].unique()):
+        at = agg[agg["volume_vphpl"] == v]
+        shared = set.intersection(*(set(g["seed"]) for _, g in at.groupby("strategy")))
+        chosen = sorted(int(x) for x in shared)[:seeds]
+        keys = {
+            str(s): list(g.sort_values("seed")["key"])
+            for s, g in at[at["seed"].isin(chosen)].groupby("strategy")
+        }
+        out[float(v)] = (chosen, keys)
+    return out
+
+
+def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path, seeds: int = FIG9_SEEDS) -> Path:
     """The follower's distance over time behind each strategy, one panel per volume, for
-    the first seed all strategies share."""
+    the first ``seeds`` seeds all strategies share, overlaid: one seed is one draw of the
+    opposing traffic, so one seed alone would show an anecdote."""
     plt = _plt()
     agg = episodes[(episodes["follower"] == "aggressive") & (episodes["status"] != "error")]
     vols = sorted(agg["volume_vphpl"].unique())
     fig, axes = plt.subplots(1, len(vols), figsize=(4.2 * len(vols), 3.8), squeeze=False)
+    follower = traj[traj["vid"] == "follower"]
+    overlay = overlay_keys(episodes, seeds)
     for ax, v in zip(axes[0], vols, strict=True):
         at = agg[agg["volume_vphpl"] == v]
-        shared = set.intersection(*(set(g["seed"]) for _, g in at.groupby("strategy")))
-        if not shared:
-            continue
-        seed = min(shared)
-        for s, g in at[at["seed"] == seed].groupby("strategy"):
-            key = g["key"].iloc[0]
-            f = traj[(traj["key"] == key) & (traj["vid"] == "follower")]
-            if f.empty:
-                continue
-            ax.plot(
-                f["time_s"] - f["time_s"].iloc[0],
-                f["route_pos_m"],
-                label=s,
-                color=strategy_color(s),
-                ls="--" if s == SA else "-",
-            )
+        chosen, keys = overlay.get(float(v), ([], {}))
+        drawn = 0
+        for s, ks in keys.items():
+            labelled = False
+            for key in ks:
+                f = follower[follower["key"] == key]
+                if f.empty:
+                    continue
+                drawn += 1
+                ax.plot(
+                    f["time_s"] - f["time_s"].iloc[0],
+                    f["route_pos_m"],
+                    label=None if labelled else s,
+                    color=strategy_color(s),
+                    ls="--" if s == SA else "-",
+                    lw=0.9,
+                    alpha=0.55,
+                )
+                labelled = True
         for line_m in sorted(set(at.get("stop_line_route_m", pd.Series([337.0])).dropna())):
             ax.axhline(float(line_m), color="black", lw=0.6, ls=":")
-        ax.set_title(f"{v:g} veh/h/lane (seed {seed})")
+        which = (
+            f"{len(chosen)} seeds, {chosen[0]}..{chosen[-1]}"
+            if len(chosen) > 1
+            else f"seed {chosen[0]}"
+            if chosen
+            else "no shared seed"
+        )
+        ax.set_title(f"{v:g} veh/h/lane ({which})")
         ax.set_xlabel("time since departure (s)")
         ax.set_ylabel("follower position (m)")
-        ax.legend(fontsize=8)
-    fig.suptitle("Fig. 9: following vehicle progression (dotted: stop line)")
+        if drawn:
+            ax.legend(fontsize=8)
+    fig.suptitle("Fig. 9: following vehicle progression, seeds overlaid (dotted: stop line)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -477,6 +563,12 @@ def safety_text(episodes: pd.DataFrame) -> str:
         f"smallest post-encroachment time {low} (PET: from one body leaving the area where "
         "the two swept bodies overlap to the other entering it).</p>"
     )
+    words += (
+        "<p>The PET columns are the recorded bodies'. The TTC columns are SUMO's SSM device's "
+        "smallest time-to-collision of the leader with an opposing vehicle, on SSM's own "
+        "model of the crossing (its lanes' meeting stretch as one conflict area): a second "
+        "opinion, not the envelope.</p>"
+    )
     typed = total("leader_ssm_collision_typed")
     if typed:
         cells = int((pd.to_numeric(ran["leader_ssm_collision_typed"]).fillna(0) > 0).sum())
@@ -489,7 +581,7 @@ def safety_text(episodes: pd.DataFrame) -> str:
             "lane is still leaving it counts as both inside at once "
             "(<a href='https://github.com/eclipse-sumo/sumo/issues/7411'>sumo#7411</a>). "
             "SUMO's own collision detection and the recorded bodies say otherwise (the columns "
-            "above). The TTC columns are SSM's; the PET columns are the bodies'.</p>"
+            "above).</p>"
         )
     return words
 
