@@ -21,7 +21,7 @@ from leftturn.experiment.episode import run_episode
 from leftturn.planning.gaps import red_hold_s
 from leftturn.scenario.roads import Chain, Corridor, Roads, corridor, find_roads
 from leftturn.scenario.tools import sumo_binary
-from leftturn.sim.backend import LinkSignal
+from leftturn.state import LinkSignal
 
 DATA = Path(__file__).parent / "data"
 CHAIN = Chain(("A_1", ":n_0_0", "B_2"), (100.0, 8.0, 50.0))

@@ -27,7 +27,7 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.experiment.sweep import episode_key, tasks_of
 from leftturn.intent.level import LevelEstimator, level_of, quantile
 from leftturn.sensing.v2v import GapRequest, LaneWindow
-from leftturn.sim.backend import VehicleState
+from leftturn.state import VehicleState
 
 # -- sweep dimensions ----------------------------------------------------------------------
 

@@ -11,7 +11,8 @@ from leftturn.experiment import episode
 from leftturn.experiment.episode import nearby_range_m, nearby_reach_m, run_episode
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.scenario.build import build_scenario
-from leftturn.sim.backend import SumoBackend, VehicleState
+from leftturn.sim.backend import SumoBackend
+from leftturn.state import VehicleState
 
 
 def _at(vid: str, x: float, y: float) -> VehicleState:

@@ -12,7 +12,7 @@ from tests.conftest import hand_built_junction
 
 from leftturn.config import SensorSpec
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
-from leftturn.sim.backend import VehicleState
+from leftturn.state import VehicleState
 
 
 @pytest.fixture(scope="module")

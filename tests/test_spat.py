@@ -19,7 +19,7 @@ from leftturn.planning.conflicts import QueueStart
 from leftturn.planning.gaps import queue_under, red_hold_s
 from leftturn.scenario.network import connections, write_plain_files
 from leftturn.scenario.tools import sumo_binary
-from leftturn.sim.backend import LinkSignal
+from leftturn.state import LinkSignal
 
 QUEUE = QueueStart(5.0, 2.6, 15.0, stop_decel_mps2=3.0)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import inspect
 import json
 import os
 import signal
@@ -482,31 +483,16 @@ def sweep(
     seeds: Annotated[str | None, typer.Option(help="e.g. 1-5 or 1,2,7")] = None,
     strategies: Annotated[str | None, typer.Option(help="e.g. base1,situation-aware")] = None,
     followers: Annotated[str | None, typer.Option(help="e.g. aggressive,normal")] = None,
-    aggressiveness: Annotated[
-        str | None,
-        typer.Option(help="Levels of the spectrum follower in [0, 1], e.g. 0,0.5,1."),
-    ] = None,
-    v2i_delay: Annotated[str | None, typer.Option(help="V2I delays, s, e.g. 0,0.5,1.")] = None,
-    v2i_loss: Annotated[
-        str | None, typer.Option(help="Shares of V2I messages lost, e.g. 0,0.3.")
-    ] = None,
-    sensor_noise: Annotated[
-        str | None,
-        typer.Option(help="Sensor noise as multiples of the realistic preset, e.g. 0,1,2."),
-    ] = None,
-    cav_share: Annotated[
-        str | None,
-        typer.Option(help="Shares of connected, cooperative opposing vehicles, e.g. 0,0.5,1."),
-    ] = None,
-    weather: Annotated[str | None, typer.Option(help="Weather presets, e.g. dry,wet,snow.")] = None,
     workers: Annotated[
         int | None, typer.Option(help="Worker processes (default: all cores).")
     ] = None,
     scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address.")] = None,
     new_db: Annotated[bool, NewDbOpt] = False,
+    **dimensions: str | None,
 ) -> None:
     """Run volumes x dimensions x seeds x strategies x followers into a results database
-    (resumable; sweeps running at once on one database share its episodes)."""
+    (resumable; sweeps running at once on one database share its episodes). Every
+    registered sweep dimension has its flag (plug-ins' too)."""
     from leftturn.config import load_sweep, parse_list, parse_seeds
     from leftturn.experiment.sweep import describe
     from leftturn.store.sqlite import ResultsStore
@@ -519,12 +505,7 @@ def sweep(
         "strategies": None if strategies is None else parse_list("--strategies", strategies),
         "followers": None if followers is None else parse_list("--followers", followers),
         **_dimension_flags(
-            aggressiveness_levels=aggressiveness,
-            v2i_delays_s=v2i_delay,
-            v2i_losses=v2i_loss,
-            sensor_noise_scales=sensor_noise,
-            cav_shares=cav_share,
-            weathers=weather,
+            **{_DIMENSION_PARAMS[param]: text for param, text in dimensions.items()}
         ),
     }
     if workers is not None and workers < 1:
@@ -571,6 +552,50 @@ def _sweep_with_progress(spec, store, workers: int | None, scheduler: str | None
             scheduler=scheduler,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
+
+
+_FIXED_SWEEP = inspect.signature(sweep, eval_str=True)
+# Typer reads the command's parameters from here: the fixed ones until main() adds a
+# flag per sweep dimension (no **dimensions for Typer to read as an option of its own).
+sweep.__signature__ = _FIXED_SWEEP.replace(  # type: ignore[attr-defined]
+    parameters=[
+        p for p in _FIXED_SWEEP.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD
+    ]
+)
+_DIMENSION_PARAMS: dict[str, str] = {}
+"""``sweep``'s keyword for each dimension flag -> the dimension's registry name."""
+
+
+def _add_dimension_flags() -> None:
+    """Give ``sweep`` one flag per registered sweep dimension, from the registry (the
+    dimension's ``flag`` and ``help``): a plug-in's dimension gets its flag like a
+    built-in. A flag already taken is left out, with a warning; the dimension still works
+    from a sweep TOML."""
+    from leftturn.registry import sweep_dimensions
+
+    params = list(sweep.__signature__.parameters.values())
+    taken = {"--spec", "--help"} | {"--" + p.name.replace("_", "-") for p in params}
+    for name in sweep_dimensions.names():
+        dim = sweep_dimensions.get(name)
+        if not str(dim.flag).startswith("--") or dim.flag in taken:
+            _notes(
+                f"sweep dimension {name!r}: flag {dim.flag!r} is taken or no --flag; use it "
+                "from a sweep TOML"
+            )
+            continue
+        taken.add(dim.flag)
+        param = f"dimension_{len(_DIMENSION_PARAMS)}"
+        _DIMENSION_PARAMS[param] = name
+        option = typer.Option(dim.flag, help=dim.help or f"Values of the {name} dimension.")
+        params.append(
+            inspect.Parameter(
+                param,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=None,
+                annotation=Annotated[str | None, option],
+            )
+        )
+    sweep.__signature__ = sweep.__signature__.replace(parameters=params)  # type: ignore[attr-defined]
 
 
 def _dimension_flags(**given: str | None) -> dict[str, tuple | None]:
@@ -797,6 +822,8 @@ def main() -> None:
     from typer._click.exceptions import NoArgsIsHelpError, UsageError
 
     try:
+        if sys.argv[1:2] == ["sweep"]:  # only then: a plug-in module is imported for it
+            _add_dimension_flags()
         with _terminate_as_interrupt():
             code = app(standalone_mode=False)
     except NoArgsIsHelpError as err:

@@ -505,6 +505,56 @@ class ScenarioSpec(_Spec):
     weather: WeatherSpec = WeatherSpec()
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
+    strategy: dict[str, dict[str, Any]] = Field(default_factory=dict)
+    """A plug-in strategy's own parameters, ``[strategy.<name>]`` in TOML, each section
+    validated by the model the strategy registered
+    (:class:`~leftturn.registry.Strategy` ``params``) and kept with its defaults filled in
+    (so the scenario's identity says what ran). The built-in strategies keep theirs in
+    ``base_av`` and ``cav``."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strategy_parameters(cls, data: Any) -> Any:
+        """Each ``[strategy.<name>]`` through its strategy's parameter model."""
+        if not isinstance(data, dict) or not data.get("strategy"):
+            return data
+        sections = data["strategy"]
+        if not isinstance(sections, dict):
+            raise ValueError(
+                "strategy: must be a table of sections, e.g. [strategy.toy] "
+                f"(got {_short(sections)})"
+            )
+        from leftturn.registry import strategies
+
+        out = {}
+        for name, values in sections.items():
+            if name not in strategies:
+                raise ValueError(
+                    f"strategy.{name}: unknown strategy; allowed: {', '.join(strategies.names())}"
+                )
+            model = strategies.get(name).params
+            if model is None:
+                raise ValueError(f"strategy.{name}: the {name!r} strategy takes no parameters")
+            if not isinstance(values, dict):
+                raise ValueError(f"strategy.{name}: must be a table (got {_short(values)})")
+            try:
+                out[name] = model.model_validate(values).model_dump(mode="json")
+            except ValidationError as err:
+                first = err.errors()[0]
+                where = ".".join(str(p) for p in first["loc"])
+                msg = "unknown key" if first["type"] == "extra_forbidden" else first["msg"]
+                raise ValueError(
+                    f"strategy.{name}.{where}: {msg} (got {_short(first.get('input'))})"
+                ) from None
+        return {**data, "strategy": out}
+
+    def strategy_params(self, name: str) -> Any:
+        """Strategy ``name``'s parameters: its model filled from ``[strategy.<name>]`` (its
+        defaults when the section is absent); None for a strategy that registered none."""
+        from leftturn.registry import strategies
+
+        model = strategies.get(name).params
+        return None if model is None else model.model_validate(self.strategy.get(name, {}))
 
     @model_validator(mode="before")
     @classmethod
@@ -597,7 +647,8 @@ class ScenarioSpec(_Spec):
 
 def _format_validation_error(err: ValidationError, source: str) -> str:
     first = err.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"]) or "(root)"
+    # A whole-spec check names its own fields in its message.
+    loc = ".".join(str(p) for p in first["loc"])
     msg = first["msg"]
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -608,7 +659,7 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
         "" if first["type"] == "value_error" or isinstance(got, dict) else f" (got {_short(got)})"
     )
     more = f" [+{len(err.errors()) - 1} more]" if len(err.errors()) > 1 else ""
-    return f"{source}: {loc}: {msg}{got_txt}{more}"
+    return f"{source}: {loc + ': ' if loc else ''}{msg}{got_txt}{more}"
 
 
 def validate_scenario(data: dict[str, Any], source: str = "scenario") -> ScenarioSpec:
@@ -706,7 +757,10 @@ def load_scenario(path: Path | str | None) -> ScenarioSpec:
 def scenario_to_toml(spec: ScenarioSpec) -> str:
     """Render a resolved spec as TOML (sections and scalar values only)."""
     lines: list[str] = []
-    for section, values in spec.model_dump().items():
+    dump = spec.model_dump()
+    tables = [(k, v) for k, v in dump.items() if k != "strategy"]
+    tables += [(f"strategy.{name}", v) for name, v in dump["strategy"].items()]
+    for section, values in tables:
         lines.append(f"[{section}]")
         for key, value in values.items():
             if value is None:  # TOML has no null: an unset option stays a comment
@@ -826,6 +880,8 @@ class SweepDimension:
     kind: type = float
     follower: str | None = None
     """The follower model the dimension is a parameter of (the sweep then runs it)."""
+    help: str = ""
+    """What ``leftturn sweep --help`` says of the flag (units, an example)."""
 
 
 def _setter(section: str, key: str) -> Callable[[dict[str, Any], Any], None]:
@@ -851,10 +907,11 @@ AGGRESSIVENESS = SweepDimension(
     "follower_aggressiveness",
     _setter("spectrum", "level"),
     follower="spectrum",
+    help="Levels of the spectrum follower in [0, 1], e.g. 0,0.5,1.",
 )
 
 
-def _field(flag: str, column: str, section: str, key: str, kind: type = float):
+def _field(flag: str, column: str, section: str, key: str, kind: type = float, help: str = ""):
     """A dimension that is one scenario field, its value the episode's column."""
     return SweepDimension(
         flag,
@@ -862,15 +919,33 @@ def _field(flag: str, column: str, section: str, key: str, kind: type = float):
         _setter(section, key),
         read=lambda spec: getattr(getattr(spec, section), key),
         kind=kind,
+        help=help,
     )
 
 
-V2I_DELAY = _field("--v2i-delay", "v2i_delay_s", "v2i", "delay_s")
-V2I_LOSS = _field("--v2i-loss", "v2i_loss", "v2i", "loss")
-CAV_SHARE = _field("--cav-share", "opposing_cav_share", "cooperation", "cav_share")
-WEATHER = _field("--weather", "weather", "weather", "preset", str)
-# Every sensor's noise as a multiple of the realistic preset's.
-SENSOR_NOISE = SweepDimension("--sensor-noise", "sensor_noise_scale", _set_noise, read=_noise_of)
+V2I_DELAY = _field(
+    "--v2i-delay", "v2i_delay_s", "v2i", "delay_s", help="V2I delays, s, e.g. 0,0.5,1."
+)
+V2I_LOSS = _field(
+    "--v2i-loss", "v2i_loss", "v2i", "loss", help="Shares of V2I messages lost, e.g. 0,0.3."
+)
+CAV_SHARE = _field(
+    "--cav-share",
+    "opposing_cav_share",
+    "cooperation",
+    "cav_share",
+    help="Shares of connected, cooperative opposing vehicles, e.g. 0,0.5,1.",
+)
+WEATHER = _field(
+    "--weather", "weather", "weather", "preset", str, help="Weather presets, e.g. dry,wet,snow."
+)
+SENSOR_NOISE = SweepDimension(
+    "--sensor-noise",
+    "sensor_noise_scale",
+    _set_noise,
+    read=_noise_of,
+    help="Sensor noise as multiples of the realistic preset, e.g. 0,1,2.",
+)
 
 
 class SweepSpec(_Spec):

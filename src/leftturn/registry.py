@@ -1,9 +1,12 @@
-"""Registries: strategies, follower models and metrics are looked up by name here.
+"""Registries: strategies, follower models, metrics, sweep dimensions and studies are
+looked up by name here.
 
-Built-in entries name their module and attribute and are imported only when used (nothing
-happens on import); a package adds its own through an entry point in the groups
-``leftturn.strategies``, ``leftturn.followers`` and ``leftturn.metrics``, or a script calls
-``register`` before it runs episodes. An unknown name is refused with the known ones.
+This module names no entry of its own: the built-ins are entry points of leftturn's own
+package (``pyproject.toml``), found and imported the way any plug-in's are, only when used
+(nothing happens on import). A package adds its own through an entry point in the groups
+``leftturn.strategies``, ``leftturn.followers``, ``leftturn.metrics``,
+``leftturn.sweep_dimensions`` and ``leftturn.studies``, or a script calls ``register``
+before it runs episodes. An unknown name is refused with the known ones.
 """
 
 from __future__ import annotations
@@ -29,13 +32,14 @@ class Registry(Generic[T]):
     group
         The entry-point group other packages register under.
     builtins
-        Built-in entries as ``"module:attribute"`` paths, imported on first use.
+        Entries as ``"module:attribute"`` paths, imported on first use, besides the
+        group's entry points (leftturn's own registries have none: theirs are entry points).
     """
 
-    def __init__(self, kind: str, group: str, builtins: dict[str, str]) -> None:
+    def __init__(self, kind: str, group: str, builtins: dict[str, str] | None = None) -> None:
         self.kind = kind
         self.group = group
-        self._paths: dict[str, str] = dict(builtins)
+        self._paths: dict[str, str] = dict(builtins or {})
         self._loaded: dict[str, T] = {}
         self._scanned = False
 
@@ -102,12 +106,15 @@ class Strategy:
     or ``"cav"`` (also the rear camera and V2I:
     :class:`~leftturn.control.situation_aware.CAVObservation`). ``controller`` None: SUMO
     drives the leader. ``color``: how the reports draw it (a matplotlib colour; None: one
-    of their own, the same for the same name).
+    of their own, the same for the same name). ``params``: the pydantic model of its own
+    parameters, given in a scenario's ``[strategy.<name>]`` section and handed to it
+    validated as ``ctx.params`` (None: it takes none).
     """
 
     controller: Callable[[Any], Any] | None
     observation: str = "av"
     color: str | None = None
+    params: type | None = None
 
 
 class StrategyRegistry(Registry[Strategy]):
@@ -115,65 +122,27 @@ class StrategyRegistry(Registry[Strategy]):
         if isinstance(obj, Strategy):
             return obj
         observation = options.get("observation", "av")
-        if observation not in ("av", "cav"):
-            raise InputError(f"strategy observation: {observation!r}; allowed: av, cav")
-        return Strategy(obj, observation, options.get("color"))
+        if not isinstance(observation, str):
+            raise InputError(f"strategy observation: {observation!r} is not a name")
+        params = options.get("params")
+        if params is not None and not callable(getattr(params, "model_validate", None)):
+            raise InputError(f"strategy params: {params!r} is not a pydantic model")
+        return Strategy(obj, observation, options.get("color"), params)
 
 
-strategies = StrategyRegistry(
-    "strategy",
-    "leftturn.strategies",
-    {
-        "sumo": "leftturn.experiment.agents:SUMO_STRATEGY",
-        "base1": "leftturn.experiment.agents:BASE1",
-        "base2": "leftturn.experiment.agents:BASE2",
-        "situation-aware": "leftturn.experiment.agents:SITUATION_AWARE",
-    },
-)
+strategies = StrategyRegistry("strategy", "leftturn.strategies")
 """Leader strategies: ``strategies.register("name", ControllerClass)``."""
 
-followers: Registry[Callable[[Any], Any]] = Registry(
-    "follower",
-    "leftturn.followers",
-    {
-        "aggressive": "leftturn.experiment.agents:aggressive_driver",
-        "normal": "leftturn.experiment.agents:normal_driver",
-        "spectrum": "leftturn.experiment.agents:spectrum_driver",
-        "sumo": "leftturn.experiment.agents:sumo_driver",
-    },
-)
+followers: Registry[Callable[[Any], Any]] = Registry("follower", "leftturn.followers")
 """Follower models: ``factory(spec) -> driver`` (``accel(obs) -> m/s^2``), or None for
 SUMO's own driver."""
 
-episode_metrics: Registry[Callable[[Any], dict[str, Any]]] = Registry(
-    "metric", "leftturn.metrics", {}
-)
+episode_metrics: Registry[Callable[[Any], dict[str, Any]]] = Registry("metric", "leftturn.metrics")
 """Extra per-episode metrics: ``fn(episode) -> {name: value}``, merged into the summary
 (``episode``: :class:`~leftturn.experiment.episode.EpisodeData`)."""
 
-sweep_dimensions: Registry[Any] = Registry(
-    "sweep dimension",
-    "leftturn.sweep_dimensions",
-    {
-        "aggressiveness_levels": "leftturn.config:AGGRESSIVENESS",
-        "v2i_delays_s": "leftturn.config:V2I_DELAY",
-        "v2i_losses": "leftturn.config:V2I_LOSS",
-        "sensor_noise_scales": "leftturn.config:SENSOR_NOISE",
-        "cav_shares": "leftturn.config:CAV_SHARE",
-        "weathers": "leftturn.config:WEATHER",
-    },
-)
+sweep_dimensions: Registry[Any] = Registry("sweep dimension", "leftturn.sweep_dimensions")
 """More axes of a sweep (:class:`~leftturn.config.SweepDimension`), by their TOML name."""
 
-named_studies: Registry[Any] = Registry(
-    "study",
-    "leftturn.studies",
-    {
-        "spectrum": "leftturn.experiment.studies:SPECTRUM",
-        "impairments": "leftturn.experiment.studies:IMPAIRMENTS",
-        "cooperative": "leftturn.experiment.studies:COOPERATIVE",
-        "weather": "leftturn.experiment.studies:WEATHER",
-        "junctions": "leftturn.experiment.studies:JUNCTIONS",
-    },
-)
+named_studies: Registry[Any] = Registry("study", "leftturn.studies")
 """The studies of ``leftturn study NAME`` (:class:`~leftturn.experiment.studies.NamedStudy`)."""

@@ -30,7 +30,7 @@ from leftturn.planning.gaps import (
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading
-from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, is_green
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,7 +197,7 @@ class StopLineRule:
         sig = obs.signal
         # It stops on red and on yellow, and enters on green only if it gets there before
         # the signal changes to something else.
-        if not sig.green or (to_line >= sig.time_to_change_s and sig.next_state not in "gGoO"):
+        if not sig.green or (to_line >= sig.time_to_change_s and not is_green(sig.next_state)):
             go = False
         if go and not self.within_envelope(
             obs.front, to_line, self.line_speed_mps(d_go, v, v_turn)

@@ -67,7 +67,7 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
 from leftturn.sensing.v2v import LaneWindow, YieldPromise
-from leftturn.sim.backend import ALWAYS_PERMISSIVE, LinkSignal
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal
 
 _NEAR_CRUISE_MPS = 0.2
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""

@@ -26,6 +26,7 @@ from leftturn.control.follower import (
     next_speed,
 )
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
+from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.registry import Strategy, followers, strategies
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
@@ -36,7 +37,7 @@ from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
 from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
-from leftturn.sim.backend import LinkSignal, VehicleState
+from leftturn.state import LinkSignal, VehicleState
 
 
 class Agent(Protocol):
@@ -451,6 +452,9 @@ class StrategyContext:
     camera_std: tuple[float, float]
     """Its front camera tracker's settled (distance m, speed m/s) error."""
     strategy: str
+    params: Any = None
+    """The strategy's own parameters (its registered model, from ``[strategy.<name>]``),
+    or None."""
 
 
 def _base_controller(decision_field: str, cls: type):
@@ -501,6 +505,61 @@ def check_names(strategy: str, follower: str) -> None:
     followers.check(follower, "follower")
 
 
+@dataclass(frozen=True)
+class LeaderParts:
+    """What a controlled leader's agent is built from: its controller, the sensors every
+    leader carries (GPS and the localiser over it, the front camera and the tracker over
+    that), and what more sensors are made from."""
+
+    controller: Any
+    gps: Gps
+    localiser: Localiser
+    tracker: DetectionTracker
+    front: FrontCamera
+    spec: ScenarioSpec
+    junction: JunctionMap
+    rnd: EpisodeRandom
+    upstream: tuple[Upstream, ...]
+    insertion: Insertion
+    """How SUMO puts the opposing drivers in from the road beyond (their type's)."""
+
+
+def _av_agent(p: LeaderParts) -> Agent:
+    """An AV's agent: GPS, front camera, its signal (:class:`AVObservation`)."""
+    return BaseAVAgent(
+        vid=LEADER_ID,
+        controller=p.controller,
+        gps=p.gps,
+        localiser=p.localiser,
+        tracker=p.tracker,
+        dt_s=p.spec.simulation.step_length_s,
+        front=p.front,
+        center_xy=p.junction.center_xy,
+    )
+
+
+def _cav_agent(p: LeaderParts) -> Agent:
+    """A CAV's agent: an AV's sensors, the rear camera and V2I from the roadside unit
+    (:class:`CAVObservation`)."""
+    return SituationAwareAgent(
+        vid=LEADER_ID,
+        controller=p.controller,
+        gps=p.gps,
+        localiser=p.localiser,
+        tracker=p.tracker,
+        dt_s=p.spec.simulation.step_length_s,
+        rear=RearCamera(p.spec.sensors, p.junction, p.rnd.sensors),
+        front=p.front,
+        rsu=RoadsideUnit(p.spec.v2i, p.junction, p.upstream, p.insertion),
+        radio=V2IReceiver(p.spec.v2i, p.rnd.v2i),
+        center_xy=p.junction.center_xy,
+    )
+
+
+LEADER_AGENTS = {"av": _av_agent, "cav": _cav_agent}
+"""A strategy's ``observation`` -> what builds its leader's agent around its controller."""
+
+
 def make_agents(
     spec: ScenarioSpec,
     strategy: str,
@@ -523,34 +582,33 @@ def make_agents(
     entry = strategies.get(strategy)
     if entry.controller is not None:
         ctx = StrategyContext(
-            spec, junction, localiser.steady_position_std_m(dt), tracker.steady_std(dt), strategy
+            spec,
+            junction,
+            localiser.steady_position_std_m(dt),
+            tracker.steady_std(dt),
+            strategy,
+            spec.strategy_params(strategy),
         )
-        common: dict[str, Any] = {
-            "vid": LEADER_ID,
-            "controller": entry.controller(ctx),
-            "gps": Gps(sens, rnd.sensors),
-            "localiser": localiser,
-            "tracker": tracker,
-            "dt_s": dt,
-        }
-        # SUMO puts the opposing drivers in from the road beyond as their type lets it.
+        if entry.observation not in LEADER_AGENTS:
+            raise InputError(
+                f"strategy {strategy!r}: observation {entry.observation!r}; allowed: "
+                f"{', '.join(LEADER_AGENTS)}"
+            )
         v = spec.vehicle
         insertion = Insertion(v.length_m, v.min_gap_m, v.comfort_decel_mps2)
-        if entry.observation == "cav":
-            agents[LEADER_ID] = SituationAwareAgent(
-                **common,
-                rear=RearCamera(sens, junction, rnd.sensors),
-                front=FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
-                rsu=RoadsideUnit(spec.v2i, junction, upstream, insertion),
-                radio=V2IReceiver(spec.v2i, rnd.v2i),
-                center_xy=junction.center_xy,
-            )
-        else:
-            agents[LEADER_ID] = BaseAVAgent(
-                **common,
-                front=FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
-                center_xy=junction.center_xy,
-            )
+        parts = LeaderParts(
+            entry.controller(ctx),
+            Gps(sens, rnd.sensors),
+            localiser,
+            tracker,
+            FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
+            spec,
+            junction,
+            rnd,
+            upstream,
+            insertion,
+        )
+        agents[LEADER_ID] = LEADER_AGENTS[entry.observation](parts)
     driver = followers.get(follower)(spec)
     if driver is not None:
         agents[FOLLOWER_ID] = FollowerAgent(

@@ -32,15 +32,8 @@ from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
 from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.roads import Roads
 from leftturn.sensing.v2i import Upstream
-from leftturn.sim.backend import (
-    BackendName,
-    Collision,
-    LinkSignal,
-    SumoBackend,
-    VehicleState,
-    sumo_version,
-    warm_up,
-)
+from leftturn.sim.backend import BackendName, Collision, SumoBackend, sumo_version, warm_up
+from leftturn.state import LinkSignal, VehicleState
 
 TRAJ_COLUMNS = [
     "time_s",

@@ -8,12 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from leftturn.planning.conflicts import first_occupation_s
 from leftturn.scenario.geometry import JunctionMap
+from leftturn.state import GREEN
 
 RED = "ru"
 """SUMO link states that forbid crossing the stop line."""
-GREEN = "gGoO"
 
 
 def entry_gap_s(
@@ -26,8 +25,11 @@ def entry_gap_s(
     """Time until an opposing vehicle occupies its conflict area, seen at the last step
     before the leader crosses its stop line, s (NaN if it never crosses).
 
-    The same quantity the base AVs' 5 s rule compares (their camera gives no
-    acceleration: at constant speed), here from the simulator's truth.
+    The quantity the base AVs' 5 s rule compares (their camera gives no acceleration: at
+    constant speed), here from the simulator's truth and by this module's own arithmetic
+    (the metric must not run the planner's code it checks): each opposing front still
+    short of its area's far end, ``buffer_out_m`` and a length beyond, reaches the area
+    ``buffer_in_m`` early at its recorded speed (at least 0.1 m/s).
     """
     crossed = leader[leader["route_pos_m"] >= junction.stop_line_route_m]
     if crossed.empty:
@@ -37,14 +39,21 @@ def entry_gap_s(
         return math.nan
     t_prev = float(leader["time_s"].iloc[idx - 1])
     rows = opposing[opposing["time_s"] == t_prev]
-    approaches = []
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    far_end = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    best = math.inf
     for edge, lane, pos, speed in rows[["edge", "lane", "lane_pos_m", "speed_mps"]].itertuples(
         index=False
     ):
         where = junction.opposing_to_stop_line(edge, int(lane), float(pos))
-        if where is not None:
-            approaches.append((where[0], where[1], float(speed), 0.0))
-    return first_occupation_s(approaches, junction, buffer_in_m, buffer_out_m)
+        if where is None:
+            continue
+        k, to_line_m = where
+        v = max(float(speed), 0.1)
+        if to_line_m + far_end[k] + junction.vehicle_length_m + buffer_out_m <= 0.0:
+            continue  # past the area
+        best = min(best, max((to_line_m + entry[k] - buffer_in_m) / v, 0.0))
+    return best
 
 
 def _occupations(

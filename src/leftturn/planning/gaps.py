@@ -25,6 +25,7 @@ from leftturn.planning.conflicts import (
     waiting_entry_s,
 )
 from leftturn.scenario.geometry import JunctionMap
+from leftturn.state import PROTECTED, is_green
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,7 +86,7 @@ def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, f
     # network may give a left turn the signal index of its through movement: its "G"
     # then runs beside the opposing green; read as protected, 8 of 12 sampled episodes
     # on such an Ingolstadt junction broke the envelope, 7 of them in a collision).
-    arrow = state in "GO" and not any(f.state in "gGoO" for f in foes)
+    arrow = state in PROTECTED and not any(is_green(f.state) for f in foes)
     hold = time_to_change_s if arrow else 0.0
     hold = max(hold, red_hold_s(foes))
     return queue.held(hold) if hold > 0.0 else queue
@@ -470,11 +471,10 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
     """Stop-line arrival times the signal forbids, as far as its phase timing says: from
     now until the change while it is not green, from the change on if it turns to not
     green. Yellow counts as not green: no plan enters on it."""
-    green = "gGoO"
     change = t_s + time_to_change_s
-    if state in green:
-        return () if next_state in green else (Interval(change, math.inf),)
-    if next_state in green and time_to_change_s > 0.0:
+    if is_green(state):
+        return () if is_green(next_state) else (Interval(change, math.inf),)
+    if is_green(next_state) and time_to_change_s > 0.0:
         return (Interval(-math.inf, change),)
     # Red with no end ahead (an actuated phase past its minimum, waiting for a call: the
     # SPaT's change is "now" at every step) or turning to red again: no arrival until it

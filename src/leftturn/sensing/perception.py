@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.sim.backend import LinkSignal, VehicleState
+from leftturn.state import LinkSignal, VehicleState
 
 
 @dataclass(frozen=True, slots=True)

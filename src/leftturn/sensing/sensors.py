@@ -17,7 +17,7 @@ import numpy as np
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.v2i import Insertion, RoadBeyond, Upstream, last_in_network
-from leftturn.sim.backend import VehicleState
+from leftturn.state import VehicleState
 
 
 @dataclass(frozen=True)

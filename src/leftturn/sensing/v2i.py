@@ -18,7 +18,7 @@ import numpy as np
 
 from leftturn.config import V2ISpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.sim.backend import VehicleState
+from leftturn.state import VehicleState
 
 
 class OpposingReport(NamedTuple):

@@ -15,10 +15,11 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, NamedTuple, Protocol
+from typing import Any, Literal, Protocol
 
 from leftturn.errors import InputError
 from leftturn.scenario.tools import sumo_binary
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, VehicleState
 
 BackendName = Literal["libsumo", "traci"]
 BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
@@ -33,59 +34,6 @@ SPEED_MODE_UNCHECKED = 32
 # junction on 3 city networks); SUMO's limits on the acceleration stay off.
 SPEED_MODE_YIELDING = 25
 LANE_CHANGE_MODE_NONE = 0
-
-
-class VehicleState(NamedTuple):
-    """Ground truth of one vehicle at one step (only ``sim/`` and the recorder see it; a
-    tuple: the backend makes one for every vehicle nearby, every step)."""
-
-    vid: str
-    edge: str
-    lane_index: int
-    lane_pos_m: float
-    x_m: float
-    y_m: float
-    speed_mps: float
-    accel_mps2: float
-    odometer_m: float
-    """Distance driven since departure."""
-    angle_deg: float = math.nan
-    """Heading, SUMO's navigational degrees: 0 north, clockwise. With ``x_m``/``y_m`` (the
-    front bumper's centre) and the vehicle's length and width it places the body, which
-    the truth metric measures (``metrics.bodies``)."""
-
-
-class LinkSignal(NamedTuple):
-    """What the signal shows one movement (SUMO's link state characters; a tuple: the
-    backend makes one per link every step)."""
-
-    state: str
-    """``G`` protected green, ``g`` permissive green (yield), ``y`` yellow, ``r`` red,
-    ``u`` red-yellow, ``o``/``O`` off."""
-    time_to_change_s: float
-    """Until the signal's next phase change (inf: it never changes)."""
-    next_state: str
-    """What the movement shows after that change."""
-    foes: tuple[LinkSignal, ...] = ()
-    """The same for each movement this one yields to (the opposing through lanes, in the
-    order of ``Roads.opposing_lanes``), as the roadside unit's SPaT carries them: a
-    permissive turner knows when the opposing stream faces red and for how long."""
-    state_left_s: float = math.nan
-    """Until the movement's own state changes, looking through the program's next phases
-    (a SPaT message's end time of the movement's state; the earliest possible for an
-    actuated program), s (NaN: not known; inf: it never changes)."""
-
-    @property
-    def green(self) -> bool:
-        return self.state in "gGoO"
-
-    @property
-    def protected(self) -> bool:
-        return self.state in "GO"
-
-
-ALWAYS_PERMISSIVE = LinkSignal("g", float("inf"), "g")
-"""An unsignalised movement that yields: a permanent permissive green."""
 
 
 @dataclass(frozen=True, slots=True)
