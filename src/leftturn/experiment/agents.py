@@ -524,35 +524,33 @@ class LeaderParts:
     """How SUMO puts the opposing drivers in from the road beyond (their type's)."""
 
 
+    def every_leaders(self) -> dict[str, Any]:
+        """The agent fields every leader has."""
+        return {
+            "vid": LEADER_ID,
+            "controller": self.controller,
+            "gps": self.gps,
+            "localiser": self.localiser,
+            "tracker": self.tracker,
+            "dt_s": self.spec.simulation.step_length_s,
+            "front": self.front,
+            "center_xy": self.junction.center_xy,
+        }
+
+
 def _av_agent(p: LeaderParts) -> Agent:
     """An AV's agent: GPS, front camera, its signal (:class:`AVObservation`)."""
-    return BaseAVAgent(
-        vid=LEADER_ID,
-        controller=p.controller,
-        gps=p.gps,
-        localiser=p.localiser,
-        tracker=p.tracker,
-        dt_s=p.spec.simulation.step_length_s,
-        front=p.front,
-        center_xy=p.junction.center_xy,
-    )
+    return BaseAVAgent(**p.every_leaders())
 
 
 def _cav_agent(p: LeaderParts) -> Agent:
     """A CAV's agent: an AV's sensors, the rear camera and V2I from the roadside unit
     (:class:`CAVObservation`)."""
     return SituationAwareAgent(
-        vid=LEADER_ID,
-        controller=p.controller,
-        gps=p.gps,
-        localiser=p.localiser,
-        tracker=p.tracker,
-        dt_s=p.spec.simulation.step_length_s,
+        **p.every_leaders(),
         rear=RearCamera(p.spec.sensors, p.junction, p.rnd.sensors),
-        front=p.front,
         rsu=RoadsideUnit(p.spec.v2i, p.junction, p.upstream, p.insertion),
         radio=V2IReceiver(p.spec.v2i, p.rnd.v2i),
-        center_xy=p.junction.center_xy,
     )
 
 
