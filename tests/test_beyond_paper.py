@@ -20,9 +20,13 @@ from leftturn.config import (
     load_sweep,
     validate_scenario,
 )
-from leftturn.control.cooperative import entry_time_s, latest_entry_s, yielding_speed_mps
+from leftturn.control.cooperative import (
+    OpposingFleet,
+    entry_time_s,
+    latest_entry_s,
+    yielding_speed_mps,
+)
 from leftturn.errors import InputError
-from leftturn.experiment.agents import OpposingFleet
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.experiment.sweep import episode_key, tasks_of
 from leftturn.intent.level import LevelEstimator, level_of, quantile

@@ -140,62 +140,40 @@ _SEEN = st.lists(
 )
 
 
-def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue, top=math.inf):
-    """predicted_occupations as the composition it is defined by (the loop it runs is
-    written out for speed). Exact: occupation_window. With an uncertainty: a standing
-    vehicle pulls away (waiting_entry_s; only after the hold if it stops for its red,
-    one seen up to Uncertainty.line_band_m past its line counting as at it) from its
-    observation moved nearer and faster (Uncertainty.observation_error), without end; a
-    moving one that can stop for its red waits (held_entry_s, of the moved observation)
-    if that is later than the widened constant-speed entry; everyone else: the
-    constant-speed window, widened by Uncertainty.widen_s on either side."""
+def _reference_window(to_stop, c, out, speed, accel, length, b_in, b_out, queue, top, unc):
+    """The occupation window as its docstring defines it, composed from its parts (the
+    kinematic helpers, the queue rules, Uncertainty's widening), as an oracle for the one
+    definition, occupation_window."""
     from leftturn.planning.conflicts import (
         held_entry_s,
-        occupation_window,
         stops_for_red,
+        time_to_brake_through_s,
+        time_to_travel_s,
         waiting_entry_s,
     )
-    from leftturn.planning.gaps import EXACT
 
-    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
-    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    v = max(speed, 0.1)
+    leave = (to_stop + out + length + b_out) / v
+    if leave <= 0.0:
+        return None
+    enter = max((to_stop + c - b_in) / v, 0.0)
+    if accel > 0.0:
+        enter = time_to_travel_s(to_stop + c - b_in, speed, accel, top)
+    elif accel < 0.0:
+        leave = time_to_brake_through_s(to_stop + out + length + b_out, speed, -accel)
+    waits = queue is not None and speed < queue.speed_mps
     nearer, faster = unc.observation_error()
-    out = {lane: [] for lane in entry}
-    for lane, to_stop, speed, accel in vehicles:
-        c = entry[lane]
-        exact = unc == EXACT
-        w = occupation_window(
-            to_stop + c,
-            to_stop + exit_[lane],
-            speed,
-            junction.vehicle_length_m,
-            b_in,
-            b_out,
-            queue if exact else None,
-            c,
-            accel,
-            top,
-        )
-        if w is None:
-            continue
-        enter, leave = w
-        if exact:
-            out[lane].append(Interval(t_ref + enter, t_ref + leave))
-            continue
-        if queue is not None and speed < queue.speed_mps:
-            stopping = stops_for_red(queue, to_stop + unc.line_band_m, speed)
-            early = waiting_entry_s(queue, to_stop + c - b_in - nearer, speed + faster, stopping)
-            out[lane].append(Interval(t_ref + early, math.inf))
-            continue
-        v = max(speed, 0.1)
-        wide_in = unc.widen_s(enter, v)
-        if queue is not None and queue.holds_moving:
-            late = held_entry_s(queue, to_stop - nearer, c - b_in, speed + faster)
-            if late is not None and late > enter - wide_in:
-                out[lane].append(Interval(t_ref + late, math.inf))
-                continue
-        out[lane].append(Interval(t_ref + enter - wide_in, t_ref + leave + unc.widen_s(leave, v)))
-    return {lane: sorted(ivs) for lane, ivs in out.items()}
+    band = unc.line_band_m
+    if waits:
+        stopping = stops_for_red(queue, to_stop + band, speed)
+        early = waiting_entry_s(queue, to_stop + c - b_in - nearer, speed + faster, stopping)
+        return (early, math.inf)
+    wide_in = unc.widen_s(enter, v)
+    if queue is not None and queue.holds_moving:
+        late = held_entry_s(queue, to_stop - nearer, c - b_in, speed + faster)
+        if late is not None and late > enter - wide_in:
+            return (late, math.inf)
+    return (enter - wide_in, leave + unc.widen_s(leave, v))
 
 
 @settings(max_examples=300, deadline=None)
@@ -210,21 +188,37 @@ def _reference_occupations(vehicles, t_ref, junction, b_in, b_out, unc, queue, t
     stop_decel=st.sampled_from([0.0, 1.5]),
     top=st.sampled_from([None, 16.7]),
 )
-def test_predicted_occupations_are_their_definition_to_the_last_bit(
+def test_predicted_occupations_are_the_window_of_each_vehicle(
     junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel, top
 ) -> None:
-    from leftturn.planning.conflicts import QueueStart
-    from leftturn.planning.gaps import EXACT, Uncertainty
+    """predicted_occupations is occupation_window over the vehicles, by lane and sorted,
+    and the window is its definition (the oracle above, to within rounding: t_ref is added
+    after the widening there)."""
+    from leftturn.planning.conflicts import EXACT, QueueStart, Uncertainty, occupation_window
 
     unc = Uncertainty(std[0], std[1], std[2], drift, band) if any(std) or drift else EXACT
+    assert unc.exact == (unc == EXACT)
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
+    top_ = math.inf if top is None else top
     got = predicted_occupations(
         vehicles, t_ref, junction, *BUF, max_speed_mps=top, uncertainty=unc, queue=queue
     )
-    expected = _reference_occupations(
-        vehicles, t_ref, junction, *BUF, unc, queue, math.inf if top is None else top
-    )
-    assert got == expected
+    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    length = junction.vehicle_length_m
+    expected = {lane: [] for lane in entry}
+    for lane, d, v, a in vehicles:
+        w = occupation_window(
+            d, v, a, entry[lane], exit_[lane], length, *BUF, queue, top_, unc, t_ref
+        )
+        ref = _reference_window(d, entry[lane], exit_[lane], v, a, length, *BUF, queue, top_, unc)
+        assert (w is None) == (ref is None)
+        if w is None:
+            continue
+        expected[lane].append(w)
+        for got_s, ref_s in zip(w, ref, strict=True):
+            assert got_s == pytest.approx(t_ref + ref_s, rel=1e-12, abs=1e-9)
+    assert got == {lane: sorted(ivs) for lane, ivs in expected.items()}
 
 
 @settings(max_examples=300, deadline=None)
@@ -234,29 +228,16 @@ def test_predicted_occupations_are_their_definition_to_the_last_bit(
     held_s=st.sampled_from([0.0, 3.5, math.inf]),
     stop_decel=st.sampled_from([0.0, 1.5]),
 )
-def test_first_occupation_is_its_definition_to_the_last_bit(
+def test_first_occupation_is_the_earliest_exact_window(
     junction, vehicles, queued, held_s, stop_decel
 ) -> None:
-    from leftturn.planning.conflicts import QueueStart, first_occupation_s, occupation_window
+    """The base AVs' rule and the CAV's prediction read one definition: the first
+    occupation is the earliest start of the exact predicted occupations, seen now."""
+    from leftturn.planning.conflicts import QueueStart, first_occupation_s
 
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
-    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
-    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
-    windows = [
-        occupation_window(
-            d + entry[lane],
-            d + exit_[lane],
-            v,
-            junction.vehicle_length_m,
-            *BUF,
-            queue,
-            entry[lane],
-            a,
-            16.7,
-        )
-        for lane, d, v, a in vehicles
-    ]
-    expected = min([w[0] for w in windows if w is not None], default=math.inf)
+    occ = predicted_occupations(vehicles, 0.0, junction, *BUF, max_speed_mps=16.7, queue=queue)
+    expected = min((iv.start_s for ivs in occ.values() for iv in ivs), default=math.inf)
     assert first_occupation_s(vehicles, junction, *BUF, queue, 16.7) == expected
 
 
@@ -275,18 +256,18 @@ def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
     late = held_entry_s(held, 30.0, 4.0, 8.0)
     assert late == pytest.approx(6.0 + time_to_travel_s(4.0, 8.0, 2.6, 15.0))
     assert late == pytest.approx(6.0 + (-8.0 + math.sqrt(64.0 + 2.0 * 2.6 * 4.0)) / 2.6)
-    w = occupation_window(36.7, 36.7, 8.0, 4.8, 2.7, 1.5, held, 6.7)  # 30 m to its line
+    w = occupation_window(30.0, 8.0, 0.0, 6.7, 6.7, 4.8, 2.7, 1.5, held)  # 30 m to its line
     assert w == (pytest.approx(held_entry_s(held, 30.0, 4.0, 8.0)), math.inf)
     # At 13 m/s, 30 m short of the line, it cannot stop that gently: constant speed.
     assert held_entry_s(held, 30.0, 4.0, 13.0) is None
-    fast = occupation_window(36.7, 36.7, 13.0, 4.8, 2.7, 1.5, held, 6.7)
+    fast = occupation_window(30.0, 13.0, 0.0, 6.7, 6.7, 4.8, 2.7, 1.5, held)
     assert fast == pytest.approx(((36.7 - 2.7) / 13.0, (36.7 + 4.8 + 1.5) / 13.0))
     # Past its line: it is coming.
     assert held_entry_s(held, -1.0, 4.0, 3.0) is None
     # Not held (no protected green), or no braking to reckon: constant speed as before.
     for q in (QueueStart(5.0, 2.6, 15.0, 0.0, 1.5), QueueStart(5.0, 2.6, 15.0, 6.0, 0.0)):
         assert not q.holds_moving
-        w = occupation_window(36.7, 36.7, 8.0, 4.8, 2.7, 1.5, q, 6.7)
+        w = occupation_window(30.0, 8.0, 0.0, 6.7, 6.7, 4.8, 2.7, 1.5, q)
         assert w == pytest.approx(((36.7 - 2.7) / 8.0, (36.7 + 4.8 + 1.5) / 8.0))
     # A hold without end (a signal that never changes) is not reckoned with.
     assert not QueueStart(5.0, 2.6, 15.0, math.inf, 1.5).holds_moving
@@ -299,8 +280,7 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
     and 0.5 m/s, 3 sigmas: a waiting vehicle is taken 3.0 m nearer and 1.5 m/s faster
     than seen, and its queue model starts from there (no widening divided by its 0.1 m/s
     floor, which put a car standing at its line in the way from 30 s ago on)."""
-    from leftturn.planning.conflicts import QueueStart, time_to_travel_s
-    from leftturn.planning.gaps import Uncertainty
+    from leftturn.planning.conflicts import QueueStart, Uncertainty, time_to_travel_s
 
     unc = Uncertainty(1.0, 0.5, 3.0, 0.3, line_band_m=3.0)
     assert unc.observation_error() == (3.0, 1.5)
@@ -349,11 +329,11 @@ def test_a_vehicle_speeding_up_is_predicted_to_go_on_speeding_up(junction) -> No
     to_area = 80.0 + BUF[0]
     d_acc = (16.0**2 - 8.0**2) / (2 * 2.6)
     expected = (16.0 - 8.0) / 2.6 + (80.0 - d_acc) / 16.0
-    enter, leave = occupation_window(to_area, to_area, 8.0, 4.8, *BUF, None, None, 2.6, 16.0)
+    enter, leave = occupation_window(0.0, 8.0, 2.6, to_area, to_area, 4.8, *BUF, None, 16.0)
     assert enter == pytest.approx(expected)
     assert leave == pytest.approx((to_area + 4.8 + BUF[1]) / 8.0)
     for a, top in ((-2.0, 16.0), (2.6, 8.0), (0.0, 16.0)):
-        w = occupation_window(to_area, to_area, 8.0, 4.8, *BUF, None, None, a, top)
+        w = occupation_window(0.0, 8.0, a, to_area, to_area, 4.8, *BUF, None, top)
         assert w[0] == pytest.approx(10.0)
 
 
@@ -372,7 +352,7 @@ def test_an_accelerating_vehicle_never_arrives_before_its_prediction(d, v0, a, v
     from leftturn.planning.conflicts import occupation_window
 
     to_area = d + BUF[0]
-    enter, _ = occupation_window(to_area, to_area, v0, 4.8, *BUF, None, None, a, 20.0)
+    enter, _ = occupation_window(0.0, v0, a, to_area, to_area, 4.8, *BUF, None, 20.0)
     x, v, t, dt = 0.0, v0, 0.0, 0.1
     top = max(v_des, v0)
     while x < d:
@@ -390,10 +370,10 @@ def test_a_vehicle_slowing_down_is_predicted_to_go_on_slowing_down(junction) -> 
     from leftturn.planning.conflicts import occupation_window
 
     to_exit = 30.0 - 4.8 - BUF[1]
-    enter, leave = occupation_window(10.0, to_exit, 7.6, 4.8, *BUF, None, None, -0.26, 16.0)
+    enter, leave = occupation_window(0.0, 7.6, -0.26, 10.0, to_exit, 4.8, *BUF, None, 16.0)
     assert leave == pytest.approx((7.6 - math.sqrt(7.6**2 - 2 * 0.26 * 30.0)) / 0.26)
     assert enter == pytest.approx((10.0 - BUF[0]) / 7.6)
-    _, never = occupation_window(10.0, to_exit, 7.6, 4.8, *BUF, None, None, -1.0, 16.0)
+    _, never = occupation_window(0.0, 7.6, -1.0, 10.0, to_exit, 4.8, *BUF, None, 16.0)
     assert never == math.inf
 
 

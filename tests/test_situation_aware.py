@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from tests.conftest import hand_built_junction
 
 from leftturn.config import ScenarioSpec, SweepSpec
-from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
+from leftturn.control.situation_aware import CAVObservation, Mode, SituationAwareCAV
 from leftturn.experiment.sweep import run_sweep
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import OpposingReport, V2IMessage
@@ -231,7 +231,7 @@ def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(junction) -> 
     for _ in range(400):
         cmd = cav.act(obs(t, pos, v))
         pos, v, t = pos + cmd * dt, cmd, t + dt
-        if cav.mode == "turn":
+        if cav.mode is Mode.TURN:
             (speeds_after if pos - cmd * dt >= clear else speeds_before).append(cmd)
         if pos > clear + 60.0:
             break

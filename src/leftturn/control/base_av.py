@@ -14,10 +14,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from leftturn.config import BaseAVSpec, SafetySpec, ScenarioSpec, VehicleSpec
-from leftturn.planning.conflicts import QueueStart, first_occupation_s, sightings
-from leftturn.planning.gaps import (
+from leftturn.planning.conflicts import (
     EXACT,
+    QueueStart,
     Uncertainty,
+    first_occupation_s,
+    sightings,
+    time_to_travel_s,
+)
+from leftturn.planning.gaps import (
     camera_uncertainty,
     following_step_s,
     is_gap,
@@ -163,11 +168,7 @@ class StopLineRule:
         the turning speed."""
         if v_mps >= v_turn_mps:
             return d_m / (0.5 * (v_mps + v_turn_mps))
-        a = self.spec.turn_accel_mps2
-        d_acc = (v_turn_mps**2 - v_mps**2) / (2.0 * a)
-        if d_m <= d_acc:
-            return (-v_mps + math.sqrt(v_mps * v_mps + 2.0 * a * d_m)) / a
-        return (v_turn_mps - v_mps) / a + (d_m - d_acc) / v_turn_mps
+        return time_to_travel_s(d_m, v_mps, self.spec.turn_accel_mps2, v_turn_mps)
 
     def _turning(self, route_pos_m: float, v: float, dt: float) -> float:
         """Committed: up to the turning speed on the turn, the minor road's after it."""

@@ -16,10 +16,12 @@ front camera must confirm the gap, or it stops; it re-plans when the prediction 
 
 from __future__ import annotations
 
+import enum
 import math
 import time
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -45,13 +47,11 @@ from leftturn.planning.approach import (
     plan_grid,
     warm_plan_grid,
 )
-from leftturn.planning.conflicts import QueueStart, sightings
+from leftturn.planning.conflicts import EXACT, Interval, QueueStart, Uncertainty, sightings
 from leftturn.planning.gaps import (
-    EXACT,
-    Interval,
-    Uncertainty,
     camera_uncertainty,
     earliest_gap_s,
+    first_outside_s,
     following_step_s,
     is_gap,
     keep_promises,
@@ -101,74 +101,286 @@ class CAVObservation:
     """Connected opposing vehicles' replies to its gap request (V2V, beyond the paper)."""
 
 
-@dataclass
-class SituationAwareCAV:
-    """The paper's controller; returns a speed command every step."""
+class Mode(enum.Enum):
+    """What the CAV is doing (its plan's state)."""
 
-    spec: CAVSpec
-    junction: JunctionMap
-    vehicle: VehicleSpec
-    conflict: ConflictSpec
-    intent: IntentSpec
-    v2i: V2ISpec
-    camera_range_m: float
-    opposing_max_speed_mps: float
-    """Top speed assumed for an opposing vehicle nobody has seen yet."""
-    follower_position_std_m: float = 0.05
-    """Error of eq. (1)'s follower position (GPS and rear camera together), m."""
-    safety: SafetySpec = SafetySpec()
-    rsu_uncertainty: Uncertainty = EXACT
-    """How far the roadside unit's constant-speed prediction may be off."""
-    camera_uncertainty: Uncertainty = EXACT
-    """The same for its own front camera's detections."""
-    own_position_std_m: float = 0.0
-    """Error of its own position estimate (after the localiser), m."""
-    queue: QueueStart | None = None
-    """How it predicts standing opposing vehicles (a queue pulling away)."""
-    follow_step_s: float | None = None
-    """The least time between two opposing vehicles of a lane leaving its conflict area
-    (planning.gaps.following_step_s); None: each predicted as if alone."""
-    recogniser: Recogniser = field(init=False)
-    level: LevelEstimator = field(init=False)
-    """Its estimate of the follower's aggressiveness level (``intent.level``)."""
-    level_at_entry: float | None = field(default=None, init=False)
-    plan: ApproachPlan | None = field(default=None, init=False)
-    mode: str = field(default="approach", init=False)
-    crossed_s: float | None = field(default=None, init=False)
-    outflow: ProfileResult | None = field(default=None, init=False)
-    aggressive_at_entry: bool | None = field(default=None, init=False)
-    posterior_at_entry: float | None = field(default=None, init=False)
-    plans_made: int = field(default=0, init=False)
-    camera_aborts: int = field(default=0, init=False)
-    held_in_junction: int = field(default=0, init=False)
-    """Times it crossed the stop line without a confirmed gap and held short of the
-    first conflict area instead."""
-    hurried: bool = field(default=False, init=False)
-    solve_times_s: list[float] = field(default_factory=list, init=False)
-    _last_plan_s: float = field(default=-math.inf, init=False)
-    _pull_s: float | None = field(default=None, init=False)
-    _pull_lead_m: float = field(default=0.0, init=False)
-    request_gaps: bool = False
-    """Ask connected opposing vehicles (V2V) to keep out of the conflict areas while it
-    needs them (``[cooperation]``, beyond the paper)."""
-    windows: tuple[LaneWindow, ...] = field(default=(), init=False)
-    """What it asks for after its latest decision."""
-    _wanted: tuple[float, float, ProfileResult] | None = field(default=None, init=False)
-    cooperator_min_speed_mps: float = CooperationSpec.model_fields["min_speed_mps"].default
-    """The slowest a connected opposing vehicle drives while it keeps a promise
-    (``cooperation.min_speed_mps``), m/s."""
-    _promises: tuple[YieldPromise, ...] = field(default=(), init=False)
-    _offset_cache: dict[tuple[ProfileResult, float], dict[int, Interval]] = field(
-        default_factory=dict, init=False
-    )
-    _planned_class: bool | float | None = field(default=None, init=False)
-    _aim_cruise_mps: float | None = field(default=None, init=False)
+    APPROACH = "approach"
+    """On a plan that reaches the stop line in a gap."""
+    STOPLINE = "stopline"
+    """No gap it can reach: to the stop line, to go the first moment one opens."""
+    HELD = "held"
+    """Over the stop line without a confirmed gap: holding short of the first area."""
+    PULLING = "pulling"
+    """Committed from standing: pulling away from the stop line on the outflow."""
+    TURN = "turn"
+    """Past the stop line, turning on its outflow."""
+
+    @property
+    def committed(self) -> bool:
+        """It will cross the conflict areas whatever comes (V2V requests say so)."""
+        return self in (Mode.TURN, Mode.PULLING)
+
+
+K = TypeVar("K", bound=Hashable)
+V = TypeVar("V")
+
+
+class BoundedMemo(Generic[K, V]):
+    """A named cache of at most ``bound`` results of a pure computation, emptied when full
+    (what it holds never changes a result, only how soon it comes)."""
+
+    def __init__(self, name: str, bound: int) -> None:
+        self.name = name
+        self.bound = bound
+        self._held: dict[K, V] = {}
+
+    def get(self, key: K, make: Callable[[], V]) -> V:
+        hit = self._held.get(key)
+        if hit is None:
+            if len(self._held) >= self.bound:
+                self._held.clear()
+            hit = self._held[key] = make()
+        return hit
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+
+class FollowerBelief:
+    """Step A: what the CAV believes of the vehicle behind it, from its rear camera and
+    GPS: the estimate of eq. (1) (Kalman or raw differences), the Bayes classifier of eqs.
+    2-6 and the aggressiveness level."""
+
+    def __init__(self, intent: IntentSpec, position_std_m: float) -> None:
+        self.intent = intent
+        self.recogniser = Recogniser(intent)
+        self.level = LevelEstimator(intent)
+        self.estimator = (
+            KalmanEstimator(
+                jerk_psd=intent.kalman_jerk_psd, position_std_m=max(position_std_m, 0.05)
+            )
+            if intent.estimator == "kalman"
+            else RawEstimator()
+        )
+
+    def update(self, t_s: float, own_route_pos_m: float, rear: RearReading | None) -> None:
+        """One step's rear-camera reading (None: nothing seen) at its own position."""
+        if rear is None:
+            return
+        est = self.estimator.update(t_s, own_route_pos_m, rear.relative_position_m)
+        moving = est.speed_mps is not None and est.speed_mps >= self.intent.min_speed_mps
+        if moving and (est.accel_mps2 is not None or est.headway_s is not None):
+            self.recogniser.update(t_s, est.accel_mps2, est.headway_s)
+        if moving and est.accel_mps2 is not None:
+            self.level.update(est.accel_mps2)
+
+    def hurry_share(self, hurry_by: str) -> float:
+        """How much of ``peak_margin_mps`` it may use now: by the class (all or nothing,
+        the paper) or by the estimated level, in quarters (a few cruise grids, each solved
+        once)."""
+        if hurry_by == "level":
+            lvl = self.level.level
+            return 0.0 if lvl is None else round(lvl * 4.0) / 4.0
+        return 1.0 if self.recogniser.aggressive is True else 0.0
+
+    def planning_class(self, hurry_by: str) -> bool | float | None:
+        """What a plan was made for: a change re-plans."""
+        return self.recogniser.aggressive if hurry_by == "class" else self.hurry_share(hurry_by)
+
+
+@dataclass
+class Course:
+    """Steps C and D as they stand: the mode, the plan in force and the outflow it turns
+    on, and what the next re-plan starts from."""
+
+    mode: Mode = Mode.APPROACH
+    plan: ApproachPlan | None = None
+    outflow: ProfileResult | None = None
+    crossed_s: float | None = None
+    """When it crossed the stop line (when it pulled away, for a pull from standing)."""
+    pull_s: float | None = None
+    """When it pulled away from standing at the line (None: it did not)."""
+    pull_lead_m: float = 0.0
+    """How far short of the stop line it stood when it pulled away, m."""
+    last_plan_s: float = -math.inf
+    planned_class: bool | float | None = None
+    """The follower's class (or hurry share) the last plan was made for."""
+    aim_cruise_mps: float | None = None
     """The cruise speed of the last plan chosen (or tried): where the next re-plan looks
     closely."""
-    _grid_cache: dict = field(default_factory=dict, init=False)
-    _occ_memo: dict[tuple, tuple[object, dict[int, list[Interval]]]] = field(
-        default_factory=dict, init=False
-    )
+    wanted: tuple[float, float, ProfileResult] | None = None
+    """(when, arrival s, outflow) of its fastest crossing at the last plan: what it asks
+    connected opposing vehicles for, with no gap."""
+
+
+@dataclass
+class Tally:
+    """The bookkeeping for the summary: counts, solve times and the belief at entry."""
+
+    plans_made: int = 0
+    camera_aborts: int = 0
+    held_in_junction: int = 0
+    """Times it crossed the stop line without a confirmed gap and held short of the
+    first conflict area instead."""
+    hurried: bool = False
+    solve_times_s: list[float] = field(default_factory=list)
+    aggressive_at_entry: bool | None = None
+    posterior_at_entry: float | None = None
+    level_at_entry: float | None = None
+
+    def at_entry(self, belief: FollowerBelief) -> None:
+        self.aggressive_at_entry = belief.recogniser.aggressive
+        self.posterior_at_entry = belief.recogniser.posterior
+        self.level_at_entry = belief.level.level
+
+    def summary(self, belief: FollowerBelief) -> dict[str, Any]:
+        times = self.solve_times_s
+        return {
+            "intent_aggressive": self.aggressive_at_entry,
+            "intent_posterior": self.posterior_at_entry,
+            "intent_latched": belief.recogniser.latched,
+            "intent_level": math.nan if self.level_at_entry is None else self.level_at_entry,
+            "plans": self.plans_made,
+            "camera_aborts": self.camera_aborts,
+            "held_in_junction": self.held_in_junction,
+            "hurried": self.hurried,
+            "plan_solve_median_s": float(np.median(times)) if times else math.nan,
+            "plan_solve_p99_s": float(np.quantile(times, 0.99)) if times else math.nan,
+        }
+
+
+@dataclass(frozen=True)
+class _Moment:
+    """What this step's signal and V2V replies make of the predictions."""
+
+    blocked: tuple = ()
+    """Stop-line arrival times the signal forbids."""
+    queue: QueueStart | None = None
+    """The queue prediction under this step's signal."""
+    promises: tuple[YieldPromise, ...] = ()
+
+
+class SituationAwareCAV:
+    """The paper's controller; returns a speed command every step.
+
+    Its parts, each with one owner: the configuration (set here, never changed), its
+    ``belief`` of the follower (step A), its ``course`` (steps C and D: the mode, the plan
+    and the outflow), its ``tally`` for the summary, and two named, bounded caches.
+    """
+
+    def __init__(
+        self,
+        spec: CAVSpec,
+        junction: JunctionMap,
+        vehicle: VehicleSpec,
+        conflict: ConflictSpec,
+        intent: IntentSpec,
+        v2i: V2ISpec,
+        camera_range_m: float,
+        opposing_max_speed_mps: float,
+        follower_position_std_m: float = 0.05,
+        safety: SafetySpec | None = None,
+        rsu_uncertainty: Uncertainty = EXACT,
+        camera_uncertainty: Uncertainty = EXACT,
+        own_position_std_m: float = 0.0,
+        queue: QueueStart | None = None,
+        follow_step_s: float | None = None,
+        request_gaps: bool = False,
+        cooperator_min_speed_mps: float | None = None,
+    ) -> None:
+        """``opposing_max_speed_mps``: top speed assumed for an opposing vehicle nobody has
+        seen yet. ``follower_position_std_m``: error of eq. (1)'s follower position (GPS
+        and rear camera together), m. ``rsu_uncertainty`` / ``camera_uncertainty``: how
+        far the roadside unit's / its front camera's constant-speed prediction may be off.
+        ``own_position_std_m``: error of its own position estimate (after the localiser),
+        m. ``queue``: how it predicts standing opposing vehicles (a queue pulling away).
+        ``follow_step_s``: the least time between two opposing vehicles of a lane leaving
+        its conflict area (``planning.gaps.following_step_s``; None: each predicted as if
+        alone). ``request_gaps``: ask connected opposing vehicles (V2V) to keep out of the
+        conflict areas while it needs them (``[cooperation]``, beyond the paper).
+        ``cooperator_min_speed_mps``: the slowest a connected opposing vehicle drives
+        while it keeps a promise (``cooperation.min_speed_mps``; None: its default), m/s.
+        """
+        self.spec = spec
+        self.junction = junction
+        self.vehicle = vehicle
+        self.conflict = conflict
+        self.intent = intent
+        self.v2i = v2i
+        self.camera_range_m = camera_range_m
+        self.opposing_max_speed_mps = opposing_max_speed_mps
+        self.follower_position_std_m = follower_position_std_m
+        self.safety = safety if safety is not None else SafetySpec()
+        self.rsu_uncertainty = rsu_uncertainty
+        self.camera_uncertainty = camera_uncertainty
+        self.own_position_std_m = own_position_std_m
+        self.queue = queue
+        self.follow_step_s = follow_step_s
+        self.request_gaps = request_gaps
+        self.cooperator_min_speed_mps = (
+            CooperationSpec().min_speed_mps
+            if cooperator_min_speed_mps is None
+            else cooperator_min_speed_mps
+        )
+
+        self.belief = FollowerBelief(intent, follower_position_std_m)
+        self.course = Course()
+        self.tally = Tally()
+        self.windows: tuple[LaneWindow, ...] = ()
+        """What it asks for after its latest decision."""
+        self._now = _Moment(queue=queue)
+
+        self._bounds = ProfileBounds.from_spec(spec)
+        self._hurry_bounds = ProfileBounds.from_spec(
+            spec, inflow_max_duration_s=spec.aggressive_inflow_max_duration_s
+        )
+        self._buffers = conflict.buffers_m()
+        # Its own occupations widen by its own position error: it may be further on, or
+        # further back, than it believes.
+        own_err = self.safety.noise_sigmas * own_position_std_m
+        self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
+        self._margin = self.safety.pet_margin_s
+        # Past the stop line this far (its own error included), its rear has left every
+        # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
+        self._clear_m = (
+            max(c.leader_out_m for c in junction.conflicts)
+            + junction.vehicle_length_m
+            + self._own_buffers[1]
+        )
+        first = min(c.leader_in_m for c in junction.conflicts)
+        # Past the stop line unconfirmed, it stops this far on: short of the first area.
+        self._hold_m = max(first - self._own_buffers[0] - spec.stop_margin_m, 0.0)
+        # A plan must survive the camera's confirmation later, so it keeps the camera's
+        # error as slack even on the roadside unit's exact report.
+        self._camera_plan_uncertainty = replace(camera_uncertainty, drift_mps2=0.0)
+        self._rsu_plan_uncertainty = replace(
+            self._camera_plan_uncertainty,
+            position_std_m=max(rsu_uncertainty.position_std_m, camera_uncertainty.position_std_m),
+            speed_std_mps=max(rsu_uncertainty.speed_std_mps, camera_uncertainty.speed_std_mps),
+        )
+
+        # Its own occupations of each conflict area relative to the stop-line crossing, by
+        # (outflow, lead): plans share a few outflows; waiting at the line makes new leads.
+        self._offset_memo: BoundedMemo[tuple[ProfileResult, float], dict[int, Interval]] = (
+            BoundedMemo("own occupations by outflow", 512)
+        )
+        # The opposing occupations predicted from one reading, by (reading, envelope, queue
+        # rule, promises): a step asks several times (the plan, the confirmation), and a
+        # delayed message is the same for many steps.
+        self._occupation_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = (
+            BoundedMemo("opposing occupations by reading", 8)
+        )
+        # The coarse and fine cruise grids, by cruise bounds (one per hurry share).
+        shares = (0.0, 0.25, 0.5, 0.75, 1.0) if spec.hurry_by == "level" else (0.0, 1.0)
+        self._grid_memo: BoundedMemo[tuple[float, float], tuple[int, np.ndarray]] = BoundedMemo(
+            "cruise grids by bounds", 2 * len(shares)
+        )
+        # What every re-plan reuses is solved now, before the first decision is timed: the
+        # cruise grids' distance-free inflows and the check that every inflow end speed
+        # has an outflow. _make_plan pairs the hurry bounds with the hurried cruise grid.
+        for share in shares:
+            _, both = self._grids(self._cruise_bounds(share))
+            warm_plan_grid(both, self._profile_bounds(share))
 
     @classmethod
     def from_scenario(
@@ -203,105 +415,53 @@ class SituationAwareCAV:
             cooperator_min_speed_mps=spec.cooperation.min_speed_mps,
         )
 
-    def __post_init__(self) -> None:
-        self._blocked: tuple = ()  # arrival times the signal forbids (set each step)
-        self._queue_now = self.queue  # the queue prediction under this step's signal
-        self.recogniser = Recogniser(self.intent)
-        self.level = LevelEstimator(self.intent)
-        self._estimator = (
-            KalmanEstimator(
-                jerk_psd=self.intent.kalman_jerk_psd,
-                position_std_m=max(self.follower_position_std_m, 0.05),
-            )
-            if self.intent.estimator == "kalman"
-            else RawEstimator()
-        )
-        self._bounds = ProfileBounds.from_spec(self.spec)
-        self._hurry_bounds = ProfileBounds.from_spec(
-            self.spec, inflow_max_duration_s=self.spec.aggressive_inflow_max_duration_s
-        )
-        self._buffers = self.conflict.buffers_m()
-        # Its own occupations widen by its own position error: it may be further on, or
-        # further back, than it believes.
-        own_err = self.safety.noise_sigmas * self.own_position_std_m
-        self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
-        self._margin = self.safety.pet_margin_s
-        # Past the stop line this far (its own error included), its rear has left every
-        # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
-        self._clear_m = (
-            max(c.leader_out_m for c in self.junction.conflicts)
-            + self.junction.vehicle_length_m
-            + self._own_buffers[1]
-        )
-        first = min(c.leader_in_m for c in self.junction.conflicts)
-        # Past the stop line unconfirmed, it stops this far on: short of the first area.
-        self._hold_m = max(first - self._own_buffers[0] - self.spec.stop_margin_m, 0.0)
-        # A plan must survive the camera's confirmation later, so it keeps the camera's
-        # error as slack even on the roadside unit's exact report.
-        self._camera_plan_uncertainty = replace(self.camera_uncertainty, drift_mps2=0.0)
-        self._rsu_plan_uncertainty = replace(
-            self._camera_plan_uncertainty,
-            position_std_m=max(
-                self.rsu_uncertainty.position_std_m, self.camera_uncertainty.position_std_m
-            ),
-            speed_std_mps=max(
-                self.rsu_uncertainty.speed_std_mps, self.camera_uncertainty.speed_std_mps
-            ),
-        )
-        # What every re-plan reuses is solved now, before the first decision is timed: the
-        # cruise grids' distance-free inflows and the check that every inflow end speed
-        # has an outflow.
-        # _make_plan pairs the hurry bounds with the hurried cruise grid, and only them.
-        shares = (0.0, 0.25, 0.5, 0.75, 1.0) if self.spec.hurry_by == "level" else (0.0, 1.0)
-        for share in shares:
-            _, both = self._grids(self._cruise_bounds(share))
-            warm_plan_grid(both, self._profile_bounds(share))
+    # -- what the episode reads -------------------------------------------------------------
+    @property
+    def mode(self) -> Mode:
+        return self.course.mode
 
-    # -- A: intent ------------------------------------------------------------------------
-    def _update_intent(self, obs: CAVObservation) -> None:
-        if obs.rear is None:
-            return
-        est = self._estimator.update(obs.ego.t_s, obs.ego.route_pos_m, obs.rear.relative_position_m)
-        moving = est.speed_mps is not None and est.speed_mps >= self.intent.min_speed_mps
-        if moving and (est.accel_mps2 is not None or est.headway_s is not None):
-            self.recogniser.update(obs.ego.t_s, est.accel_mps2, est.headway_s)
-        if moving and est.accel_mps2 is not None:
-            self.level.update(est.accel_mps2)
+    @property
+    def committed(self) -> bool:
+        return self.course.mode.committed
+
+    @property
+    def plan(self) -> ApproachPlan | None:
+        return self.course.plan
+
+    @property
+    def outflow(self) -> ProfileResult | None:
+        return self.course.outflow
+
+    @property
+    def recogniser(self) -> Recogniser:
+        return self.belief.recogniser
 
     # -- B: prediction --------------------------------------------------------------------
     def _sighted(self, observed, t_ref_s: float):
         """The observed vehicles as predictions take them, with the promises kept."""
         vehicles = sightings(observed)
-        if not self._promises:
+        if not self._now.promises:
             return vehicles
         return keep_promises(
             vehicles,
             t_ref_s,
-            self._promises,
+            self._now.promises,
             self.junction,
             self._buffers[0],
             self.cooperator_min_speed_mps,
         )
 
-    def _memo(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
-        """One prediction per reading, envelope, queue rule and promises: a step asks
-        several times (the plan, the confirmation), and a delayed message is the same for
-        many steps."""
-        key = (id(reading), commit, self._queue_now, self._promises)
-        hit = self._occ_memo.get(key)
-        if hit is not None and hit[0] is reading:
-            return hit[1]
-        if len(self._occ_memo) >= 8:
-            self._occ_memo.clear()
-        occ = make()
-        self._occ_memo[key] = (reading, occ)
-        return occ
+    def _predicted(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
+        """One prediction per reading, envelope, queue rule and promises. The memo keeps
+        the reading itself, so its ``id`` is no other object's while it is held."""
+        key = (id(reading), commit, self._now.queue, self._now.promises)
+        return self._occupation_memo.get(key, lambda: (reading, make()))[1]
 
     def _v2i_occupations(self, msg: V2IMessage, commit: bool = False) -> dict[int, list[Interval]]:
         """Predicted occupations from the roadside unit's report. ``commit``: for the
         decision to enter, with the drivers' possible speed changes over the horizon too
         (a plan made far ahead is re-checked all the way, so it need not carry them)."""
-        return self._memo(
+        return self._predicted(
             msg,
             commit,
             lambda: predicted_occupations(
@@ -319,7 +479,7 @@ class SituationAwareCAV:
                 ),
                 max_speed_mps=self.opposing_max_speed_mps,
                 uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
-                queue=self._queue_now,
+                queue=self._now.queue,
                 follow_step_s=self.follow_step_s,
             ),
         )
@@ -329,7 +489,7 @@ class SituationAwareCAV:
     ) -> dict[int, list[Interval]]:
         # The camera confirms what it sees; what lies beyond its range is the roadside
         # unit's to report.
-        return self._memo(
+        return self._predicted(
             front,
             commit,
             lambda: predicted_occupations(
@@ -338,58 +498,45 @@ class SituationAwareCAV:
                 self.junction,
                 *self._buffers,
                 uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
-                queue=self._queue_now,
+                queue=self._now.queue,
                 follow_step_s=self.follow_step_s,
             ),
         )
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
         """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short).
-
-        They depend on the outflow (and the lead) alone, and plans share a few cached
-        outflows, so the root finding runs once per outflow, not several times every step.
-        """
-        key = (outflow, lead_m)
-        cached = self._offset_cache.get(key)
-        if cached is None:
-            if len(self._offset_cache) >= 512:
-                self._offset_cache.clear()  # bounded: waiting at the line makes new leads
-            cached = self._offset_cache[key] = occupation_offsets(
+        They depend on the outflow (and the lead) alone: the root finding runs once per
+        outflow, not several times every step."""
+        return self._offset_memo.get(
+            (outflow, lead_m),
+            lambda: occupation_offsets(
                 (lambda t: outflow.position(t) - lead_m) if lead_m else outflow.position,
                 self.junction,
                 *self._own_buffers,
-            )
-        return cached
+            ),
+        )
 
     # -- C + D: the plan ------------------------------------------------------------------
-    def _hurry_share(self) -> float:
-        """How much of ``peak_margin_mps`` it may use now: by the class (all or nothing,
-        the paper) or by the estimated level, in quarters (a few cruise grids, each solved
-        once)."""
-        if self.spec.hurry_by == "level":
-            lvl = self.level.level
-            return 0.0 if lvl is None else round(lvl * 4.0) / 4.0
-        return 1.0 if self.recogniser.aggressive is True else 0.0
-
     def _cruise_bounds(self, share: float | None = None) -> tuple[float, float]:
         limit = self.junction.major_speed_mps
         if share is None:
-            share = self._hurry_share()
+            share = self.belief.hurry_share(self.spec.hurry_by)
         return self.spec.min_cruise_mps, limit + share * self.spec.peak_margin_mps
 
     def _profile_bounds(self, share: float) -> ProfileBounds:
         return self._hurry_bounds if share >= 0.5 else self._bounds
 
     def _make_plan(self, t: float, v: float, d: float, occ) -> ApproachPlan | None:
-        share = self._hurry_share()
+        course = self.course
+        share = self.belief.hurry_share(self.spec.hurry_by)
         bounds = self._profile_bounds(share)
         coarse, both = self._grids(self._cruise_bounds(share))
         # Re-plan incrementally: the gap last aimed at is most likely the one to aim at
         # again, so the fine grid's cruise speeds close around the last choice are solved
         # in the same pass (the refinement toward the aim then rarely needs its own).
         rows = np.arange(coarse)
-        if self._aim_cruise_mps is not None:
-            near = np.abs(both[coarse:] - self._aim_cruise_mps) <= _NEAR_CRUISE_MPS
+        if course.aim_cruise_mps is not None:
+            near = np.abs(both[coarse:] - course.aim_cruise_mps) <= _NEAR_CRUISE_MPS
             rows = np.concatenate([rows, coarse + np.flatnonzero(near)])
         grid = plan_grid(t, v, d, both, self.spec.accel_mps2, bounds, rows=rows)
         # The earliest and latest crossings are the coarse grid's, as without the extras.
@@ -399,45 +546,46 @@ class SituationAwareCAV:
         first = int(fits[np.argmin(grid.arrival_s[fits])])
         offsets = self._offsets(grid.plan(first).outflow)
         # Its fastest crossing: what it asks connected opposing vehicles for, with no gap.
-        self._wanted = (t, float(grid.arrival_s[first]), grid.plan(first).outflow)
+        course.wanted = (t, float(grid.arrival_s[first]), grid.plan(first).outflow)
         target = earliest_gap_s(
             occ,
             offsets,
             float(grid.arrival_s[first]),
             float(grid.arrival_s[fits].max()),
             self._margin,
-            self._blocked,
+            self._now.blocked,
         )
         if target is None:
             return None
         chosen = plan_for_arrival_grid(grid, target, coarse)
         if chosen is None:
             return None
-        self._aim_cruise_mps = chosen.cruise_mps
+        course.aim_cruise_mps = chosen.cruise_mps
         if not self._gap(chosen.arrival_s, self._offsets(chosen.outflow), occ):
             return None
-        self.plans_made += 1
-        self.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
+        self.tally.plans_made += 1
+        self.tally.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
         return chosen
 
     def _grids(self, bounds: tuple[float, float]) -> tuple[int, np.ndarray]:
         """The coarse cruise grid's size and the coarse grid followed by the fine one."""
-        hit = self._grid_cache.get(bounds)
-        if hit is None:
+
+        def make() -> tuple[int, np.ndarray]:
             coarse = cruise_grid(bounds)
             fine = cruise_grid(bounds, step_mps=_FINE_CRUISE_STEP_MPS)
-            hit = self._grid_cache[bounds] = (coarse.size, np.concatenate([coarse, fine]))
-        return hit
+            return coarse.size, np.concatenate([coarse, fine])
+
+        return self._grid_memo.get(bounds, make)
 
     def _plan_still_good(self, occ) -> bool:
-        p = self.plan
+        p = self.course.plan
         return p is not None and self._gap(p.arrival_s, self._offsets(p.outflow), occ)
 
     def _gap(self, arrival_s: float, offsets: dict[int, Interval], *occupations) -> bool:
         """A stop-line crossing at ``arrival_s`` keeps the margin to every predicted
         occupation (of each source: V2I, camera) and falls where the signal allows."""
         return all(
-            is_gap(occ, offsets, arrival_s, self._margin, self._blocked) for occ in occupations
+            is_gap(occ, offsets, arrival_s, self._margin, self._now.blocked) for occ in occupations
         )
 
     # -- the step -------------------------------------------------------------------------
@@ -454,13 +602,14 @@ class SituationAwareCAV:
         or, with no gap it can reach, on the earliest crossing it could make (pulling
         away from the stop line, or its fastest approach). Empty once it has left them
         all."""
-        if self.mode == "turn" and self.crossed_s is not None and self.outflow is not None:
-            lead = self._pull_lead_m if self._pull_s is not None else 0.0
-            start, offsets = self.crossed_s, self._offsets(self.outflow, lead)
-        elif self.mode == "pulling" and self.outflow is not None and self._pull_s is not None:
-            start, offsets = self._pull_s, self._offsets(self.outflow, self._pull_lead_m)
-        elif self.plan is not None:
-            start, offsets = self.plan.arrival_s, self._offsets(self.plan.outflow)
+        c = self.course
+        if c.mode is Mode.TURN and c.crossed_s is not None and c.outflow is not None:
+            lead = c.pull_lead_m if c.pull_s is not None else 0.0
+            start, offsets = c.crossed_s, self._offsets(c.outflow, lead)
+        elif c.mode is Mode.PULLING and c.outflow is not None and c.pull_s is not None:
+            start, offsets = c.pull_s, self._offsets(c.outflow, c.pull_lead_m)
+        elif c.plan is not None:
+            start, offsets = c.plan.arrival_s, self._offsets(c.plan.outflow)
         else:
             # No gap it can reach: it asks for its soonest crossing, anew each step. The
             # request slides with the clock, so the vehicles that agree slow down early and
@@ -470,6 +619,7 @@ class SituationAwareCAV:
         return _lane_windows(start, offsets, after_s=t)
 
     def _fresh_ask(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
+        wanted = self.course.wanted
         if d <= self.spec.stop_margin_m + 1.0 and v <= 0.5:
             pull = outflow_for(round(v, 6), self._bounds)
             # From standing at the line: the soonest it could go is a second from now, or
@@ -478,8 +628,8 @@ class SituationAwareCAV:
             if not pull.success or start is None:
                 return ()
             offsets = self._offsets(pull, lead_m=max(d, 0.0))
-        elif self._wanted is not None and t - self._wanted[0] <= self.spec.replan_s + 1e-9:
-            start, offsets = self._wanted[1], self._offsets(self._wanted[2])
+        elif wanted is not None and t - wanted[0] <= self.spec.replan_s + 1e-9:
+            start, offsets = wanted[1], self._offsets(wanted[2])
             if self._signal_allows(start) != start:
                 return ()  # its fastest crossing falls on red: nothing to ask for
         else:
@@ -490,32 +640,28 @@ class SituationAwareCAV:
         """The first stop-line arrival from ``arrival_s`` on that its signal allows
         (None: none it knows of). Asking for a gap it could not use on red would only
         spend the opposing vehicles' patience before its green."""
-        moved = True
-        while moved:
-            moved = False
-            for lo, hi in self._blocked:
-                if lo <= arrival_s < hi:
-                    if math.isinf(hi):
-                        return None
-                    arrival_s, moved = hi + 1e-6, True
-        return arrival_s
+        t = first_outside_s(sorted(self._now.blocked), arrival_s)
+        return None if math.isinf(t) else t
 
     def _decide(self, obs: CAVObservation) -> float:
-        self._promises = obs.promises
+        c = self.course
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
         sig = obs.signal
-        self._blocked = signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t)
-        self._queue_now = queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes)
-        self._update_intent(obs)
-        if self.mode != "turn" and d <= 0.0 and (self.plan is not None or self.mode == "pulling"):
+        self._now = _Moment(
+            signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t),
+            queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
+            obs.promises,
+        )
+        self.belief.update(ego.t_s, ego.route_pos_m, obs.rear)
+        if c.mode is not Mode.TURN and d <= 0.0 and (c.plan is not None or c.mode is Mode.PULLING):
             self._enter(t, v)
-        elif self.mode not in ("turn", "held") and d <= 0.0 and v > 0.5:
+        elif c.mode not in (Mode.TURN, Mode.HELD) and d <= 0.0 and v > 0.5:
             # Over the line without a confirmed gap: hold before the first conflict area.
-            self.mode = "held"
-            self.held_in_junction += 1
-        if self.mode == "turn":
+            c.mode = Mode.HELD
+            self.tally.held_in_junction += 1
+        if c.mode is Mode.TURN:
             if -d >= self._clear_m:
                 # Every conflict area behind it: on to the road's limit, as any driver
                 # (its outflow's end speed was for the areas; a joined junction's turn
@@ -523,9 +669,9 @@ class SituationAwareCAV:
                 cruise = min(v + self.spec.accel_mps2 * dt, self.junction.minor_speed_mps)
                 return self._limit(v, max(cruise, self._turn_speed(t + dt)), dt)
             return self._limit(v, self._turn_speed(t + dt), dt)
-        if self.mode == "pulling" and self.outflow is not None:
+        if c.mode is Mode.PULLING and c.outflow is not None:
             # Committed: pulling away from the stop line on the outflow profile.
-            return self._limit(v, self.outflow.speed(t + dt - self._pull_s), dt)
+            return self._limit(v, c.outflow.speed(t + dt - c.pull_s), dt)
         if obs.v2i is None:
             # Not yet in radio range: get going, within the limit.
             cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)
@@ -534,33 +680,31 @@ class SituationAwareCAV:
         # the decision to enter is taken.
         commit = self._within_check(v, d)
         occ = self._v2i_occupations(obs.v2i, commit=commit)
-        cls = self.recogniser.aggressive if self.spec.hurry_by == "class" else self._hurry_share()
+        cls = self.belief.planning_class(self.spec.hurry_by)
         good = self._plan_still_good(occ)
-        replan = (
-            not good or cls != self._planned_class or t - self._last_plan_s >= self.spec.replan_s
-        )
+        replan = not good or cls != c.planned_class or t - c.last_plan_s >= self.spec.replan_s
         if replan and d > self.spec.stop_margin_m + 1.0:
             t_solve = time.perf_counter()
             fresh = self._make_plan(t, v, d, occ)
-            self.solve_times_s.append(time.perf_counter() - t_solve)
+            self.tally.solve_times_s.append(time.perf_counter() - t_solve)
             if fresh is not None:
-                self.plan, good = fresh, True  # _make_plan returns only gaps
-            self._last_plan_s, self._planned_class = t, cls
+                c.plan, good = fresh, True  # _make_plan returns only gaps
+            c.last_plan_s, c.planned_class = t, cls
         if not good:
-            self.plan = None
-        if self.plan is not None and commit:
+            c.plan = None
+        if c.plan is not None and commit:
             cam = self._camera_occupations(obs.front, commit=True)
-            if not self._gap(self.plan.arrival_s, self._offsets(self.plan.outflow), cam):
-                self.plan = None
-                self.camera_aborts += 1
-        if self.plan is not None:
-            self.mode = "approach"
+            if not self._gap(c.plan.arrival_s, self._offsets(c.plan.outflow), cam):
+                c.plan = None
+                self.tally.camera_aborts += 1
+        if c.plan is not None:
+            c.mode = Mode.APPROACH
             # Track the plan's position, not just its speed: SUMO integrates each step at
             # the commanded speed, and the timing at the conflict areas is the plan's point.
-            cmd = (self.plan.position(t + dt) + d) / dt
+            cmd = (c.plan.position(t + dt) + d) / dt
             if d <= max(cmd, 0.0) * dt + 1e-6 and not self._entry_confirmed(obs, occ, t, d, cmd):
-                self.plan = None
-                self.camera_aborts += 1
+                c.plan = None
+                self.tally.camera_aborts += 1
             else:
                 return self._limit(v, cmd, dt)
         return self._stop_line(obs, occ, t, v, d, dt)
@@ -568,10 +712,11 @@ class SituationAwareCAV:
     def _entry_confirmed(self, obs: CAVObservation, occ, t: float, d: float, cmd: float) -> bool:
         """About to cross the stop line this step: is it a gap now, by the latest V2I
         prediction and by the camera, for the crossing as it will really happen?"""
-        if self.plan is None:
+        plan = self.course.plan
+        if plan is None:
             return False
         arrival = t + d / max(cmd, 1e-3)
-        offsets = self._offsets(self.plan.outflow)
+        offsets = self._offsets(plan.outflow)
         occ = self._v2i_occupations(obs.v2i, commit=True) if obs.v2i is not None else occ
         cam = self._camera_occupations(obs.front, commit=True)
         return self._gap(arrival, offsets, occ, cam)
@@ -581,10 +726,11 @@ class SituationAwareCAV:
 
     def _stop_line(self, obs: CAVObservation, occ, t: float, v: float, d: float, dt: float):
         """No gap it can reach: be at the stop line, go the first moment one opens."""
-        if self.mode != "held":
-            self.mode = "stopline"
+        c = self.course
+        if c.mode is not Mode.HELD:
+            c.mode = Mode.STOPLINE
         room = d - self.spec.stop_margin_m
-        if self.mode == "held":
+        if c.mode is Mode.HELD:
             room = d + self._hold_m
         if room <= 0.5 and v <= 0.5:
             pull = outflow_for(round(v, 6), self._bounds)
@@ -594,10 +740,10 @@ class SituationAwareCAV:
                     occ = self._v2i_occupations(obs.v2i, commit=True)
                 cam = self._camera_occupations(obs.front, commit=True)
                 if self._gap(t, offsets, occ, cam):
-                    self.mode = "pulling"
-                    self.outflow = pull
-                    self._pull_s = t
-                    self._pull_lead_m = d
+                    c.mode = Mode.PULLING
+                    c.outflow = pull
+                    c.pull_s = t
+                    c.pull_lead_m = d
                     return self._limit(v, pull.speed(dt), dt)
             return self._limit(v, 0.0, dt)
         allowed = math.sqrt(2.0 * self.vehicle.comfort_decel_mps2 * max(room, 0.0))
@@ -605,23 +751,22 @@ class SituationAwareCAV:
         return self._limit(v, min(cruise, allowed), dt)
 
     def _enter(self, t: float, v: float) -> None:
-        self.mode = "turn"
-        self.crossed_s = t
-        self.aggressive_at_entry = self.recogniser.aggressive
-        self.posterior_at_entry = self.recogniser.posterior
-        self.level_at_entry = self.level.level
-        if self.outflow is not None and self._pull_s is not None:
-            self.crossed_s = self._pull_s  # the outflow started when it pulled away
-        elif self.plan is not None:
-            self.outflow = self.plan.outflow
+        c = self.course
+        c.mode = Mode.TURN
+        c.crossed_s = t
+        self.tally.at_entry(self.belief)
+        if c.outflow is not None and c.pull_s is not None:
+            c.crossed_s = c.pull_s  # the outflow started when it pulled away
+        elif c.plan is not None:
+            c.outflow = c.plan.outflow
         else:
-            self.outflow = outflow_for(round(v, 6), self._bounds)
+            c.outflow = outflow_for(round(v, 6), self._bounds)
 
     def _turn_speed(self, t: float) -> float:
-        out = self.outflow
-        if out is None or not out.success or self.crossed_s is None:
+        c = self.course
+        if c.outflow is None or not c.outflow.success or c.crossed_s is None:
             return self.junction.minor_speed_mps
-        return min(out.speed(t - self.crossed_s), self.junction.minor_speed_mps)
+        return min(c.outflow.speed(t - c.crossed_s), self.junction.minor_speed_mps)
 
     def _limit(self, v: float, cmd: float, dt: float) -> float:
         lo = v - self.vehicle.emergency_decel_mps2 * dt
@@ -629,19 +774,4 @@ class SituationAwareCAV:
         return max(0.0, min(max(cmd, lo), hi))
 
     def summary(self) -> dict[str, Any]:
-        return {
-            "intent_aggressive": self.aggressive_at_entry,
-            "intent_posterior": self.posterior_at_entry,
-            "intent_latched": self.recogniser.latched,
-            "intent_level": math.nan if self.level_at_entry is None else self.level_at_entry,
-            "plans": self.plans_made,
-            "camera_aborts": self.camera_aborts,
-            "held_in_junction": self.held_in_junction,
-            "hurried": self.hurried,
-            "plan_solve_median_s": float(np.median(self.solve_times_s))
-            if self.solve_times_s
-            else math.nan,
-            "plan_solve_p99_s": float(np.quantile(self.solve_times_s, 0.99))
-            if self.solve_times_s
-            else math.nan,
-        }
+        return self.tally.summary(self.belief)

@@ -18,9 +18,10 @@ from typing import Any
 import pandas as pd
 
 from leftturn.config import MAX_SEED, ScenarioSpec
+from leftturn.control.cooperative import OpposingFleet
 from leftturn.errors import InputError
 from leftturn.experiment import cache
-from leftturn.experiment.agents import Agent, OpposingFleet, check_names, make_agents, make_fleet
+from leftturn.experiment.agents import Agent, check_names, make_agents, make_fleet
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m

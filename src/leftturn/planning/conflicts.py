@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
 
 from leftturn.scenario.geometry import JunctionMap
 
@@ -29,6 +29,79 @@ def sightings(observed: Iterable[Sighting]) -> Iterator[tuple[int, float, float,
     acceleration m/s^2) of each observed vehicle: the form every occupation prediction
     takes."""
     return ((o.lane, o.to_stop_line_m, o.speed_mps, o.accel_mps2) for o in observed)
+
+
+class Interval(NamedTuple):
+    """[start_s, end_s), s (a tuple: predictions make many of them every step)."""
+
+    start_s: float
+    end_s: float
+
+    def overlaps(self, other: Interval) -> bool:
+        return self.start_s < other.end_s and other.start_s < self.end_s
+
+
+@dataclass(frozen=True, slots=True)
+class Uncertainty:
+    """How far a constant-speed prediction of an opposing vehicle may be off.
+
+    The position error at ``horizon_s`` after the observation is the observation's own
+    error (``position_std_m``) plus the speed error carried over the horizon
+    (``speed_std_mps``), both Gaussian and independent, taken ``sigmas`` times; a driver
+    may also change speed by up to ``drift_mps2`` (1/2 a t^2). All zero: the exact
+    constant-speed prediction.
+    """
+
+    position_std_m: float = 0.0
+    speed_std_mps: float = 0.0
+    sigmas: float = 0.0
+    drift_mps2: float = 0.0
+    line_band_m: float = 0.0
+    """A vehicle below the queue speed seen up to this far past its stop line stands at
+    it (it stops at its line, not beyond; a tracker that saw it brake may still place it
+    a metre or two on), m."""
+    exact: bool = field(init=False, compare=False, repr=False)
+    """All zero: the exact constant-speed prediction."""
+    nearer_m: float = field(init=False, compare=False, repr=False)
+    faster_mps: float = field(init=False, compare=False, repr=False)
+    _half_drift: float = field(init=False, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # Asked for every predicted vehicle: worked out once.
+        exact = not (
+            self.position_std_m
+            or self.speed_std_mps
+            or self.sigmas
+            or self.drift_mps2
+            or self.line_band_m
+        )
+        object.__setattr__(self, "exact", exact)
+        object.__setattr__(self, "nearer_m", self.sigmas * self.position_std_m)
+        object.__setattr__(self, "faster_mps", self.sigmas * self.speed_std_mps)
+        object.__setattr__(self, "_half_drift", 0.5 * self.drift_mps2)
+
+    def widen_s(self, horizon_s: float, speed_mps: float) -> float:
+        """Time by which an occupation predicted ``horizon_s`` ahead is widened, s: the
+        position error then (the observation's, and its speed error carried over the
+        horizon, ``sigmas`` times; a speed change of up to ``drift_mps2``) over the speed
+        (at least 0.1 m/s). An occupation without end stays without end."""
+        if math.isinf(horizon_s):
+            return 0.0
+        h = horizon_s if horizon_s > 0.0 else 0.0
+        noise = math.hypot(self.position_std_m, h * self.speed_std_mps)
+        error = self.sigmas * noise + self._half_drift * h * h
+        return error / (speed_mps if speed_mps > 0.1 else 0.1)
+
+    def observation_error(self) -> tuple[float, float]:
+        """(m nearer, m/s faster) than observed that a vehicle predicted to wait is taken
+        to be: its observation's errors, ``sigmas`` times. A waiting vehicle's queue model
+        starts from there (it pulls away as fast as a queue may, so speed changes are in
+        it already), instead of an interval widened by an error divided by a speed that
+        is nearly zero."""
+        return self.nearer_m, self.faster_mps
+
+
+EXACT = Uncertainty()
 
 
 @dataclass(frozen=True)
@@ -54,10 +127,13 @@ class QueueStart:
             self.speed_mps, self.accel_mps2, self.top_speed_mps, not_before_s, self.stop_decel_mps2
         )
 
-    @property
-    def holds_moving(self) -> bool:
-        """Does :func:`held_entry_s` apply (held for a while, and a braking to reckon)?"""
-        return self.stop_decel_mps2 > 0.0 and 0.0 < self.not_before_s < math.inf
+    holds_moving: bool = field(init=False, compare=False, repr=False)
+    """Does :func:`held_entry_s` apply (held for a while, and a braking to reckon)? (Asked
+    for every predicted vehicle: worked out once.)"""
+
+    def __post_init__(self) -> None:
+        held = self.stop_decel_mps2 > 0.0 and 0.0 < self.not_before_s < math.inf
+        object.__setattr__(self, "holds_moving", held)
 
 
 def waiting_entry_s(
@@ -136,58 +212,93 @@ def time_to_travel_s(
 
 
 def occupation_window(
-    to_entry_m: float,
-    to_exit_m: float,
+    to_stop_line_m: float,
     speed_mps: float,
+    accel_mps2: float,
+    entry_m: float,
+    exit_m: float,
     length_m: float,
     buffer_in_m: float,
     buffer_out_m: float,
     queue: QueueStart | None = None,
-    line_to_entry_m: float | None = None,
-    accel_mps2: float = 0.0,
     top_speed_mps: float = math.inf,
-) -> tuple[float, float] | None:
-    """(enter, leave), s from now, of one opposing vehicle on its conflict area; None once
-    it is past. ``to_entry_m`` is how far its front is from where its body first overlaps
-    the area, ``to_exit_m`` how far its rear is from where its body last does
-    (:class:`~leftturn.scenario.geometry.ConflictPoint`'s ``opposing_in_m`` and
+    uncertainty: Uncertainty | None = None,
+    t_ref_s: float = 0.0,
+) -> Interval | None:
+    """When one opposing vehicle, seen at ``t_ref_s``, occupies its conflict area, s; None
+    once it is past. The one definition every prediction of the opposing stream uses (the
+    CAV's, the base AVs' rule, the cooperating vehicles').
+
+    It is seen ``to_stop_line_m`` before its stop line at ``speed_mps``, ``accel_mps2``;
+    ``entry_m`` and ``exit_m`` are where, past that line, its body first and last overlaps
+    the area (:class:`~leftturn.scenario.geometry.ConflictPoint`'s ``opposing_in_m`` and
     ``opposing_out_m``). It occupies the area from when its front is ``buffer_in_m``
     before the entry until its rear is ``buffer_out_m`` past the exit (interpretation.md,
-    eqs. 8-11), at constant speed, or as :class:`QueueStart` says for a standing one;
-    while the queue is held, one that can stop for its red (:func:`stops_for_red`, with
-    ``line_to_entry_m`` from its stop line to the entry) waits: a standing one pulls away
-    only after the hold, a moving one enters no earlier than :func:`held_entry_s` says;
-    both stay in the way until seen moving on. One seen speeding up (``accel_mps2`` > 0)
-    enters as early as going on at that rate up to ``top_speed_mps`` brings it (a car
-    pulling away from a signal upstream); one seen slowing down leaves as late as going on
-    slowing at that rate brings it, never if it would stop first (a car slowing for a
-    lower speed inside a joined junction). Each enters no later, and leaves no sooner,
-    than at constant speed."""
-    v = max(speed_mps, 0.1)
-    leave = (to_exit_m + length_m + buffer_out_m) / v
+    eqs. 8-11), at constant speed (at least 0.1 m/s). One seen speeding up enters as early
+    as going on at that rate up to ``top_speed_mps`` brings it (a car pulling away from a
+    signal upstream); one seen slowing down leaves as late as going on slowing brings it,
+    never if it would stop first (a car slowing for a lower speed inside a joined
+    junction). Each enters no later, and leaves no sooner, than at constant speed.
+
+    One slower than ``queue.speed_mps`` is a queue that may pull away at any moment
+    (:func:`waiting_entry_s`; while the queue is held, one that can stop for its red waits
+    for the end of the hold, :func:`stops_for_red`), in the way until seen moving on. While
+    the queue is held, a moving one that can stop for its red enters no earlier than
+    :func:`held_entry_s` says, and stays in the way.
+
+    With an ``uncertainty`` other than the exact one the window widens on each side by
+    :meth:`Uncertainty.widen_s` over the time to that side; one predicted to wait is not
+    widened but predicted from its observation moved nearer and faster
+    (:meth:`Uncertainty.observation_error`; seen up to ``line_band_m`` past its line it
+    counts as at it), and one held at its line enters no earlier than the widened
+    constant-speed prediction.
+    """
+    to_entry = to_stop_line_m + entry_m
+    v = speed_mps if speed_mps > 0.1 else 0.1
+    leave = (to_stop_line_m + exit_m + length_m + buffer_out_m) / v
     if leave <= 0.0:
         return None
-    enter = max((to_entry_m - buffer_in_m) / v, 0.0)
+    enter = max((to_entry - buffer_in_m) / v, 0.0)
     if accel_mps2 > 0.0:
-        enter = time_to_travel_s(to_entry_m - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
+        enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
     elif accel_mps2 < 0.0:
-        leave = time_to_brake_through_s(to_exit_m + length_m + buffer_out_m, speed_mps, -accel_mps2)
-    if queue is not None and speed_mps < queue.speed_mps:
-        stopping = line_to_entry_m is not None and stops_for_red(
-            queue, to_entry_m - line_to_entry_m, speed_mps
+        leave = time_to_brake_through_s(
+            to_stop_line_m + exit_m + length_m + buffer_out_m, speed_mps, -accel_mps2
         )
-        enter = waiting_entry_s(queue, to_entry_m - buffer_in_m, speed_mps, stopping)
-        leave = math.inf
-    elif queue is not None and queue.holds_moving and line_to_entry_m is not None:
+    waits = queue is not None and speed_mps < queue.speed_mps
+    held = queue is not None and queue.holds_moving
+    if uncertainty is None or uncertainty.exact:
+        if waits:
+            stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
+            enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
+            return Interval(t_ref_s + enter, math.inf)
+        if held:
+            late = held_entry_s(queue, to_stop_line_m, entry_m - buffer_in_m, speed_mps)  # type: ignore[arg-type]
+            if late is not None and late > enter:
+                return Interval(t_ref_s + late, math.inf)
+        return Interval(t_ref_s + enter, t_ref_s + leave)
+    nearer, faster = uncertainty.nearer_m, uncertainty.faster_mps
+    if waits:
+        # At a walking pace it can stop anywhere: whether it waits for its red is which
+        # side of its line it is (Uncertainty.line_band_m).
+        stopping = held and stops_for_red(
+            queue, to_stop_line_m + uncertainty.line_band_m, speed_mps
+        )  # type: ignore[arg-type]
+        early = waiting_entry_s(
+            queue,  # type: ignore[arg-type]
+            to_entry - buffer_in_m - nearer,
+            speed_mps + faster,
+            stopping,
+        )
+        return Interval(t_ref_s + early, math.inf)
+    wide_in = uncertainty.widen_s(enter, v)
+    if held:
         late = held_entry_s(
-            queue,
-            to_entry_m - line_to_entry_m,
-            line_to_entry_m - buffer_in_m,
-            speed_mps,
-        )
-        if late is not None and late > enter:
-            enter, leave = late, math.inf
-    return enter, leave
+            queue, to_stop_line_m - nearer, entry_m - buffer_in_m, speed_mps + faster
+        )  # type: ignore[arg-type]
+        if late is not None and late > enter - wide_in:
+            return Interval(t_ref_s + late, math.inf)
+    return Interval(t_ref_s + enter - wide_in, t_ref_s + leave + uncertainty.widen_s(leave, v))
 
 
 def first_occupation_s(
@@ -204,29 +315,23 @@ def first_occupation_s(
     m, speed in m/s, acceleration in m/s^2: :func:`sightings`). 0 when one occupies it
     now; infinity for none coming.
     """
-    best = math.inf
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     length = junction.vehicle_length_m
-    queue_speed = queue.speed_mps if queue is not None else -math.inf
-    held = queue is not None and queue.holds_moving
-    # A base AV asks every step about every vehicle it sees: occupation_window's entry
-    # written out, the same arithmetic in the same order (tests/test_gaps.py, to the bit).
+    best = math.inf
     for lane, to_stop_line_m, speed_mps, accel_mps2 in approaches:
-        to_entry = to_stop_line_m + entry[lane]
-        v = max(speed_mps, 0.1)
-        if (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v <= 0.0:
-            continue  # already past the area
-        enter = max((to_entry - buffer_in_m) / v, 0.0)
-        if accel_mps2 > 0.0:
-            enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top_speed_mps)
-        if speed_mps < queue_speed:
-            stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
-            enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
-        elif held:
-            late = held_entry_s(queue, to_stop_line_m, entry[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
-            if late is not None and late > enter:
-                enter = late
-        if enter < best:
-            best = enter
+        w = occupation_window(
+            to_stop_line_m,
+            speed_mps,
+            accel_mps2,
+            entry[lane],
+            exit_[lane],
+            length,
+            buffer_in_m,
+            buffer_out_m,
+            queue,
+            top_speed_mps,
+        )
+        if w is not None and w.start_s < best:
+            best = w.start_s
     return best

@@ -12,64 +12,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
-from typing import NamedTuple
 
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
 from leftturn.planning.conflicts import (
+    EXACT,
+    Interval,
     QueueStart,
-    held_entry_s,
+    Uncertainty,
+    occupation_window,
     stops_for_red,
-    time_to_brake_through_s,
     time_to_travel_s,
-    waiting_entry_s,
 )
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.state import PROTECTED, is_green
-
-
-@dataclass(frozen=True, slots=True)
-class Uncertainty:
-    """How far a constant-speed prediction of an opposing vehicle may be off.
-
-    The position error at ``horizon_s`` after the observation is the observation's own
-    error (``position_std_m``) plus the speed error carried over the horizon
-    (``speed_std_mps``), both Gaussian and independent, taken ``sigmas`` times; a driver
-    may also change speed by up to ``drift_mps2`` (1/2 a t^2). All zero: the exact
-    constant-speed prediction.
-    """
-
-    position_std_m: float = 0.0
-    speed_std_mps: float = 0.0
-    sigmas: float = 0.0
-    drift_mps2: float = 0.0
-    line_band_m: float = 0.0
-    """A vehicle below the queue speed seen up to this far past its stop line stands at
-    it (it stops at its line, not beyond; a tracker that saw it brake may still place it
-    a metre or two on), m."""
-
-    def position_error_m(self, horizon_s: float) -> float:
-        h = max(horizon_s, 0.0)
-        noise = math.hypot(self.position_std_m, h * self.speed_std_mps)
-        return self.sigmas * noise + 0.5 * self.drift_mps2 * h * h
-
-    def widen_s(self, horizon_s: float, speed_mps: float) -> float:
-        """Time by which an occupation predicted ``horizon_s`` ahead is widened, s (an
-        occupation without end stays without end)."""
-        if math.isinf(horizon_s):
-            return 0.0
-        return self.position_error_m(horizon_s) / max(speed_mps, 0.1)
-
-    def observation_error(self) -> tuple[float, float]:
-        """(m nearer, m/s faster) than observed that a vehicle predicted to wait is taken
-        to be: its observation's errors, ``sigmas`` times. A waiting vehicle's queue model
-        starts from there (it pulls away as fast as a queue may, so speed changes are in
-        it already), instead of an interval widened by an error divided by a speed that
-        is nearly zero."""
-        return self.sigmas * self.position_std_m, self.sigmas * self.speed_std_mps
-
-
-EXACT = Uncertainty()
 
 
 def queue_under(queue: QueueStart | None, state: str, time_to_change_s: float, foes: Iterable = ()):
@@ -160,16 +115,6 @@ def camera_uncertainty(
     )
 
 
-class Interval(NamedTuple):
-    """[start_s, end_s), s (a tuple: predictions make many of them every step)."""
-
-    start_s: float
-    end_s: float
-
-    def overlaps(self, other: Interval) -> bool:
-        return self.start_s < other.end_s and other.start_s < self.end_s
-
-
 def predicted_occupations(
     vehicles: Iterable[tuple[int, float, float, float]],
     t_ref_s: float,
@@ -208,78 +153,26 @@ def predicted_occupations(
     where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
-    # The loop runs for every vehicle of every message, several times a step:
-    # occupation_window, waiting_entry_s, held_entry_s and Uncertainty.widen_s written out
-    # in it, the same arithmetic in the same order (tests/test_gaps.py holds it to them,
-    # to the last bit).
-    exact = uncertainty == EXACT
-    pos_std, speed_std = uncertainty.position_std_m, uncertainty.speed_std_mps
-    nearer, faster = uncertainty.observation_error()
-    band = uncertainty.line_band_m
-    sigmas, half_drift = uncertainty.sigmas, 0.5 * uncertainty.drift_mps2
-    queue_speed = queue.speed_mps if queue is not None else -math.inf
     held = queue is not None and queue.holds_moving
-    hypot, inf, new = math.hypot, math.inf, Interval
-    top = max_speed_mps if max_speed_mps is not None else inf
+    top = max_speed_mps if max_speed_mps is not None else math.inf
     for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
-        to_entry = to_stop_line_m + entry[lane]
-        v = speed_mps if speed_mps > 0.1 else 0.1
-        leave = (to_stop_line_m + exit_[lane] + length + buffer_out_m) / v
-        if leave <= 0.0:
-            continue  # already past the area
-        enter = max((to_entry - buffer_in_m) / v, 0.0)
-        if accel_mps2 > 0.0:
-            enter = time_to_travel_s(to_entry - buffer_in_m, speed_mps, accel_mps2, top)
-        elif accel_mps2 < 0.0:
-            leave = time_to_brake_through_s(
-                to_stop_line_m + exit_[lane] + length + buffer_out_m, speed_mps, -accel_mps2
-            )
-        if exact:
-            if speed_mps < queue_speed:
-                stopping = held and stops_for_red(queue, to_stop_line_m, speed_mps)  # type: ignore[arg-type]
-                enter = waiting_entry_s(queue, to_entry - buffer_in_m, speed_mps, stopping)  # type: ignore[arg-type]
-                leave = inf
-            elif held:
-                late = held_entry_s(queue, to_stop_line_m, entry[lane] - buffer_in_m, speed_mps)  # type: ignore[arg-type]
-                if late is not None and late > enter:
-                    enter, leave = late, inf
-            out[lane].append(new(t_ref_s + enter, t_ref_s + leave))
-            if track:
-                where[lane].append(to_stop_line_m)
-            continue
-        if speed_mps < queue_speed:
-            # At a walking pace it can stop anywhere: whether it waits for its red is
-            # which side of its line it is (Uncertainty.line_band_m).
-            stopping = held and stops_for_red(queue, to_stop_line_m + band, speed_mps)  # type: ignore[arg-type]
-            early = waiting_entry_s(
-                queue,  # type: ignore[arg-type]
-                to_entry - buffer_in_m - nearer,
-                speed_mps + faster,
-                stopping,
-            )
-            out[lane].append(new(t_ref_s + early, inf))
-            if track:
-                where[lane].append(to_stop_line_m)
-            continue
-        h = max(enter, 0.0)
-        wide_in = (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v
-        h = max(leave, 0.0)
-        wide_out = (
-            (sigmas * hypot(pos_std, h * speed_std) + half_drift * h * h) / v if h < inf else 0.0
+        w = occupation_window(
+            to_stop_line_m,
+            speed_mps,
+            accel_mps2,
+            entry[lane],
+            exit_[lane],
+            length,
+            buffer_in_m,
+            buffer_out_m,
+            queue,
+            top,
+            uncertainty,
+            t_ref_s,
         )
-        if held:
-            late = held_entry_s(
-                queue,  # type: ignore[arg-type]
-                to_stop_line_m - nearer,
-                entry[lane] - buffer_in_m,
-                speed_mps + faster,
-            )
-            if late is not None and late > enter - wide_in:
-                out[lane].append(new(t_ref_s + late, inf))
-                if track:
-                    where[lane].append(to_stop_line_m)
-                continue
-        out[lane].append(new(t_ref_s + enter - wide_in, t_ref_s + leave + wide_out))
+        if w is None:
+            continue  # already past the area
+        out[lane].append(w)
         if track:
             where[lane].append(to_stop_line_m)
     if coverage_m is not None and max_speed_mps is not None:
@@ -347,6 +240,8 @@ def keep_promises(
     promiser was at ``t_ref_s``; a promise never brings a vehicle earlier."""
     out = list(vehicles)
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    length = junction.vehicle_length_m
     taken: set[int] = set()
     for p in promises:
         if p.lane not in entry:
@@ -360,8 +255,11 @@ def keep_promises(
             continue
         lane, to_stop, speed, _ = out[best_k]
         taken.add(best_k)
-        predicted_entry = (to_stop + entry[lane] - buffer_in_m) / max(speed, 0.1)
-        if p.not_before_s - t_ref_s > predicted_entry:
+        # When it would enter at constant speed (a promiser has not entered yet).
+        predicted = occupation_window(
+            to_stop, speed, 0.0, entry[lane], exit_[lane], length, buffer_in_m, buffer_in_m
+        )
+        if predicted is not None and p.not_before_s - t_ref_s > predicted.start_s:
             # The vehicle at the slowest speed that enters just when it promised: entry
             # no earlier, and the longest stay it may have.
             at = (p.not_before_s - t_ref_s) * slowest_mps - entry[lane] + buffer_in_m
@@ -440,16 +338,21 @@ def earliest_gap_s(
     blocked: tuple[Interval, ...] = (),
 ) -> float | None:
     """The first stop-line arrival time in [earliest_s, latest_s] that is a gap, or None."""
-    t = earliest_s
-    for start, end in forbidden_arrivals(occupations, offsets, margin_s, blocked):
-        # An arrival exactly at an end is moved past it too: at the boundary the own and
-        # the opposing occupation touch, and recomputed in another order they overlap.
-        if end < t:
-            continue
-        if start > t:
-            break
-        t = end + 1e-6  # just past the boundary, whatever the rounding
+    t = first_outside_s(forbidden_arrivals(occupations, offsets, margin_s, blocked), earliest_s)
     return t if t <= latest_s else None
+
+
+def first_outside_s(intervals: Iterable[Interval], t_s: float) -> float:
+    """The first time from ``t_s`` on outside every one of ``intervals`` (sorted by start),
+    s; infinite if none. A time exactly at an end is moved past it too: at the boundary an
+    own and an opposing occupation touch, and recomputed in another order they overlap."""
+    for start, end in intervals:
+        if end < t_s:
+            continue
+        if start > t_s:
+            break
+        t_s = end + 1e-6  # just past the boundary, whatever the rounding
+    return t_s
 
 
 def is_gap(
