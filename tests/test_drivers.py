@@ -113,6 +113,25 @@ def test_required_decel_known_answers() -> None:
     assert required_decel_mps2(5.0, LeadPerception(27.0, 10.0, 0.0), 2.0) == 0.0
 
 
+def test_a_braking_leader_is_mirrored_only_where_the_closing_in_ends_before_it_stops() -> None:
+    """Known answers of the third reading (the leader's deceleration plus the closing-in's):
+    it binds only if the gap would close before the leader has stopped; from further back
+    the leader's stopping point binds (v^2 / 2 (space + its stopping distance))."""
+    # 20 m/s, 18.5 m of space behind a leader at 15 m/s braking at 1 (stops in 15 s):
+    # closing 5 m/s takes 2 x 18.5 / 5 = 7.4 s < 15 s: 1 + 25 / 37 = 1.676.
+    lead = LeadPerception(gap_m=20.0, speed_mps=15.0, accel_mps2=-1.0)
+    assert required_decel_mps2(20.0, lead, 1.5) == pytest.approx(1.0 + 25.0 / 37.0)
+    # 89.5 m behind a leader braking at 7.5 from 13.14 m/s (stops in 1.75 s, 11.5 m) while
+    # closing at 0.26 m/s: its stop binds, 13.4^2 / 2 (88 + 11.5) = 0.90, not 7.5 (the
+    # one-step -7.5 m/s^2 spike of a held-out 1000 veh/h/lane episode, seed 5178).
+    far = LeadPerception(gap_m=89.5, speed_mps=13.14, accel_mps2=-7.5)
+    stop_m = 13.14**2 / 15.0
+    assert required_decel_mps2(13.4, far, 1.5) == pytest.approx(13.4**2 / (2 * (88.0 + stop_m)))
+    driver = AggressiveDriver(AggressiveDriverSpec())
+    accel = driver.accel(DriverObservation(0.0, 13.4, 13.4, far, DT))
+    assert accel > -1.0 and driver.state == "cruise"
+
+
 def test_free_road_holds_the_limit() -> None:
     for driver in (AggressiveDriver(AggressiveDriverSpec()), NormalDriver(NormalDriverSpec())):
         v = 0.0

@@ -83,6 +83,40 @@ def test_it_hurries_only_behind_a_follower_it_judged_aggressive(runs) -> None:
     assert len(hurried) > 0
 
 
+def one_step_spikes(follower: pd.DataFrame) -> list[float]:
+    """Times of one-step decelerations of 3 m/s^2 or more with both neighbouring steps
+    braking less than 1 m/s^2 (a driver does not slam the brakes for one step)."""
+    a = follower["accel_mps2"].to_numpy()
+    t = follower["time_s"].to_numpy()
+    return [
+        float(t[i])
+        for i in range(1, len(a) - 1)
+        if a[i] <= -3.0 and a[i - 1] > -1.0 and a[i + 1] > -1.0
+    ]
+
+
+@pytest.mark.slow
+@pytest.mark.sumo
+def test_the_follower_never_makes_a_one_step_spike(spec, tmp_path) -> None:
+    """Over 200 held-out seeds at 1000 veh/h/lane behind the situation-aware CAV (one of
+    200 had a -7.5 m/s^2 step 89 m behind a CAV braking hard: the driver mirrored the
+    leader's deceleration although it would have stopped long before the gap closed)."""
+    sweep = SweepSpec(
+        volumes_vphpl=(1000.0,),
+        seeds=tuple(range(5001, 5201)),
+        strategies=("situation-aware",),
+        scenario=spec,
+    )
+    with ResultsStore(tmp_path / "spikes.sqlite") as store:
+        report = run_sweep(sweep, store, workers=2)
+        assert len(report.keys) == 200
+        traj = store.trajectories()
+    follower = traj[traj["vid"] == "follower"]
+    spikes = {k: one_step_spikes(g.sort_values("time_s")) for k, g in follower.groupby("key")}
+    assert len(spikes) == 200
+    assert not {k: v for k, v in spikes.items() if v}
+
+
 @settings(max_examples=120, deadline=None)
 @given(
     pos=st.floats(0.0, 380.0),

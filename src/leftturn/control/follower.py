@@ -39,8 +39,12 @@ def required_decel_mps2(v_mps: float, lead: LeadPerception, standstill_gap_m: fl
         lead_stop = lead.speed_mps**2 / (2.0 * -lead.accel_mps2)
         need = max(need, v_mps * v_mps / (2.0 * (space + lead_stop)))
         if dv > 0.0 and lead.speed_mps > 0.0:
-            # Closing in on a braking leader: its deceleration plus the closing-in's.
-            need = max(need, -lead.accel_mps2 + dv * dv / (2.0 * space))
+            # Closing in on a braking leader: its deceleration plus the closing-in's, if
+            # that closing-in would end before the leader stops (beyond, the leader's stop
+            # above binds; mirroring a leader's hard braking from far behind was a one-step
+            # spike of the follower's).
+            if 2.0 * space / dv < lead.speed_mps / -lead.accel_mps2:
+                need = max(need, -lead.accel_mps2 + dv * dv / (2.0 * space))
     return need
 
 
