@@ -5,7 +5,6 @@ from __future__ import annotations
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.conftest import hand_built_junction
 
 from leftturn.config import BaseAVSpec, ScenarioSpec, VehicleSpec
 from leftturn.control.base_av import (
@@ -16,13 +15,6 @@ from leftturn.control.base_av import (
     time_to_conflict_s,
 )
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading
-
-
-@pytest.fixture(scope="module")
-def junction():
-    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
-    return hand_built_junction()
-
 
 DT = 0.1
 detections = st.lists(
@@ -45,30 +37,32 @@ detections = st.lists(
     steps=st.integers(1, 5),
     kind=st.sampled_from([BaseAV1, BaseAV2]),
 )
-def test_av_command_within_limits(junction, pos, v, dets, steps, kind) -> None:
+def test_av_command_within_limits(hand_junction, pos, v, dets, steps, kind) -> None:
     veh = VehicleSpec()
-    ctrl = kind(BaseAVSpec(), junction, veh, stop_line_rule(ScenarioSpec(), junction))
+    ctrl = kind(BaseAVSpec(), hand_junction, veh, stop_line_rule(ScenarioSpec(), hand_junction))
     for k in range(steps):
         ego = EgoReading(k * DT, pos, 0.0, 0.0, v, 0.0)
         cmd = ctrl.act(AVObservation(ego, FrontReading(k * DT, tuple(dets)), DT))
         assert cmd >= 0.0
-        assert cmd <= max(v, junction.major_speed_mps) + 1e-9
+        assert cmd <= max(v, hand_junction.major_speed_mps) + 1e-9
         assert (cmd - v) / DT <= veh.max_accel_mps2 + 1e-6
         assert (v - cmd) / DT <= veh.emergency_decel_mps2 + 1e-6
         pos += cmd * DT
         v = cmd
 
 
-def test_gap_known_answers(junction) -> None:
-    c1 = junction.conflict(1)
+def test_gap_known_answers(hand_junction) -> None:
+    c1 = hand_junction.conflict(1)
     buf_in, buf_out = 2.7, 1.5
     # Inner-lane car 100 m from its stop line at 10 m/s.
     det = Detection(lane=c1.opposing_lane, range_m=100.0, to_stop_line_m=100.0, speed_mps=10.0)
-    t = time_to_conflict_s(FrontReading(0.0, (det,)), junction, buf_in, buf_out)
+    t = time_to_conflict_s(FrontReading(0.0, (det,)), hand_junction, buf_in, buf_out)
     assert t == pytest.approx((100.0 + c1.opposing_in_m - buf_in) / 10.0)
     # A car in the conflict area now: no gap.
     inside = Detection(c1.opposing_lane, 5.0, -c1.opposing_s_m, 10.0)
-    assert time_to_conflict_s(FrontReading(0.0, (inside,)), junction, buf_in, buf_out) == 0.0
+    assert time_to_conflict_s(FrontReading(0.0, (inside,)), hand_junction, buf_in, buf_out) == 0.0
     # A car well past the area does not count; nobody seen: an endless gap.
     past = Detection(c1.opposing_lane, 20.0, -c1.opposing_s_m - 10.0, 10.0)
-    assert time_to_conflict_s(FrontReading(0.0, (past,)), junction, buf_in, buf_out) == float("inf")
+    assert time_to_conflict_s(FrontReading(0.0, (past,)), hand_junction, buf_in, buf_out) == float(
+        "inf"
+    )

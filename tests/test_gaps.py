@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-from tests.conftest import hand_built_junction
 
 from leftturn.config import V2ISpec
 from leftturn.planning import plan_outflow
@@ -21,38 +20,31 @@ from leftturn.planning.gaps import (
 )
 from leftturn.sensing.v2i import OpposingReport, V2IMessage, V2IReceiver
 
-
-@pytest.fixture(scope="module")
-def junction():
-    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
-    return hand_built_junction()
-
-
 BUF = (2.7, 1.5)
 
 
-def test_predicted_occupation_known_answer(junction) -> None:
-    c = junction.conflict(1)
-    occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0, 0.0)], 100.0, junction, *BUF)
+def test_predicted_occupation_known_answer(hand_junction) -> None:
+    c = hand_junction.conflict(1)
+    occ = predicted_occupations([(c.opposing_lane, 50.0, 10.0, 0.0)], 100.0, hand_junction, *BUF)
     (iv,) = occ[c.opposing_lane]
     # From its front 2.7 m before the area's entry to its rear 1.5 m past its exit.
     assert iv.start_s == pytest.approx(100.0 + (50.0 + c.opposing_in_m - 2.7) / 10.0)
     assert iv.end_s == pytest.approx(100.0 + (50.0 + c.opposing_out_m + 4.8 + 1.5) / 10.0)
-    assert occ[junction.conflict(2).opposing_lane] == []
+    assert occ[hand_junction.conflict(2).opposing_lane] == []
 
 
-def test_unseen_traffic_closes_the_horizon(junction) -> None:
-    occ = predicted_occupations([], 0.0, junction, *BUF, coverage_m=300.0, max_speed_mps=15.0)
-    for c in junction.conflicts:
+def test_unseen_traffic_closes_the_horizon(hand_junction) -> None:
+    occ = predicted_occupations([], 0.0, hand_junction, *BUF, coverage_m=300.0, max_speed_mps=15.0)
+    for c in hand_junction.conflicts:
         (iv,) = occ[c.opposing_lane]
         assert iv.start_s == pytest.approx((300.0 + c.opposing_in_m - 2.7) / 15.0)
         assert iv.end_s == math.inf
 
 
-def test_offsets_follow_the_outflow(junction) -> None:
+def test_offsets_follow_the_outflow(hand_junction) -> None:
     out = plan_outflow(2.5)
-    off = occupation_offsets(out.position, junction, *BUF)
-    first, second = junction.conflict(1), junction.conflict(2)
+    off = occupation_offsets(out.position, hand_junction, *BUF)
+    first, second = hand_junction.conflict(1), hand_junction.conflict(2)
     a, b = off[first.opposing_lane], off[second.opposing_lane]
     assert out.position(a.start_s) == pytest.approx(first.leader_in_m - 2.7, abs=1e-4)
     assert out.position(a.end_s) == pytest.approx(first.leader_out_m + 1.5 + 4.8, abs=1e-4)
@@ -189,7 +181,7 @@ def _reference_window(to_stop, c, out, speed, accel, length, b_in, b_out, queue,
     top=st.sampled_from([None, 16.7]),
 )
 def test_predicted_occupations_are_the_window_of_each_vehicle(
-    junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel, top
+    hand_junction, vehicles, t_ref, std, drift, band, queued, held_s, stop_decel, top
 ) -> None:
     """predicted_occupations is occupation_window over the vehicles, by lane and sorted,
     and the window is its definition (the oracle above, to within rounding: t_ref is added
@@ -201,11 +193,11 @@ def test_predicted_occupations_are_the_window_of_each_vehicle(
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
     top_ = math.inf if top is None else top
     got = predicted_occupations(
-        vehicles, t_ref, junction, *BUF, max_speed_mps=top, uncertainty=unc, queue=queue
+        vehicles, t_ref, hand_junction, *BUF, max_speed_mps=top, uncertainty=unc, queue=queue
     )
-    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
-    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
-    length = junction.vehicle_length_m
+    entry = {c.opposing_lane: c.opposing_in_m for c in hand_junction.conflicts}
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in hand_junction.conflicts}
+    length = hand_junction.vehicle_length_m
     expected = {lane: [] for lane in entry}
     for lane, d, v, a in vehicles:
         w = occupation_window(
@@ -229,16 +221,16 @@ def test_predicted_occupations_are_the_window_of_each_vehicle(
     stop_decel=st.sampled_from([0.0, 1.5]),
 )
 def test_first_occupation_is_the_earliest_exact_window(
-    junction, vehicles, queued, held_s, stop_decel
+    hand_junction, vehicles, queued, held_s, stop_decel
 ) -> None:
     """The base AVs' rule and the CAV's prediction read one definition: the first
     occupation is the earliest start of the exact predicted occupations, seen now."""
     from leftturn.planning.conflicts import QueueStart, first_occupation_s
 
     queue = QueueStart(5.0, 2.6, 15.0, held_s, stop_decel) if queued else None
-    occ = predicted_occupations(vehicles, 0.0, junction, *BUF, max_speed_mps=16.7, queue=queue)
+    occ = predicted_occupations(vehicles, 0.0, hand_junction, *BUF, max_speed_mps=16.7, queue=queue)
     expected = min((iv.start_s for ivs in occ.values() for iv in ivs), default=math.inf)
-    assert first_occupation_s(vehicles, junction, *BUF, queue, 16.7) == expected
+    assert first_occupation_s(vehicles, hand_junction, *BUF, queue, 16.7) == expected
 
 
 def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
@@ -275,7 +267,9 @@ def test_a_moving_vehicle_facing_red_waits_at_its_line_if_it_can_stop() -> None:
     assert QueueStart(5.0, 2.6, 15.0, 0.0, 1.5).held(4.0).holds_moving
 
 
-def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(junction) -> None:
+def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(
+    hand_junction,
+) -> None:
     """Known answers of the envelope for vehicles predicted to wait. Camera error 1.0 m
     and 0.5 m/s, 3 sigmas: a waiting vehicle is taken 3.0 m nearer and 1.5 m/s faster
     than seen, and its queue model starts from there (no widening divided by its 0.1 m/s
@@ -284,12 +278,17 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
 
     unc = Uncertainty(1.0, 0.5, 3.0, 0.3, line_band_m=3.0)
     assert unc.observation_error() == (3.0, 1.5)
-    c = junction.conflict(1)
+    c = hand_junction.conflict(1)
     lane, to_area = c.opposing_lane, c.opposing_in_m - BUF[0]
 
     def first(to_stop_m, speed_mps, queue, u=unc):
         (iv,) = predicted_occupations(
-            [(lane, to_stop_m, speed_mps, 0.0)], 100.0, junction, *BUF, uncertainty=u, queue=queue
+            [(lane, to_stop_m, speed_mps, 0.0)],
+            100.0,
+            hand_junction,
+            *BUF,
+            uncertainty=u,
+            queue=queue,
         )[lane]
         return iv
 
@@ -319,7 +318,7 @@ def test_a_waiting_vehicle_is_predicted_from_its_observation_moved_not_widened(j
     assert moving.end_s < math.inf
 
 
-def test_a_vehicle_speeding_up_is_predicted_to_go_on_speeding_up(junction) -> None:
+def test_a_vehicle_speeding_up_is_predicted_to_go_on_speeding_up(hand_junction) -> None:
     """Known answer: 80 m from its area at 8 m/s, speeding up at 2.6 m/s^2 to 16 m/s, it
     enters after (16-8)/2.6 s over 36.9 m, then 43.1 m at 16 m/s: 5.77 s (10 s at
     constant speed); it leaves no later than at constant speed. A braking one (or one
@@ -362,7 +361,7 @@ def test_an_accelerating_vehicle_never_arrives_before_its_prediction(d, v0, a, v
     assert t >= enter - dt - 1e-9
 
 
-def test_a_vehicle_slowing_down_is_predicted_to_go_on_slowing_down(junction) -> None:
+def test_a_vehicle_slowing_down_is_predicted_to_go_on_slowing_down(hand_junction) -> None:
     """Known answer: its rear 30 m from leaving its area at 7.6 m/s, slowing at 0.26
     m/s^2, it leaves after (7.6 - sqrt(7.6^2 - 2 0.26 30)) / 0.26 = 4.28 s (3.95 s at
     constant speed); slowing at 1 m/s^2 it stops first (28.9 m) and never leaves. Its
@@ -389,16 +388,16 @@ def test_a_red_without_an_end_ahead_blocks_every_arrival() -> None:
     assert signal_blocks("g", 4.0, "y", 100.0) == (Interval(104.0, math.inf),)
 
 
-def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(junction) -> None:
+def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(hand_junction) -> None:
     """Known answer: on one lane a car at 60 m doing 15 m/s behind one at 30 m doing 5 m/s
     would, alone, leave its area first; no driver passes the one ahead in its lane, so it
     leaves ``follow_step_s`` after it. Its start is untouched (it may still come as early
     as it alone would), and a car on another lane is not bound by either."""
-    c1, c2 = junction.conflict(1), junction.conflict(2)
+    c1, c2 = hand_junction.conflict(1), hand_junction.conflict(2)
     seen = [(c1.opposing_lane, 30.0, 5.0, 0.0), (c1.opposing_lane, 60.0, 15.0, 0.0)]
     seen.append((c2.opposing_lane, 60.0, 15.0, 0.0))
-    alone = predicted_occupations(seen, 0.0, junction, *BUF)
-    bound = predicted_occupations(seen, 0.0, junction, *BUF, follow_step_s=1.5)
+    alone = predicted_occupations(seen, 0.0, hand_junction, *BUF)
+    bound = predicted_occupations(seen, 0.0, hand_junction, *BUF, follow_step_s=1.5)
     slow_end = (30.0 + c1.opposing_out_m + 4.8 + BUF[1]) / 5.0
     fast = (60.0 + c1.opposing_in_m - BUF[0]) / 15.0
     assert sorted(alone[c1.opposing_lane])[0].end_s < slow_end  # the fast one, alone
@@ -449,7 +448,7 @@ def test_no_overtaking_only_delays_ends(cars, step) -> None:
                 assert out[i].end_s >= out[j].end_s + step - 1e-9
 
 
-def test_the_following_bound_is_off_by_default_and_reaches_both_controllers(junction) -> None:
+def test_the_following_bound_is_off_by_default_and_reaches_both_controllers(hand_junction) -> None:
     """``safety.follow_headway_s`` 0 (the default) predicts every vehicle alone; set, the
     step is that time gap plus a length and a minimum gap at the top opposing speed, and
     the base AVs' envelope and the CAV both carry it."""
@@ -458,12 +457,12 @@ def test_the_following_bound_is_off_by_default_and_reaches_both_controllers(junc
     from leftturn.control.situation_aware import SituationAwareCAV
     from leftturn.planning.gaps import following_step_s, opposing_top_speed_mps
 
-    assert following_step_s(ScenarioSpec(), junction) is None
+    assert following_step_s(ScenarioSpec(), hand_junction) is None
     spec = ScenarioSpec(safety=SafetySpec(follow_headway_s=1.0))
-    step = following_step_s(spec, junction)
+    step = following_step_s(spec, hand_junction)
     v = spec.vehicle
     assert step == pytest.approx(
-        1.0 + (v.length_m + v.min_gap_m) / opposing_top_speed_mps(spec, junction)
+        1.0 + (v.length_m + v.min_gap_m) / opposing_top_speed_mps(spec, hand_junction)
     )
-    assert stop_line_rule(spec, junction).follow_step_s == step
-    assert SituationAwareCAV.from_scenario(spec, junction).follow_step_s == step
+    assert stop_line_rule(spec, hand_junction).follow_step_s == step
+    assert SituationAwareCAV.from_scenario(spec, hand_junction).follow_step_s == step

@@ -8,69 +8,62 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.conftest import hand_built_junction
 
 from leftturn.config import SensorSpec
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.state import VehicleState
 
 
-@pytest.fixture(scope="module")
-def junction():
-    """The hand-built Table I map: these are pure-logic tests (no netconvert, no SUMO)."""
-    return hand_built_junction()
-
-
 def vs(vid, edge, lane, pos, odo, x, y, v=10.0, a=0.0) -> VehicleState:
     return VehicleState(vid, edge, lane, pos, x, y, v, a, odo)
 
 
-def leader_at(route_pos: float, junction) -> VehicleState:
-    start = junction.stop_line_route_m
+def leader_at(route_pos: float, hand_junction) -> VehicleState:
+    start = hand_junction.stop_line_route_m
     # On the approach, x runs towards the junction; position along the lane = odometer + start.
     lane_len = 369.0
     x = -7.6 - (start - route_pos)
     return vs("leader", "W2C", 1, lane_len - (start - route_pos), route_pos, x, -1.8)
 
 
-def test_gps_perfect_by_default(junction) -> None:
+def test_gps_perfect_by_default(hand_junction) -> None:
     g = Gps(SensorSpec(), np.random.default_rng(0))
-    own = leader_at(100.0, junction)
+    own = leader_at(100.0, hand_junction)
     r = g.measure(1.0, own)
     assert r.route_pos_m == 100.0 and r.speed_mps == 10.0
 
 
-def test_gps_noise_has_the_asked_spread(junction) -> None:
+def test_gps_noise_has_the_asked_spread(hand_junction) -> None:
     g = Gps(SensorSpec(gps_std_m=2.0), np.random.default_rng(1))
-    own = leader_at(100.0, junction)
+    own = leader_at(100.0, hand_junction)
     err = np.array([g.measure(0.0, own).route_pos_m - 100.0 for _ in range(4000)])
     assert err.mean() == pytest.approx(0.0, abs=0.15)
     assert err.std() == pytest.approx(2.0, rel=0.05)
 
 
-def test_rear_camera_sees_the_follower_within_range(junction) -> None:
-    cam = RearCamera(SensorSpec(), junction, np.random.default_rng(0))
-    own = leader_at(250.0, junction)
-    near = leader_at(150.0, junction)
+def test_rear_camera_sees_the_follower_within_range(hand_junction) -> None:
+    cam = RearCamera(SensorSpec(), hand_junction, np.random.default_rng(0))
+    own = leader_at(250.0, hand_junction)
+    near = leader_at(150.0, hand_junction)
     near = near._replace(vid="follower")
     r = cam.measure(0.0, own, {"leader": own, "follower": near})
     assert r is not None and r.relative_position_m == pytest.approx(-100.0)
-    far = leader_at(40.0, junction)
+    far = leader_at(40.0, hand_junction)
     far = far._replace(vid="follower")
     assert cam.measure(0.0, own, {"leader": own, "follower": far}) is None  # 210 m back
     other_lane = VehicleState(
         "follower", "W2C", 0, near.lane_pos_m, near.odometer_m, near.x_m, -5.4, 10.0, 0.0
     )
     assert cam.measure(0.0, own, {"follower": other_lane}) is None
-    ahead = leader_at(260.0, junction)
+    ahead = leader_at(260.0, hand_junction)
     ahead = ahead._replace(vid="follower")
     assert cam.measure(0.0, own, {"follower": ahead}) is None
 
 
-def test_front_camera_range_and_projection(junction) -> None:
-    cam = FrontCamera(SensorSpec(), junction, np.random.default_rng(0))
-    own = leader_at(330.0, junction)  # 7 m before the stop line
-    near = vs("opp0_1", "E2C", 0, junction.opposing_approach_m - 50.0, 0.0, 57.6, 5.4, 12.0)
+def test_front_camera_range_and_projection(hand_junction) -> None:
+    cam = FrontCamera(SensorSpec(), hand_junction, np.random.default_rng(0))
+    own = leader_at(330.0, hand_junction)  # 7 m before the stop line
+    near = vs("opp0_1", "E2C", 0, hand_junction.opposing_approach_m - 50.0, 0.0, 57.6, 5.4, 12.0)
     far = vs("opp1_1", "E2C", 1, 10.0, 0.0, 399.6, 1.8, 12.0)
     same_dir = vs("follower", "W2C", 1, 300.0, 300.0, -70.0, -1.8)
     r = cam.measure(0.0, own, {v.vid: v for v in (near, far, same_dir)})
@@ -88,13 +81,13 @@ def test_front_camera_range_and_projection(junction) -> None:
     speed=st.floats(0.0, 20.0),
     seed=st.integers(0, 2**16),
 )
-def test_front_camera_contract(junction, std, pos, speed, seed) -> None:
+def test_front_camera_contract(hand_junction, std, pos, speed, seed) -> None:
     cam = FrontCamera(
         SensorSpec(front_camera_distance_std_m=std, front_camera_speed_std_mps=std),
-        junction,
+        hand_junction,
         np.random.default_rng(seed),
     )
-    own = leader_at(330.0, junction)
+    own = leader_at(330.0, hand_junction)
     opp = vs("opp0_0", "E2C", 0, pos, 0.0, 409.6 - pos, 5.4, speed)
     r = cam.measure(0.0, own, {"opp0_0": opp})
     true_range = np.hypot(opp.x_m - own.x_m, opp.y_m - own.y_m)
@@ -104,10 +97,10 @@ def test_front_camera_contract(junction, std, pos, speed, seed) -> None:
         (d,) = r.detections
         assert d.speed_mps >= 0.0
         if std == 0.0:
-            assert d.to_stop_line_m == pytest.approx(junction.opposing_approach_m - pos)
+            assert d.to_stop_line_m == pytest.approx(hand_junction.opposing_approach_m - pos)
 
 
-def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
+def test_a_roadside_unit_sees_past_a_network_cut_short(hand_junction) -> None:
     """Coverage 300 m, an opposing approach of 90 m: a vehicle still beyond the network's
     edge is reported where it is on the road beyond, coming at its entry speed; due but not
     yet in the network, standing at the approach's start (held there by the traffic ahead:
@@ -120,7 +113,7 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     from leftturn.config import V2ISpec
     from leftturn.sensing.v2i import RoadsideUnit, Upstream
 
-    short = replace(junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
+    short = replace(hand_junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
     ups = (
         Upstream("opp0_0", 9.0, 0, 12.0),  # due before the first look
         Upstream("opp1_1", 15.0, 1, 12.0),
@@ -144,14 +137,14 @@ def test_a_roadside_unit_sees_past_a_network_cut_short(junction) -> None:
     ]
     # Gone from the range afterwards, it is not announced again.
     assert rsu.broadcast(30.0, {}).vehicles == ((0, pytest.approx(90.0 + 12.0 * 10.0), 12.0, 0.0),)
-    long = RoadsideUnit(V2ISpec(coverage_m=300.0), junction, ups)
+    long = RoadsideUnit(V2ISpec(coverage_m=300.0), hand_junction, ups)
     assert long.broadcast(10.0, {}).vehicles == () and long.broadcast(10.0, {}).covered_m == 300.0
     # No upstream knowledge: the report ends where the approach begins.
     assert RoadsideUnit(V2ISpec(coverage_m=300.0), short).broadcast(10.0, {}).covered_m == 90.0
 
 
 def test_a_vehicle_from_the_road_beyond_comes_in_no_faster_than_it_can_behind_the_one_ahead(
-    junction,
+    hand_junction,
 ) -> None:
     """Known answer: SUMO inserts a vehicle at the largest speed at which it could still
     stop behind the one ahead (Krauss: -b tau + sqrt((b tau)^2 + v_ahead^2 + 2 b gap)).
@@ -172,7 +165,7 @@ def test_a_vehicle_from_the_road_beyond_comes_in_no_faster_than_it_can_behind_th
     assert expected == pytest.approx(7.43, abs=0.01)
     assert ins.speed_mps(-1.0, 5.0, 14.0) == 0.0 and ins.speed_mps(1e4, 5.0, 14.0) == 14.0
 
-    short = replace(junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
+    short = replace(hand_junction, opposing_approach_m=90.0, opposing_edge_m=90.0)
     ups = (Upstream("opp0_1", 12.0, 0, 14.0), Upstream("opp1_1", 12.0, 1, 14.0))
     # The one in the network on lane 0: front 90 - 14.8 m before the stop line, so its
     # rear is 10 m past the approach's start.
@@ -188,7 +181,7 @@ def test_a_vehicle_from_the_road_beyond_comes_in_no_faster_than_it_can_behind_th
 
 
 def test_a_car_due_at_the_edge_behind_a_queue_reaching_back_to_it_is_reported_standing(
-    junction,
+    hand_junction,
 ) -> None:
     """A car due but not yet in the network is reported at the edge both at its entry speed
     and standing; while the queue ahead of it reaches back to the edge (its last car's
@@ -203,7 +196,7 @@ def test_a_car_due_at_the_edge_behind_a_queue_reaching_back_to_it_is_reported_st
     from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream
 
     ins = Insertion(length_m=4.8, min_gap_m=2.5, decel_mps2=1.5)
-    short = replace(junction, opposing_approach_m=19.8, opposing_edge_m=19.8)
+    short = replace(hand_junction, opposing_approach_m=19.8, opposing_edge_m=19.8)
     ups = (Upstream("opp0_9", 9.5, 0, 12.0),)
     # Its room: none (the queue's last car 15.6 m before the stop line, its rear 0.6 m
     # short of the edge); 11.5 m (the last one at the line: -1.5 + sqrt(1.5^2 + 2 * 1.5 *
@@ -219,13 +212,15 @@ def test_a_car_due_at_the_edge_behind_a_queue_reaching_back_to_it_is_reported_st
         assert [round(r.speed_mps, 2) for r in at_edge] == want
 
 
-def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame(junction) -> None:
+def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame(
+    hand_junction,
+) -> None:
     """Known answer: 6.0 then 6.26 m/s 0.1 s apart is 2.6 m/s^2 (SUMO's own acceleration is
     that step's speed change); a vehicle seen the first time reports 0."""
     from leftturn.config import V2ISpec
     from leftturn.sensing.v2i import RoadsideUnit
 
-    rsu = RoadsideUnit(V2ISpec(), junction)
+    rsu = RoadsideUnit(V2ISpec(), hand_junction)
     first = {"opp0_0": vs("opp0_0", "E2C", 0, 300.0, 0.0, 110.0, -1.6, 6.0)}
     (r,) = rsu.broadcast(10.0, first).vehicles
     assert r.accel_mps2 == 0.0
@@ -234,12 +229,12 @@ def test_a_roadside_unit_reports_each_vehicles_speed_change_since_its_last_frame
         "opp0_1": vs("opp0_1", "E2C", 0, 250.0, 0.0, 160.0, -1.6, 12.0),
     }
     got = {round(r.to_stop_line_m, 1): r.accel_mps2 for r in rsu.broadcast(10.1, second).vehicles}
-    to_stop = junction.opposing_approach_m
+    to_stop = hand_junction.opposing_approach_m
     assert got[round(to_stop - 300.6, 1)] == pytest.approx(2.6)
     assert got[round(to_stop - 250.0, 1)] == 0.0
 
 
-def test_a_front_camera_sees_the_road_past_a_network_cut_short(junction) -> None:
+def test_a_front_camera_sees_the_road_past_a_network_cut_short(hand_junction) -> None:
     """Known answer: an opposing approach of 90 m whose lanes begin 100 m from the camera
     (range 200 m): it sees 100 m of the road beyond the edge, so the frame is complete to
     190 m before the stop line. A vehicle due in 5 s at 12 m/s is 60 m beyond (seen at
@@ -250,10 +245,10 @@ def test_a_front_camera_sees_the_road_past_a_network_cut_short(junction) -> None
 
     from leftturn.sensing.v2i import Upstream
 
-    own = leader_at(330.0, junction)
+    own = leader_at(330.0, hand_junction)
     head = (own.x_m + 100.0, own.y_m)
     short = replace(
-        junction, opposing_approach_m=90.0, opposing_edge_m=90.0, opposing_heads_xy=(head,)
+        hand_junction, opposing_approach_m=90.0, opposing_edge_m=90.0, opposing_heads_xy=(head,)
     )
     ups = (
         Upstream("opp0_0", 9.0, 0, 12.0),

@@ -8,7 +8,6 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.conftest import hand_built_junction
 
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.control.situation_aware import CAVObservation, Mode, SituationAwareCAV
@@ -16,13 +15,6 @@ from leftturn.experiment.sweep import run_sweep
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import OpposingReport, V2IMessage
 from leftturn.store.sqlite import ResultsStore
-
-
-@pytest.fixture(scope="module")
-def junction():
-    """The hand-built Table I map, for the pure-logic tests here (the others run SUMO)."""
-    return hand_built_junction()
-
 
 SEEDS = range(201, 231)  # 30 seeds per (volume, follower), away from the study's 1-30
 VOLUMES = (600.0, 800.0, 1000.0)
@@ -128,10 +120,10 @@ def test_the_follower_never_makes_a_one_step_spike(spec, tmp_path) -> None:
     steps=st.integers(1, 6),
     with_v2i=st.booleans(),
 )
-def test_cav_contract(junction, pos, v, rel, opp, steps, with_v2i) -> None:
+def test_cav_contract(hand_junction, pos, v, rel, opp, steps, with_v2i) -> None:
     """Any observation gives a speed command within the vehicle's limits."""
     spec = ScenarioSpec()
-    cav = SituationAwareCAV.from_scenario(spec, junction)
+    cav = SituationAwareCAV.from_scenario(spec, hand_junction)
     dt = 0.1
     veh = spec.vehicle
     for k in range(steps):
@@ -192,7 +184,7 @@ def test_noisy_sensors_and_a_lossy_delayed_channel(tmp_path) -> None:
     # about half the seeds (9 of 20 at seeds 1-20); the recogniser's known weakness.
 
 
-def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
+def test_the_plan_reaches_the_stop_line_when_its_gap_opens(hand_junction) -> None:
     """A mechanism, not a result: one opposing car will occupy the first conflict area
     soon; the CAV's plan arrives at the stop line at the first arrival time that keeps the
     margin to it (no earlier gap among its reachable plans), and driving the plan step by
@@ -200,9 +192,9 @@ def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
     from leftturn.planning.gaps import earliest_gap_s, is_gap
 
     spec = ScenarioSpec()
-    cav = SituationAwareCAV.from_scenario(spec, junction)
-    c1 = junction.conflict(1)
-    t, pos, v, dt = 100.0, junction.stop_line_route_m - 120.0, 11.0, 0.1
+    cav = SituationAwareCAV.from_scenario(spec, hand_junction)
+    c1 = hand_junction.conflict(1)
+    t, pos, v, dt = 100.0, hand_junction.stop_line_route_m - 120.0, 11.0, 0.1
     opp_d, opp_v = 95.0, 12.0  # reaches its conflict area about 8 s from now
 
     def obs_at(t: float, pos: float, v: float) -> CAVObservation:
@@ -230,8 +222,8 @@ def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
     for _ in range(600):
         pos += cmd * dt
         v, t = cmd, t + dt
-        if pos >= junction.stop_line_route_m:
-            crossed = t - (pos - junction.stop_line_route_m) / max(v, 1e-6)
+        if pos >= hand_junction.stop_line_route_m:
+            crossed = t - (pos - hand_junction.stop_line_route_m) / max(v, 1e-6)
             break
         cmd = cav.act(obs_at(t, pos, v))
         last = cav.plan or last
@@ -241,15 +233,15 @@ def test_the_plan_reaches_the_stop_line_when_its_gap_opens(junction) -> None:
     assert is_gap(occ, cav._offsets(last.outflow), last.arrival_s, cav._margin)
 
 
-def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(junction) -> None:
+def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(hand_junction) -> None:
     """A mechanism: turning on its outflow it holds the outflow's speed while an area is
     ahead or under it; once its rear has left the last one it speeds up at its own
     acceleration to the minor road's limit (on a joined junction's 40-60 m turn path it
     held 6 m/s all the way, 8.5 s behind base #2 on a Hamburg movement)."""
     spec = ScenarioSpec()
-    cav = SituationAwareCAV.from_scenario(spec, junction)
+    cav = SituationAwareCAV.from_scenario(spec, hand_junction)
     dt, t, v = 0.1, 100.0, 11.0
-    pos = junction.stop_line_route_m - 30.0
+    pos = hand_junction.stop_line_route_m - 30.0
 
     def obs(t: float, pos: float, v: float) -> CAVObservation:
         return CAVObservation(
@@ -260,7 +252,7 @@ def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(junction) -> 
             dt_s=dt,
         )
 
-    clear = junction.stop_line_route_m + cav._clear_m
+    clear = hand_junction.stop_line_route_m + cav._clear_m
     speeds_before, speeds_after = [], []
     for _ in range(400):
         cmd = cav.act(obs(t, pos, v))
@@ -271,8 +263,8 @@ def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(junction) -> 
             break
     assert speeds_before and speeds_after
     final = cav.outflow.final_speed_mps
-    assert max(speeds_before) <= max(final, junction.minor_speed_mps) + 1e-9
-    assert junction.minor_speed_mps > final + 0.5  # the map leaves room to speed up
-    assert max(speeds_after) == pytest.approx(junction.minor_speed_mps)
+    assert max(speeds_before) <= max(final, hand_junction.minor_speed_mps) + 1e-9
+    assert hand_junction.minor_speed_mps > final + 0.5  # the map leaves room to speed up
+    assert max(speeds_after) == pytest.approx(hand_junction.minor_speed_mps)
     steps = np.diff(speeds_after)
     assert (steps <= spec.cav.accel_mps2 * dt + 1e-9).all()
