@@ -234,7 +234,13 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
     the bench's to say, not a test's)."""
     from leftturn.experiment.bench import append_history, measure
 
-    rows = measure((1000.0,), (3,), ("base1", "situation-aware"), backend_seeds=1)
+    said: list[str] = []
+    rows = measure(
+        (1000.0,), (3,), ("base1", "situation-aware"), backend_seeds=1, progress=said.append
+    )
+    # What it is measuring, as each part starts (the command line puts it on stderr and
+    # only the table on stdout).
+    assert said[0].startswith("the stack: a sweep of 2 episodes") and len(said) == 3
     names = [r.measure for r in rows]
     for want in (
         "bare sumo, same files",

@@ -784,10 +784,16 @@ def bench(
         "strategies": list(spec.strategies),
         "parallel": parallel,
     }
+
+    def say(text: str) -> None:
+        typer.echo(f"bench: {text}", err=True)  # stdout holds only the table
+
     before, their = (
-        measure_elsewhere(against.resolve(), args) if against is not None else (None, "")
+        measure_elsewhere(against.resolve(), args, progress=say)
+        if against is not None
+        else (None, "")
     )
-    rows = measure(spec.volumes_vphpl, spec.seeds, spec.strategies, parallel=parallel)
+    rows = measure(spec.volumes_vphpl, spec.seeds, spec.strategies, parallel=parallel, progress=say)
     typer.echo(format_rows(rows, before))
     if history is not None:
         append_history(rows, history)

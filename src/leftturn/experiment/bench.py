@@ -32,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -79,8 +80,11 @@ def measure(
     strategies: tuple[str, ...] = ("base1", "base2", "situation-aware"),
     backend_seeds: int = 2,
     parallel: int = 0,
+    progress: Callable[[str], None] | None = None,
 ) -> list[BenchRow]:
-    """Every measurement of the module docstring, in this process."""
+    """Every measurement of the module docstring, in this process. ``progress`` is told
+    what is being measured as each part starts (the command line: on stderr)."""
+    say = progress or (lambda _text: None)
     from leftturn.config import ScenarioSpec, SweepSpec
     from leftturn.experiment.episode import run_episode
     from leftturn.experiment.rng import EpisodeRandom
@@ -94,6 +98,7 @@ def measure(
     with tempfile.TemporaryDirectory(prefix="leftturn-bench-") as tmp, _fresh_cache(Path(tmp)):
         tmpdir = Path(tmp)
         with ResultsStore(tmpdir / "bench.sqlite") as store:
+            say(f"the stack: a sweep of {spec.n_episodes()} episodes on 1 worker")
             t0 = time.perf_counter()
             run_sweep(spec, store, workers=1)
             stack = time.perf_counter() - t0
@@ -101,6 +106,7 @@ def measure(
         rss_stack = _maxrss_mb(resource.RUSAGE_SELF)
         n = len(episodes)
         # Bare sumo: the same scenario files, the same simulated span, no Python per step.
+        say("bare sumo on the same files, and the stack's SUMO floor")
         t_bare = 0.0
         nets = tmpdir / "bare-nets"
         for task in tasks_of(spec):
@@ -138,7 +144,9 @@ def measure(
         )
         rows.append(BenchRow("episodes per second per core", n / stack, "1/s", note="1 worker"))
         if parallel > 1:
+            say(f"{parallel} worker processes and a local Dask cluster")
             rows += _parallel(spec, tmpdir, stack, parallel)
+        say("libsumo against TraCI, and the CAV's decisions")
         # Decisions, and libsumo against TraCI, on the same episodes at the top volume.
         scen = spec.scenario.with_volume(max(volumes))
         times: dict[str, float] = {}
@@ -366,7 +374,9 @@ def append_history(
             )
 
 
-def measure_elsewhere(source: Path, args: dict) -> tuple[list[BenchRow], str]:
+def measure_elsewhere(
+    source: Path, args: dict, progress: Callable[[str], None] | None = None
+) -> tuple[list[BenchRow], str]:
     """:func:`measure` run by this very file in a subprocess on the leftturn of another
     checkout (``source``: its root, holding ``src/leftturn``): its rows and its version."""
     src = source / "src"
@@ -374,6 +384,8 @@ def measure_elsewhere(source: Path, args: dict) -> tuple[list[BenchRow], str]:
         from leftturn.errors import InputError
 
         raise InputError(f"--against: {source} is not a leftturn checkout (no src/leftturn)")
+    if progress is not None:
+        progress(f"the same measurements on {source}'s code")
     env = {**os.environ, "PYTHONPATH": str(src)}
     # run_path, not ``python FILE``: that would put this package's folder on sys.path.
     code = "import runpy, sys; runpy.run_path(sys.argv[1], run_name='__main__')"
