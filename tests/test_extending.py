@@ -97,16 +97,20 @@ def test_the_readme_example_runs(tmp_path: Path, monkeypatch) -> None:
     assert set(runs["strategy"]) == {"base2", "situation-aware"}
 
 
-def test_the_reports_draw_a_plug_in_strategy_in_its_own_colour_or_a_spare_one() -> None:
+def test_the_reports_draw_a_plug_in_strategy_in_its_own_colour_and_label_or_a_spare() -> None:
     """A plug-in strategy may bring its colour; one that brings none gets a spare colour,
     the same for the same name, never a built-in's (the reports drew an unknown name in
     black, or failed on it)."""
-    from leftturn.report.study import COLORS, strategy_color
+    from leftturn.report.study import COLORS, strategy_color, strategy_label
 
     try:
-        strategies.register("toy-coloured", lambda ctx: None, color="#123456")
+        strategies.register("toy-coloured", lambda ctx: None, color="#123456", label="Toy")
         strategies.register("toy-plain", lambda ctx: None)
         assert strategy_color("toy-coloured") == "#123456"
+        assert (
+            strategy_label("toy-coloured") == "Toy" and strategy_label("toy-plain") == "toy-plain"
+        )
+        assert strategy_label("base1") == "base #1"
         spare = strategy_color("toy-plain")
         assert spare == strategy_color("toy-plain") and spare not in COLORS.values()
         assert strategy_color("base2") == COLORS["base2"]

@@ -106,7 +106,8 @@ class Strategy:
     or ``"cav"`` (also the rear camera and V2I:
     :class:`~leftturn.control.situation_aware.CAVObservation`). ``controller`` None: SUMO
     drives the leader. ``color``: how the reports draw it (a matplotlib colour; None: one
-    of their own, the same for the same name). ``params``: the pydantic model of its own
+    of their own, the same for the same name); ``label``: how their legends name it (None:
+    its registered name). ``params``: the pydantic model of its own
     parameters, given in a scenario's ``[strategy.<name>]`` section and handed to it
     validated as ``ctx.params`` (None: it takes none).
     """
@@ -115,6 +116,7 @@ class Strategy:
     observation: str = "av"
     color: str | None = None
     params: type | None = None
+    label: str | None = None
 
 
 class StrategyRegistry(Registry[Strategy]):
@@ -127,7 +129,7 @@ class StrategyRegistry(Registry[Strategy]):
         params = options.get("params")
         if params is not None and not callable(getattr(params, "model_validate", None)):
             raise InputError(f"strategy params: {params!r} is not a pydantic model")
-        return Strategy(obj, observation, options.get("color"), params)
+        return Strategy(obj, observation, options.get("color"), params, options.get("label"))
 
 
 strategies = StrategyRegistry("strategy", "leftturn.strategies")

@@ -315,11 +315,33 @@ def first_occupation_s(
     m, speed in m/s, acceleration in m/s^2: :func:`sightings`). 0 when one occupies it
     now; infinity for none coming.
     """
+    return min(
+        (
+            w.start_s
+            for _, _, w in lane_windows(
+                approaches, junction, buffer_in_m, buffer_out_m, queue, top_speed_mps
+            )
+        ),
+        default=math.inf,
+    )
+
+
+def lane_windows(
+    vehicles: Iterable[tuple[int, float, float, float]],
+    junction: JunctionMap,
+    buffer_in_m: float,
+    buffer_out_m: float,
+    queue: QueueStart | None = None,
+    top_speed_mps: float = math.inf,
+    uncertainty: Uncertainty | None = None,
+    t_ref_s: float = 0.0,
+) -> Iterator[tuple[int, float, Interval]]:
+    """(lane, distance to its stop line m, :func:`occupation_window`) of each of
+    ``vehicles`` (:func:`sightings`) not yet past its lane's area."""
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     length = junction.vehicle_length_m
-    best = math.inf
-    for lane, to_stop_line_m, speed_mps, accel_mps2 in approaches:
+    for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
         w = occupation_window(
             to_stop_line_m,
             speed_mps,
@@ -331,7 +353,8 @@ def first_occupation_s(
             buffer_out_m,
             queue,
             top_speed_mps,
+            uncertainty,
+            t_ref_s,
         )
-        if w is not None and w.start_s < best:
-            best = w.start_s
-    return best
+        if w is not None:
+            yield lane, to_stop_line_m, w

@@ -19,6 +19,7 @@ from leftturn.planning.conflicts import (
     Interval,
     QueueStart,
     Uncertainty,
+    lane_windows,
     occupation_window,
     stops_for_red,
     time_to_travel_s,
@@ -146,32 +147,17 @@ def predicted_occupations(
     rear leaves the area no sooner than that after that one's (:func:`no_overtaking`,
     :func:`following_step_s`).
     """
-    length = junction.vehicle_length_m
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
     # Where each prediction starts from, by lane (for no_overtaking; kept only for it).
     track = follow_step_s is not None
     where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
-    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     held = queue is not None and queue.holds_moving
     top = max_speed_mps if max_speed_mps is not None else math.inf
-    for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
-        w = occupation_window(
-            to_stop_line_m,
-            speed_mps,
-            accel_mps2,
-            entry[lane],
-            exit_[lane],
-            length,
-            buffer_in_m,
-            buffer_out_m,
-            queue,
-            top,
-            uncertainty,
-            t_ref_s,
-        )
-        if w is None:
-            continue  # already past the area
+    seen = lane_windows(
+        vehicles, junction, buffer_in_m, buffer_out_m, queue, top, uncertainty, t_ref_s
+    )
+    for lane, to_stop_line_m, w in seen:
         out[lane].append(w)
         if track:
             where[lane].append(to_stop_line_m)

@@ -27,6 +27,21 @@ _SPARE = ("#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#ff7f0e")
 """Colours for plug-in strategies that bring none (matplotlib's tab10 less the above)."""
 
 
+LABELS = {"base1": "base #1", "base2": "base #2", SA: "situation-aware CAV", "sumo": "SUMO driver"}
+
+
+def strategy_label(name: str) -> str:
+    """How the legends name strategy ``name``: the built-ins as the paper does, a
+    plug-in by its registered ``label``, else by its name."""
+    if name in LABELS:
+        return LABELS[name]
+    from leftturn.registry import strategies
+
+    if name in strategies:
+        return strategies.get(name).label or name
+    return name
+
+
 def strategy_color(name: str) -> str:
     """How the reports draw strategy ``name``: the built-ins' own colours, a plug-in's
     registered one (``strategies.register(..., color=...)``), else one of ``_SPARE``
@@ -392,7 +407,7 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
     ax1.set_ylabel("travel time (s)")
     ax1.set_title(f"{title}: travel time (triangle = mean)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=strategy_color(s), alpha=0.6) for s in strategies]
-    ax1.legend(handles, strategies, fontsize=8)
+    ax1.legend(handles, [strategy_label(s) for s in strategies], fontsize=8)
     width = 0.35
     saved = savings(episodes, col)
     for k, base in enumerate(b for b in ("base1", "base2") if b in strategies):
@@ -410,8 +425,8 @@ def fig8(episodes: pd.DataFrame, col: str, title: str, path: Path) -> Path:
             [p[0] for p in points],
             width,
             yerr=_yerr(points),
-            label=f"vs {base}",
-            color=COLORS[base],
+            label=f"vs {strategy_label(base)}",
+            color=strategy_color(base),
             **_ERR,
         )
     ax2.set_xticks(np.arange(len(vols)), [f"{v:g}" for v in vols])
@@ -473,7 +488,7 @@ def fig9(episodes: pd.DataFrame, traj: pd.DataFrame, path: Path, seeds: int = FI
                 ax.plot(
                     f["time_s"] - f["time_s"].iloc[0],
                     f["route_pos_m"],
-                    label=None if labelled else s,
+                    label=None if labelled else strategy_label(s),
                     color=strategy_color(s),
                     ls="--" if s == SA else "-",
                     lw=0.9,
