@@ -81,3 +81,62 @@ def test_time_limit_is_reported(spec, network_dir) -> None:
     res = run_episode(short, seed=1, network_dir=network_dir)
     assert res.summary["completed"] is False
     assert res.summary["sim_end_s"] == pytest.approx(short.demand.warmup_s + 15.0)
+
+
+# -- the seam: an Episode its caller steps ------------------------------------------------
+MACHINE = {
+    "wall_time_s",
+    "leader_decision_median_s",
+    "leader_decision_p99_s",
+    "leader_plan_solve_median_s",
+    "leader_plan_solve_p99_s",
+}
+
+
+def test_an_episode_stepped_by_hand_is_run_episode_to_the_bit(spec, network_dir) -> None:
+    """reset, step until done, close: the same episode as run_episode gives (the CAV at
+    1000 veh/h/lane, seed 7), one step of the scenario's length at a time; the roles are
+    the paper's pair; a second reset on the same Episode runs the next seed afresh."""
+    from leftturn.experiment.episode import Episode
+
+    scen = spec.with_volume(1000)
+    whole = run_episode(scen, "situation-aware", seed=7, network_dir=network_dir)
+    dt = scen.simulation.step_length_s
+    with Episode(scen, "situation-aware", network_dir=network_dir) as episode:
+        with pytest.raises(Exception, match="reset"):
+            episode.step()
+        assert episode.close() is None  # nothing ran
+        for seed in (4, 7):
+            episode.reset(seed)
+            assert [r.vid for r in episode.roles] == ["leader", "follower"]
+            assert episode.roles[0].agent is not None and episode.roles[1].agent is not None
+            times = []
+            while not (info := episode.step()).done:
+                times.append(info.t_s)
+            with pytest.raises(Exception, match="done"):
+                episode.step()
+            got = episode.close()
+    assert got is not None and got.summary["seed"] == 7
+    assert times[0] == pytest.approx(scen.demand.warmup_s, abs=dt)
+    assert all(b - a == pytest.approx(dt) for a, b in zip(times, times[1:], strict=False))
+    pd.testing.assert_frame_equal(whole.trajectories, got.trajectories, check_exact=True)
+    pd.testing.assert_frame_equal(whole.opposing, got.opposing, check_exact=True)
+    mine = {k: v for k, v in got.summary.items() if k not in MACHINE}
+    assert mine == {k: v for k, v in whole.summary.items() if k not in MACHINE}
+
+
+def test_an_episode_stopped_early_is_measured_as_far_as_it_went(spec, network_dir) -> None:
+    """A caller may stop before the end (a Gymnasium episode truncated): close measures
+    what was recorded and removes its temporary folder."""
+    from leftturn.experiment.episode import Episode
+
+    episode = Episode(spec.with_volume(600), "base2", network_dir=network_dir)
+    episode.reset(3)
+    work = episode.work
+    for _ in range(50):
+        episode.step()
+    result = episode.close()
+    assert result is not None and result.summary["completed"] is False
+    lead = result.trajectories[result.trajectories["vid"] == "leader"]
+    assert 0 < len(lead) <= 50
+    assert not work.exists()

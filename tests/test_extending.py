@@ -239,3 +239,12 @@ def test_a_plug_in_strategy_with_its_parameters_and_dimension_runs_end_to_end(
     plain = cli("run", "--spec", str(spec), "--strategy", "base1", "--seed", "1")
     assert plain.returncode == 2 and "strategy.toy: unknown strategy" in plain.stderr
     assert "--toy-crossing" not in cli("sweep", "--help").stdout
+
+
+@pytest.mark.sumo
+def test_the_readme_episode_example_runs() -> None:
+    blocks = [b for b in _python_blocks(ROOT / "README.md") if "Episode(" in b]
+    scope: dict = {}
+    exec(blocks[0], scope)
+    s = scope["result"].summary
+    assert s["completed"] and s["seed"] == 3 and s["strategy"] == "situation-aware"

@@ -21,6 +21,7 @@ _API = {
     "load_scenario": "leftturn.config",
     "load_sweep": "leftturn.config",
     "run_episode": "leftturn.experiment.episode",
+    "Episode": "leftturn.experiment.episode",
     "EpisodeResult": "leftturn.experiment.episode",
     "EpisodeData": "leftturn.experiment.episode",
     "run_sweep": "leftturn.experiment.sweep",

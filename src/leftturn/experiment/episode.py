@@ -163,6 +163,200 @@ class _Recorder:
         )
 
 
+@dataclass(frozen=True)
+class Role:
+    """One studied vehicle of an episode: its id, the edge its route ends on (reaching it
+    completes its part), and its agent (sensors and controller or driver model; None:
+    SUMO drives it)."""
+
+    vid: str
+    target_edge: str
+    agent: Agent | None = None
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What one step of an :class:`Episode` left: the simulation time, s, and whether the
+    episode is over (every role reached its target, or the time limit)."""
+
+    t_s: float
+    done: bool
+
+
+class Episode:
+    """One seeded episode as a loop its caller drives: :meth:`reset` builds the scenario
+    for a seed and starts SUMO from the warm-up's end, :meth:`step` runs one simulation
+    step (sense, decide, act, record), :meth:`close` measures and cleans up.
+
+    :func:`run_episode` is ``reset``, ``step`` until done, ``close``; a caller that wants
+    to look at (or act on) every step drives it itself. The studied vehicles are its
+    :attr:`roles` (the paper's pair: ``leader`` and ``follower``).
+
+    Parameters are :func:`run_episode`'s.
+    """
+
+    def __init__(
+        self,
+        spec: ScenarioSpec,
+        strategy: str = "sumo",
+        follower: str = "aggressive",
+        backend: BackendName = "libsumo",
+        out_dir: Path | None = None,
+        network_dir: Path | None = None,
+    ) -> None:
+        check_names(strategy, follower)
+        self.given = spec
+        # The episode runs the spec as its weather makes it; its identity stays the spec
+        # given.
+        self.spec = spec.under_weather()
+        self.strategy = strategy
+        self.follower = follower
+        self.backend = backend
+        self.out_dir = Path(out_dir).resolve() if out_dir is not None else None
+        self.network_dir = network_dir
+        self.seed: int | None = None
+        self.roles: tuple[Role, ...] = ()
+        self.sim: SumoBackend | None = None
+        self.t_s = math.nan
+        self.done = False
+        self._tmp: Path | None = None
+        self._loop: _Loop | None = None
+
+    # -- the seam -------------------------------------------------------------------------
+    def reset(self, seed: int) -> StepInfo:
+        """Build the scenario for ``seed`` and start SUMO at the end of its warm-up."""
+        if seed < 0 or seed > MAX_SEED:
+            raise InputError(f"seed: must be in 0..{MAX_SEED} (got {seed})")
+        self._shut()
+        spec = self.spec
+        self.seed, self.done, self.t_s = seed, False, math.nan
+        rnd = EpisodeRandom.from_seed(seed)
+        if self.out_dir is None:
+            sweep_leftovers()
+            self._tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-"))
+            work = self._tmp
+        else:
+            # SUMO resolves output paths against the sumocfg's folder: hand it absolute ones.
+            work = self.out_dir
+        self.work = work
+        try:
+            files = build_scenario(spec, work, seed, rnd.traffic, network_dir=self.network_dir)
+            junction = read_junction_map(files.network.net, spec)
+            # Safety is measured on the network's own geometry, whatever the controllers
+            # think.
+            truth = (
+                junction
+                if spec.conflict.path_model == "network"
+                else read_junction_map(files.network.net, spec, path_model="network")
+            )
+            # The opposing vehicles the network's edge hides from a roadside unit that sees
+            # past it: inserted at the lane's speed times their own factor (departSpeed
+            # max).
+            upstream = tuple(
+                Upstream(o.vid, o.depart_s, o.lane, junction.opposing_speed_mps * o.speed_factor)
+                for o in files.opposing
+            )
+            agents = make_agents(spec, self.strategy, self.follower, rnd, junction, upstream)
+            roads = truth.roads
+            self.roles = (
+                Role(LEADER_ID, roads.turn_edge, agents.get(LEADER_ID)),
+                Role(FOLLOWER_ID, roads.follower_edge, agents.get(FOLLOWER_ID)),
+            )
+            fleet = make_fleet(spec, rnd, junction)
+            self._ssm_file = work / "ssm.xml"
+            extra = [
+                "--device.ssm.explicit",
+                f"{LEADER_ID},{FOLLOWER_ID}",
+                "--device.ssm.measures",
+                "TTC DRAC",
+                "--device.ssm.thresholds",
+                "1000 0",
+                "--device.ssm.range",
+                "100",
+                "--device.ssm.file",
+                str(self._ssm_file),
+            ]
+            if self.out_dir is not None:
+                extra += [
+                    "--tripinfo-output",
+                    str(work / "tripinfo.xml"),
+                    "--fcd-output",
+                    str(work / "fcd.xml"),
+                ]
+            self._wall0 = time.perf_counter()
+            self.sim = SumoBackend(
+                files.sumocfg,
+                backend=self.backend,
+                junction=junction.roads.junction,
+                nearby_range_m=nearby_range_m(spec),
+                extra_args=extra,
+                state=warm_state(spec, files, work, self.backend, self.network_dir),
+            )
+            self._loop = _Loop(spec, self.sim, self.roles, truth, fleet)
+        except BaseException:
+            self._shut()
+            raise
+        return StepInfo(self.t_s, False)
+
+    def step(self) -> StepInfo:
+        """One simulation step; refused once the episode is over or before :meth:`reset`."""
+        if self._loop is None or self.done:
+            raise InputError("episode: step() needs reset() first, and not after it is done")
+        self.t_s, self.done = self._loop.step()
+        return StepInfo(self.t_s, self.done)
+
+    def close(self) -> EpisodeResult | None:
+        """Measure what was recorded (None if nothing ran), stop SUMO, write the outputs
+        (with ``out_dir``) and remove the temporary folder."""
+        try:
+            if self._loop is None or self.sim is None:
+                return None
+            result = self._loop.result()
+            sumo_release = self.sim.sumo_version
+            self.sim.close()  # SSM writes its file as SUMO closes
+            ttc, drac = ssm_pair(self._ssm_file, FOLLOWER_ID, foe=LEADER_ID)
+            opp_ttc, _ = ssm_pair(self._ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
+            result.summary.update(
+                follower_min_ttc_s=ttc,
+                follower_max_drac_mps2=drac,
+                leader_min_ttc_opposing_s=opp_ttc,
+                leader_ssm_collision_typed=collision_typed(
+                    self._ssm_file, LEADER_ID, OPPOSING_PREFIX
+                ),
+            )
+            result.summary.update(
+                strategy=self.strategy,
+                follower=self.follower,
+                seed=self.seed,
+                backend=self.backend,
+                wall_time_s=time.perf_counter() - self._wall0,
+                leftturn_version=leftturn_version(),
+                sumo_version=sumo_release,
+                scenario_hash=scenario_hash(self.given.model_dump_json()),
+            )
+            if self.out_dir is not None:
+                _write_outputs(result, self.out_dir)
+                result.scenario_dir = self.out_dir
+            return result
+        finally:
+            self._shut()
+
+    def _shut(self) -> None:
+        if self.sim is not None:
+            self.sim.close()
+            self.sim = None
+        self._loop = None
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __enter__(self) -> Episode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._shut()
+
+
 def run_episode(
     spec: ScenarioSpec,
     strategy: str = "sumo",
@@ -172,7 +366,8 @@ def run_episode(
     out_dir: Path | None = None,
     network_dir: Path | None = None,
 ) -> EpisodeResult:
-    """Run one seeded episode.
+    """Run one seeded episode: an :class:`Episode` reset for ``seed`` and stepped until it
+    is over.
 
     Parameters
     ----------
@@ -194,91 +389,13 @@ def run_episode(
     """
     if seed < 0 or seed > MAX_SEED:
         raise InputError(f"seed: must be in 0..{MAX_SEED} (got {seed})")
-    check_names(strategy, follower)
-    rnd = EpisodeRandom.from_seed(seed)
-    # The episode runs the spec as its weather makes it; its identity stays the spec given.
-    given, spec = spec, spec.under_weather()
-    tmp = None
-    if out_dir is None:
-        sweep_leftovers()
-        tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-"))
-        work = tmp
-    else:
-        # SUMO resolves output paths against the sumocfg's folder: hand it absolute ones.
-        work = out_dir = Path(out_dir).resolve()
-    try:
-        files = build_scenario(spec, work, seed, rnd.traffic, network_dir=network_dir)
-        junction = read_junction_map(files.network.net, spec)
-        # Safety is measured on the network's own geometry, whatever the controllers think.
-        truth = (
-            junction
-            if spec.conflict.path_model == "network"
-            else read_junction_map(files.network.net, spec, path_model="network")
-        )
-        # The opposing vehicles the network's edge hides from a roadside unit that sees
-        # past it: inserted at the lane's speed times their own factor (departSpeed max).
-        upstream = tuple(
-            Upstream(o.vid, o.depart_s, o.lane, junction.opposing_speed_mps * o.speed_factor)
-            for o in files.opposing
-        )
-        agents = make_agents(spec, strategy, follower, rnd, junction, upstream)
-        fleet = make_fleet(spec, rnd, junction)
-        ssm_file = work / "ssm.xml"
-        extra = [
-            "--device.ssm.explicit",
-            f"{LEADER_ID},{FOLLOWER_ID}",
-            "--device.ssm.measures",
-            "TTC DRAC",
-            "--device.ssm.thresholds",
-            "1000 0",
-            "--device.ssm.range",
-            "100",
-            "--device.ssm.file",
-            str(ssm_file),
-        ]
-        if out_dir is not None:
-            extra += [
-                "--tripinfo-output",
-                str(work / "tripinfo.xml"),
-                "--fcd-output",
-                str(work / "fcd.xml"),
-            ]
-        wall0 = time.perf_counter()
-        with SumoBackend(
-            files.sumocfg,
-            backend=backend,
-            junction=junction.roads.junction,
-            nearby_range_m=nearby_range_m(spec),
-            extra_args=extra,
-            state=warm_state(spec, files, work, backend, network_dir),
-        ) as sim:
-            result = _loop(spec, sim, agents, truth, fleet)
-            sumo_release = sim.sumo_version
-        ttc, drac = ssm_pair(ssm_file, FOLLOWER_ID, foe=LEADER_ID)
-        opp_ttc, _ = ssm_pair(ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
-        result.summary.update(
-            follower_min_ttc_s=ttc,
-            follower_max_drac_mps2=drac,
-            leader_min_ttc_opposing_s=opp_ttc,
-            leader_ssm_collision_typed=collision_typed(ssm_file, LEADER_ID, OPPOSING_PREFIX),
-        )
-        result.summary.update(
-            strategy=strategy,
-            follower=follower,
-            seed=seed,
-            backend=backend,
-            wall_time_s=time.perf_counter() - wall0,
-            leftturn_version=leftturn_version(),
-            sumo_version=sumo_release,
-            scenario_hash=scenario_hash(given.model_dump_json()),
-        )
-        if out_dir is not None:
-            _write_outputs(result, out_dir)
-            result.scenario_dir = out_dir
-        return result
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
+    with Episode(spec, strategy, follower, backend, out_dir, network_dir) as episode:
+        episode.reset(seed)
+        while not episode.step().done:
+            pass
+        result = episode.close()
+    assert result is not None
+    return result
 
 
 TEMP_PREFIX = "leftturn-ep-"
@@ -369,96 +486,110 @@ def warm_state(
     return state
 
 
-def _loop(
-    spec: ScenarioSpec,
-    sim: SumoBackend,
-    agents: dict[str, Agent],
-    truth: JunctionMap,
-    fleet: OpposingFleet | None = None,
-) -> EpisodeResult:
-    rec = _Recorder(truth.center_xy, truth.opposing_lane_at)
-    dt = spec.simulation.step_length_s
-    t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
-    roads = truth.roads
-    targets = {LEADER_ID: roads.turn_edge, FOLLOWER_ID: roads.follower_edge}
-    links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
-    reached: set[str] = set()
-    collisions: list[Collision] = []
-    completed = False
-    full = nearby_range_m(spec)
-    waiting = set(agents)  # not departed yet: where they will see from is not known
-    yielding = False
-    # Departed, still before the last signal upstream: SUMO's own driver takes them
-    # through it, and their controllers take over on the first lane past it.
-    handover = truth.handover_lanes
-    sumo_driven: set[str] = set()
-    # The signals upstream that opposing cars come through: (lanes, links) per light.
-    upstream_signals: dict[str, tuple[list[str], list[int]]] = {}
-    for lane_id, tls, link in truth.opposing_signals_ahead:
-        lane_ids, tls_links = upstream_signals.setdefault(tls, ([], []))
-        lane_ids.append(lane_id)
-        tls_links.append(link)
-    upstream_signals = {k: (ids, tuple(ls)) for k, (ids, ls) in upstream_signals.items()}
-    while True:
+class _Loop:
+    """The episode's per-step work over its roles: departures and hand-overs, the
+    signals, the recorder, the agents' commands, the cooperating fleet; and, at the end,
+    the result measured from the recording."""
+
+    def __init__(
+        self,
+        spec: ScenarioSpec,
+        sim: SumoBackend,
+        roles: tuple[Role, ...],
+        truth: JunctionMap,
+        fleet: OpposingFleet | None = None,
+    ) -> None:
+        self.spec, self.sim, self.truth, self.fleet = spec, sim, truth, fleet
+        self.agents: dict[str, Agent] = {r.vid: r.agent for r in roles if r.agent is not None}
+        self.rec = _Recorder(truth.center_xy, truth.opposing_lane_at)
+        self.dt = spec.simulation.step_length_s
+        self.t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
+        roads = self.roads = truth.roads
+        self.targets = {r.vid: r.target_edge for r in roles}
+        self.links = (roads.leader_link, roads.follower_link, *roads.opposing_links)
+        self.reached: set[str] = set()
+        self.collisions: list[Collision] = []
+        self.completed = False
+        self.full = nearby_range_m(spec)
+        self.waiting = set(self.agents)  # not departed yet: where they will see from unknown
+        self.yielding = False
+        # Departed, still before the last signal upstream: SUMO's own driver takes them
+        # through it, and their controllers take over on the first lane past it.
+        self.handover = truth.handover_lanes
+        self.sumo_driven: set[str] = set()
+        # The signals upstream that opposing cars come through: (lanes, links) per light.
+        upstream: dict[str, tuple[list[str], list[int]]] = {}
+        for lane_id, tls, link in truth.opposing_signals_ahead:
+            lane_ids, tls_links = upstream.setdefault(tls, ([], []))
+            lane_ids.append(lane_id)
+            tls_links.append(link)
+        self.upstream_signals = {k: (ids, tuple(ls)) for k, (ids, ls) in upstream.items()}
+        self.t = math.nan
+
+    def step(self) -> tuple[float, bool]:
+        """One simulation step: (time s, over)."""
+        spec, sim, truth, agents = self.spec, self.sim, self.truth, self.agents
+        roads, targets = self.roads, self.targets
         sim.step()
-        t = sim.time_s()
+        t = self.t = sim.time_s()
         for vid in sim.departed():
             if vid in targets:
                 sim.track(vid)
                 # Neither studied vehicle may change lanes (interpretation.md).
                 sim.forbid_lane_changes(vid)
                 if vid in agents:
-                    waiting.discard(vid)
-                    if handover:
-                        sumo_driven.add(vid)
+                    self.waiting.discard(vid)
+                    if self.handover:
+                        self.sumo_driven.add(vid)
                     else:
                         sim.take_control(vid)
         states = sim.tracked()
         nearby = sim.nearby()
-        for vid in tuple(sumo_driven):
+        for vid in tuple(self.sumo_driven):
             s = states.get(vid)
-            if s is not None and f"{s.edge}_{s.lane_index}" not in handover:
-                sumo_driven.discard(vid)
-                if vid == FOLLOWER_ID and yielding:
+            if s is not None and f"{s.edge}_{s.lane_index}" not in self.handover:
+                self.sumo_driven.discard(vid)
+                if vid == FOLLOWER_ID and self.yielding:
                     sim.yield_at_junctions(vid)
                 else:
                     sim.take_control(vid)
         if truth.follower_turns and FOLLOWER_ID in agents and FOLLOWER_ID in states:
             lead = states.get(LEADER_ID)
-            if not yielding and (lead is None or lead.odometer_m >= truth.stop_line_route_m):
+            if not self.yielding and (lead is None or lead.odometer_m >= truth.stop_line_route_m):
                 # Once the leader is over its stop line, the follower turning behind it
                 # is first at the junction: it yields as SUMO's drivers do (its braking
                 # behind the leader up to then is its own model's).
-                if FOLLOWER_ID not in sumo_driven:
+                if FOLLOWER_ID not in self.sumo_driven:
                     sim.yield_at_junctions(FOLLOWER_ID)
-                yielding = True
-        lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, links)
+                self.yielding = True
+        lead_sig, fol_sig, *opp_sig = sim.signal(roads.tls, self.links)
         # The leader's SPaT carries the opposing movements' too (the roadside unit's).
         signals = {LEADER_ID: lead_sig._replace(foes=tuple(opp_sig)), FOLLOWER_ID: fol_sig}
         opposing_signal = {
             lane: x.state for lane, x in zip(roads.opposing_lanes, opp_sig, strict=True)
         }
         lane_signal = {}
-        for tls, (lane_ids, tls_links) in upstream_signals.items():
+        for tls, (lane_ids, tls_links) in self.upstream_signals.items():
             for lane_id, sig in zip(lane_ids, sim.signal(tls, tls_links), strict=True):
                 lane_signal[lane_id] = sig.state
-        rec.record(
+        self.rec.record(
             t, states, nearby, spec.simulation.record_range_m, signals, opposing_signal, lane_signal
         )
         for c in sim.collisions():
             if c.collider in targets or c.victim in targets:
-                collisions.append(c)
+                self.collisions.append(c)
         for vid, s in states.items():
             if s.edge == targets[vid]:
-                reached.add(vid)
+                self.reached.add(vid)
         for vid in sim.arrived():
             if vid in targets:
-                reached.add(vid)
+                self.reached.add(vid)
         for vid, agent in agents.items():
-            if vid in states and vid not in sumo_driven:
+            if vid in states and vid not in self.sumo_driven:
                 cmd = agent.act(t, states, nearby, signals[vid])
                 if cmd is not None:
                     sim.set_speed(vid, cmd)
+        fleet = self.fleet
         if fleet is not None:
             lead = agents.get(LEADER_ID)
             ask = getattr(lead, "v2v_request", None)
@@ -471,21 +602,29 @@ def _loop(
             if lead is not None and hasattr(lead, "promises"):
                 lead.promises = promises  # the reply reaches it for its next decision
         if fleet is None:
-            sim.look_within(nearby_reach_m(spec, agents, states, full, waiting))
-        if reached >= set(targets):
-            completed = True
-            break
-        if t >= t_end - 1e-9:
-            break
-    traj, opp = rec.frames()
-    summary = _summarise(spec, traj, opp, collisions, completed, t, dt, agents, truth)
-    summary.update(fleet.summary() if fleet is not None else OpposingFleet.NOBODY)
-    intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
-    lead_agent = agents.get(LEADER_ID)
-    if lead_agent is not None and hasattr(lead_agent, "intent_history"):
-        intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
-    times = tuple(getattr(lead_agent, "decision_times_s", ()) or ())
-    return EpisodeResult(summary, traj, opp, collisions, intent=intent, decision_times_s=times)
+            sim.look_within(nearby_reach_m(spec, agents, states, self.full, self.waiting))
+        if self.reached >= set(targets):
+            self.completed = True
+            return t, True
+        return t, t >= self.t_end - 1e-9
+
+    def result(self) -> EpisodeResult:
+        """What the recording measures (at any step: an episode stopped early is measured
+        as far as it went)."""
+        spec, agents, fleet = self.spec, self.agents, self.fleet
+        traj, opp = self.rec.frames()
+        summary = _summarise(
+            spec, traj, opp, self.collisions, self.completed, self.t, self.dt, agents, self.truth
+        )
+        summary.update(fleet.summary() if fleet is not None else OpposingFleet.NOBODY)
+        intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
+        lead_agent = agents.get(LEADER_ID)
+        if lead_agent is not None and hasattr(lead_agent, "intent_history"):
+            intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
+        times = tuple(getattr(lead_agent, "decision_times_s", ()) or ())
+        return EpisodeResult(
+            summary, traj, opp, self.collisions, intent=intent, decision_times_s=times
+        )
 
 
 def _summarise(
