@@ -10,7 +10,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
-from leftturn.sensing.v2v import GapRequest, YieldPromise
+from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
 from leftturn.state import LinkSignal, VehicleState
 
 
@@ -67,6 +67,48 @@ def _sensor_reach_m(own: VehicleState, center_xy: tuple[float, float], range_m: 
 
 # More than any vehicle covers in one step: the reach is set a step before it is used.
 _STEP_TRAVEL_M = 10.0
+
+
+@runtime_checkable
+class AsksForGaps(Protocol):
+    """An agent that asks connected opposing vehicles over V2V to keep out of its conflict
+    areas, and hears their replies (``[cooperation]``)."""
+
+    promises: tuple[YieldPromise, ...]
+    """The replies to its last request, for its next decision."""
+
+    def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None: ...
+
+
+@runtime_checkable
+class ReportsIntent(Protocol):
+    """An agent whose controller estimates the follower's intent (for the episode's
+    intent frame)."""
+
+    def intent_history(self) -> list[tuple[float, float]]: ...
+
+
+@runtime_checkable
+class TimesDecisions(Protocol):
+    """An agent that keeps the wall time of each of its controller's decisions, s."""
+
+    decision_times_s: list[float]
+
+
+@runtime_checkable
+class NeedsWindows(Protocol):
+    """A controller that says when it needs each conflict area (the V2V request) and
+    whether it is committed to crossing."""
+
+    windows: tuple[LaneWindow, ...]
+    committed: bool
+
+
+@runtime_checkable
+class Recognising(Protocol):
+    """A controller with an intent recogniser (its ``history`` of P(aggressive))."""
+
+    recogniser: Any
 
 
 class AVController(Protocol):
@@ -169,13 +211,15 @@ class SituationAwareAgent:
     def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None:
         """Its gap request after this step's decision, sent from where it is; None when it
         needs no conflict area (or does not ask)."""
-        windows = getattr(self.controller, "windows", ())
-        committed = bool(getattr(self.controller, "committed", False))
+        if not isinstance(self.controller, NeedsWindows):
+            return None
+        windows, committed = self.controller.windows, bool(self.controller.committed)
         return GapRequest(t_s, own.x_m, own.y_m, windows, committed) if windows else None
 
     def intent_history(self) -> list[tuple[float, float]]:
-        recogniser = getattr(self.controller, "recogniser", None)
-        return list(recogniser.history) if recogniser is not None else []
+        if not isinstance(self.controller, Recognising):
+            return []
+        return list(self.controller.recogniser.history)
 
 
 def _timed(act: Callable[[Any], float], obs: Any, times: list[float]) -> float:

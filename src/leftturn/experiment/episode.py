@@ -21,7 +21,15 @@ from leftturn.config import MAX_SEED, ScenarioSpec
 from leftturn.control.cooperative import OpposingFleet
 from leftturn.errors import InputError
 from leftturn.experiment import cache
-from leftturn.experiment.agents import Agent, check_names, make_agents, make_fleet
+from leftturn.experiment.agents import (
+    Agent,
+    AsksForGaps,
+    ReportsIntent,
+    TimesDecisions,
+    check_names,
+    make_agents,
+    make_fleet,
+)
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
@@ -592,15 +600,17 @@ class _Loop:
         fleet = self.fleet
         if fleet is not None:
             lead = agents.get(LEADER_ID)
-            ask = getattr(lead, "v2v_request", None)
-            request = ask(t, states[LEADER_ID]) if ask and LEADER_ID in states else None
+            asks = isinstance(lead, AsksForGaps)
+            request = (
+                lead.v2v_request(t, states[LEADER_ID]) if asks and LEADER_ID in states else None
+            )  # type: ignore[union-attr]
             commands, releases, promises = fleet.act(t, nearby, request)
             for vid, speed in commands.items():
                 sim.set_speed(vid, speed)
             for vid in releases:
                 sim.release(vid)
-            if lead is not None and hasattr(lead, "promises"):
-                lead.promises = promises  # the reply reaches it for its next decision
+            if asks:
+                lead.promises = promises  # type: ignore[union-attr]  # heard at its next decision
         if fleet is None:
             sim.look_within(nearby_reach_m(spec, agents, states, self.full, self.waiting))
         if self.reached >= set(targets):
@@ -619,9 +629,9 @@ class _Loop:
         summary.update(fleet.summary() if fleet is not None else OpposingFleet.NOBODY)
         intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
         lead_agent = agents.get(LEADER_ID)
-        if lead_agent is not None and hasattr(lead_agent, "intent_history"):
+        if isinstance(lead_agent, ReportsIntent):
             intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
-        times = tuple(getattr(lead_agent, "decision_times_s", ()) or ())
+        times = tuple(lead_agent.decision_times_s) if isinstance(lead_agent, TimesDecisions) else ()
         return EpisodeResult(
             summary, traj, opp, self.collisions, intent=intent, decision_times_s=times
         )
