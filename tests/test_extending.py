@@ -248,3 +248,20 @@ def test_the_readme_episode_example_runs() -> None:
     exec(blocks[0], scope)
     s = scope["result"].summary
     assert s["completed"] and s["seed"] == 3 and s["strategy"] == "situation-aware"
+
+
+@pytest.mark.sumo
+def test_a_plug_in_that_does_not_load_is_one_line_naming_it(toy_plugin, tmp_path: Path) -> None:
+    """An installed plug-in whose module is missing: every command that needs it stops with
+    one line naming the entry point and what to do, exit code 2, no traceback."""
+    from tests.conftest import cli
+
+    info = Path(toy_plugin["PYTHONPATH"]) / "toyplug-0.1.dist-info" / "entry_points.txt"
+    info.write_text(info.read_text() + "broken_dimension = toyplug_not_there:WHATEVER\n")
+    for args in (("sweep", "--help"), ("run", "--strategy", "base1", "--seed", "1")):
+        proc = cli(*args, env=toy_plugin)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        line = proc.stderr.strip()
+        assert len(line.splitlines()) == 1
+        assert "sweep dimension 'broken_dimension': cannot be loaded from" in line
+        assert "toyplug_not_there:WHATEVER" in line and "uninstall" in line

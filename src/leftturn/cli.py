@@ -573,11 +573,13 @@ def _add_dimension_flags() -> None:
     from a sweep TOML."""
     from leftturn.registry import sweep_dimensions
 
+    if _DIMENSION_PARAMS:
+        return  # added already (main() runs once a process; a test may call it again)
     params = list(sweep.__signature__.parameters.values())
     taken = {"--spec", "--help"} | {"--" + p.name.replace("_", "-") for p in params}
     for name in sweep_dimensions.names():
-        dim = sweep_dimensions.get(name)
-        if not str(dim.flag).startswith("--") or dim.flag in taken:
+        dim = sweep_dimensions.get(name)  # one that does not load: a one-line error
+        if not str(getattr(dim, "flag", "")).startswith("--") or dim.flag in taken:
             _notes(
                 f"sweep dimension {name!r}: flag {dim.flag!r} is taken or no --flag; use it "
                 "from a sweep TOML"

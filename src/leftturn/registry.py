@@ -87,10 +87,18 @@ class Registry(Generic[T]):
     def get(self, name: str) -> T:
         self.check(name)
         if name not in self._loaded:
-            module, _, attr = self._paths[name].partition(":")
-            obj: Any = importlib.import_module(module)
-            for part in attr.split("."):
-                obj = getattr(obj, part)
+            path = self._paths[name]
+            module, _, attr = path.partition(":")
+            try:
+                obj: Any = importlib.import_module(module)
+                for part in attr.split("."):
+                    obj = getattr(obj, part)
+            except Exception as err:  # a plug-in that does not load: one line, not a trace
+                raise InputError(
+                    f"{self.kind} {name!r}: cannot be loaded from {path} "
+                    f"({type(err).__name__}: {err}); fix or uninstall the package that "
+                    "registers it"
+                ) from None
             self._loaded[name] = self._wrap(obj, {})
         return self._loaded[name]
 

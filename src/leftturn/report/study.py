@@ -35,11 +35,20 @@ def strategy_label(name: str) -> str:
     plug-in by its registered ``label``, else by its name."""
     if name in LABELS:
         return LABELS[name]
+    entry = _registered(name)
+    return (entry.label if entry is not None else None) or name
+
+
+def _registered(name: str):
+    """The registry's entry of a plug-in strategy, or None (not installed here, or one
+    that fails to load: a report of stored episodes does not need its code)."""
+    from leftturn.errors import InputError
     from leftturn.registry import strategies
 
-    if name in strategies:
-        return strategies.get(name).label or name
-    return name
+    try:
+        return strategies.get(name) if name in strategies else None
+    except InputError:
+        return None
 
 
 def strategy_color(name: str) -> str:
@@ -48,12 +57,9 @@ def strategy_color(name: str) -> str:
     chosen by the name (the same in every report)."""
     if name in COLORS:
         return COLORS[name]
-    from leftturn.registry import strategies
-
-    if name in strategies:
-        color = strategies.get(name).color
-        if color:
-            return color
+    entry = _registered(name)
+    if entry is not None and entry.color:
+        return entry.color
     return _SPARE[zlib.crc32(name.encode()) % len(_SPARE)]
 
 
