@@ -227,8 +227,12 @@ class Episode:
         self.sim: SumoBackend | None = None
         self.t_s = math.nan
         self.done = False
+        self.work: Path | None = None
+        """The folder of the episode's SUMO files (a temporary one without ``out_dir``)."""
         self._tmp: Path | None = None
         self._loop: _Loop | None = None
+        self._ssm_file: Path | None = None
+        self._wall0 = math.nan
 
     # -- the seam -------------------------------------------------------------------------
     def reset(self, seed: int) -> StepInfo:
@@ -322,6 +326,7 @@ class Episode:
             result = self._loop.result()
             sumo_release = self.sim.sumo_version
             self.sim.close()  # SSM writes its file as SUMO closes
+            assert self._ssm_file is not None  # set with the loop, by reset()
             ttc, drac = ssm_pair(self._ssm_file, FOLLOWER_ID, foe=LEADER_ID)
             opp_ttc, _ = ssm_pair(self._ssm_file, LEADER_ID, foe_prefix=OPPOSING_PREFIX)
             result.summary.update(
