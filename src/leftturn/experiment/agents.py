@@ -181,6 +181,11 @@ class SituationAwareAgent:
     promises: tuple[YieldPromise, ...] = ()
     """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
     _last_cmd: float | None = field(default=None, init=False)
+    _needs_windows: bool = field(default=False, init=False)
+    """Does its controller say when it needs the areas (asked once, not every step)?"""
+
+    def __post_init__(self) -> None:
+        self._needs_windows = isinstance(self.controller, NeedsWindows)
 
     def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
@@ -211,7 +216,7 @@ class SituationAwareAgent:
     def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None:
         """Its gap request after this step's decision, sent from where it is; None when it
         needs no conflict area (or does not ask)."""
-        if not isinstance(self.controller, NeedsWindows):
+        if not self._needs_windows:
             return None
         windows, committed = self.controller.windows, bool(self.controller.committed)
         return GapRequest(t_s, own.x_m, own.y_m, windows, committed) if windows else None

@@ -514,6 +514,8 @@ class _Loop:
     ) -> None:
         self.spec, self.sim, self.truth, self.fleet = spec, sim, truth, fleet
         self.agents: dict[str, Agent] = {r.vid: r.agent for r in roles if r.agent is not None}
+        # Asked once: a runtime protocol check costs microseconds, and the step is hot.
+        self.leader_asks = isinstance(self.agents.get(LEADER_ID), AsksForGaps)
         self.rec = _Recorder(truth.center_xy, truth.opposing_lane_at)
         self.dt = spec.simulation.step_length_s
         self.t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
@@ -605,7 +607,7 @@ class _Loop:
         fleet = self.fleet
         if fleet is not None:
             lead = agents.get(LEADER_ID)
-            asks = isinstance(lead, AsksForGaps)
+            asks = self.leader_asks
             request = (
                 lead.v2v_request(t, states[LEADER_ID]) if asks and LEADER_ID in states else None
             )  # type: ignore[union-attr]
