@@ -16,7 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    model_serializer,
+    model_validator,
+)
 
 from leftturn.errors import InputError, require_regular
 
@@ -355,6 +362,46 @@ class ConflictSpec(_Spec):
         return self.sigma_m + self.t_m, self.sigma_m
 
 
+class EnvSpec(_Spec):
+    """The left turn as a reinforcement-learning environment (``leftturn.env``, ``[env]``):
+    the reward's weights, the safety shield and the observation's layout. Nothing here
+    changes an episode of ``run`` or ``sweep`` but the ``policy`` strategy's (which reads
+    the same observation); a default ``[env]`` is left out of the scenario's identity."""
+
+    leader_time_per_s: float = Field(1.0, ge=0.0, le=1e3)
+    """Reward per second until the leader reaches its target road (charged as -weight), 1/s."""
+    follower_time_per_s: float = Field(1.0, ge=0.0, le=1e3)
+    """Reward per second until the follower reaches its own, 1/s."""
+    abrupt_brake: float = Field(10.0, ge=0.0, le=1e6)
+    """Reward per onset of the follower braking harder than ``metrics.abrupt_decel_mps2``
+    (from the truth)."""
+    jerk_per_m2ps5: float = Field(0.01, ge=0.0, le=1e3)
+    """Reward per (m/s^3)^2 s of the leader's true jerk."""
+    violation: float = Field(1000.0, ge=0.0, le=1e9)
+    """Reward once for a safety violation measured from the truth (a collision, a forced
+    yield, a PET below the margin, a red entry)."""
+    safety_shield: bool = True
+    """The envelope vetoes an entry it cannot prove safe
+    (:class:`~leftturn.control.learned.Shield`)."""
+    brake_limit: Literal["comfort", "emergency"] = "comfort"
+    """The action's lower bound: ``vehicle.comfort_decel_mps2`` or ``emergency_decel_mps2``."""
+    nearest_per_lane: int = Field(3, ge=1, le=10)
+    """How many opposing vehicles per lane the observation holds (padded, with a mask)."""
+    max_opposing_lanes: int = Field(3, ge=1, le=6)
+    """Opposing lanes the observation has room for (a junction with more is refused)."""
+    horizon_s: float = Field(60.0, gt=0.0, le=600.0)
+    """Times in the observation are clipped here, s."""
+    shield_min_speed_mps: float = Field(4.0, gt=0.0, le=20.0)
+    """Once committed to the turn, the shield keeps the vehicle at least this fast (after
+    braking down to it at ``vehicle.comfort_decel_mps2``, or speeding up to it at
+    ``shield_floor_accel_mps2``), so it clears the areas when its proof said, m/s."""
+    shield_floor_accel_mps2: float = Field(1.0, gt=0.0, le=5.0)
+    """How fast a committed vehicle below the floor speed must at least speed up, m/s^2."""
+
+
+_DEFAULT_ENV = EnvSpec()
+
+
 class CAVSpec(_Spec):
     """The situation-aware CAV (Section III)."""
 
@@ -505,12 +552,23 @@ class ScenarioSpec(_Spec):
     weather: WeatherSpec = WeatherSpec()
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
+    env: EnvSpec = EnvSpec()
     strategy: dict[str, dict[str, Any]] = Field(default_factory=dict)
     """A plug-in strategy's own parameters, ``[strategy.<name>]`` in TOML, each section
     validated by the model the strategy registered
     (:class:`~leftturn.registry.Strategy` ``params``) and kept with its defaults filled in
     (so the scenario's identity says what ran). The built-in strategies keep theirs in
     ``base_av`` and ``cav``."""
+
+    @model_serializer(mode="wrap")
+    def _without_default_env(self, handler: Any) -> Any:
+        # [env] changes no episode but the policy strategy's: left at its defaults it stays
+        # out of every dump, so the identity (scenario_hash) of every other scenario is
+        # the one it had before the section existed.
+        data = handler(self)
+        if isinstance(data, dict) and self.env == _DEFAULT_ENV:
+            data.pop("env", None)
+        return data
 
     @model_validator(mode="before")
     @classmethod

@@ -36,7 +36,7 @@ from leftturn.config import (
     VehicleSpec,
 )
 from leftturn.intent.bayes import Recogniser
-from leftturn.intent.estimation import KalmanEstimator, RawEstimator
+from leftturn.intent.estimation import FollowerEstimate, KalmanEstimator, RawEstimator
 from leftturn.intent.level import LevelEstimator
 from leftturn.planning.approach import (
     ApproachPlan,
@@ -162,12 +162,14 @@ class FollowerBelief:
             if intent.estimator == "kalman"
             else RawEstimator()
         )
+        self.last: FollowerEstimate | None = None
+        """The latest estimate (None before the rear camera saw anything)."""
 
     def update(self, t_s: float, own_route_pos_m: float, rear: RearReading | None) -> None:
         """One step's rear-camera reading (None: nothing seen) at its own position."""
         if rear is None:
             return
-        est = self.estimator.update(t_s, own_route_pos_m, rear.relative_position_m)
+        est = self.last = self.estimator.update(t_s, own_route_pos_m, rear.relative_position_m)
         moving = est.speed_mps is not None and est.speed_mps >= self.intent.min_speed_mps
         if moving and (est.accel_mps2 is not None or est.headway_s is not None):
             self.recogniser.update(t_s, est.accel_mps2, est.headway_s)
@@ -648,12 +650,7 @@ class SituationAwareCAV:
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
-        sig = obs.signal
-        self._now = _Moment(
-            signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, t),
-            queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
-            obs.promises,
-        )
+        self._now = self._moment(obs)
         self.belief.update(ego.t_s, ego.route_pos_m, obs.rear)
         if c.mode is not Mode.TURN and d <= 0.0 and (c.plan is not None or c.mode is Mode.PULLING):
             self._enter(t, v)
@@ -708,6 +705,50 @@ class SituationAwareCAV:
             else:
                 return self._limit(v, cmd, dt)
         return self._stop_line(obs, occ, t, v, d, dt)
+
+    def _moment(self, obs: CAVObservation) -> _Moment:
+        sig = obs.signal
+        return _Moment(
+            signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, obs.ego.t_s),
+            queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
+            obs.promises,
+        )
+
+    # -- the envelope, for a caller that drives the vehicle itself (leftturn.env's shield) --
+    @property
+    def own_buffers_m(self) -> tuple[float, float]:
+        """How far before and after each conflict area its own occupation reaches, its own
+        position error included, m."""
+        return self._own_buffers
+
+    @property
+    def clear_m(self) -> float:
+        """Past the stop line this far (its front), its rear has left every area, m."""
+        return self._clear_m
+
+    @property
+    def hold_m(self) -> float:
+        """Past the stop line unconfirmed, it stops this far on: short of the first area, m."""
+        return self._hold_m
+
+    def proves_entry(
+        self, obs: CAVObservation, offsets: dict[int, Interval], crossing: Interval
+    ) -> bool:
+        """Is an entry safe by the envelope of its own decision to enter? Its occupations
+        of the conflict areas relative to now are ``offsets`` (s, by opposing lane) and its
+        stop-line crossing falls within ``crossing`` (absolute s). Safe: the signal allows
+        every crossing in that window, and the occupations keep ``pet_margin_s`` to every
+        opposing occupation the roadside unit's report and the front camera predict with
+        the full envelope. Never without a report: beyond the camera anything may come."""
+        self._now = self._moment(obs)
+        if obs.v2i is None:
+            return False
+        if any(s <= crossing.end_s and crossing.start_s < e for s, e in self._now.blocked):
+            return False
+        t = obs.ego.t_s
+        occ = self._v2i_occupations(obs.v2i, commit=True)
+        cam = self._camera_occupations(obs.front, commit=True)
+        return is_gap(occ, offsets, t, self._margin) and is_gap(cam, offsets, t, self._margin)
 
     def _entry_confirmed(self, obs: CAVObservation, occ, t: float, d: float, cmd: float) -> bool:
         """About to cross the stop line this step: is it a gap now, by the latest V2I

@@ -24,6 +24,13 @@ from leftturn.control.follower import (
     SpectrumDriver,
     next_speed,
 )
+from leftturn.control.learned import (
+    ObservationLayout,
+    PolicyController,
+    PolicyParams,
+    Shield,
+    load_policy,
+)
 from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.errors import InputError
 from leftturn.experiment.rng import EpisodeRandom
@@ -96,6 +103,14 @@ class TimesDecisions(Protocol):
 
 
 @runtime_checkable
+class Commandable(Protocol):
+    """An agent whose command of a step may be replaced from outside
+    (:meth:`~leftturn.experiment.episode.Episode.command`): it hears the command applied."""
+
+    def commanded(self, speed_mps: float) -> None: ...
+
+
+@runtime_checkable
 class NeedsWindows(Protocol):
     """A controller that says when it needs each conflict area (the V2V request) and
     whether it is committed to crossing."""
@@ -161,6 +176,11 @@ class BaseAVAgent:
     def reach_m(self, own: VehicleState) -> float:
         return _sensor_reach_m(own, self.center_xy, self.front.range_m)
 
+    def commanded(self, speed_mps: float) -> None:
+        """The command applied at this step, replacing its controller's (its localiser's
+        next prediction uses it)."""
+        self._last_cmd = speed_mps
+
 
 @dataclass
 class SituationAwareAgent:
@@ -212,6 +232,11 @@ class SituationAwareAgent:
     def reach_m(self, own: VehicleState) -> float:
         cameras = max(self.front.range_m, self.rear.range_m)
         return max(_sensor_reach_m(own, self.center_xy, cameras), self.rsu.reach_m)
+
+    def commanded(self, speed_mps: float) -> None:
+        """The command applied at this step, replacing its controller's (its localiser's
+        next prediction uses it)."""
+        self._last_cmd = speed_mps
 
     def v2v_request(self, t_s: float, own: VehicleState) -> GapRequest | None:
         """Its gap request after this step's decision, sent from where it is; None when it
@@ -337,10 +362,45 @@ def _situation_aware(ctx: StrategyContext) -> SituationAwareCAV:
     )
 
 
+def _policy(ctx: StrategyContext) -> PolicyController:
+    """An outside policy (``[strategy.policy]``) behind the shield (``env.safety_shield``),
+    seeing what the CAV sees."""
+    spec, junction = ctx.spec, ctx.junction
+    params = ctx.params if ctx.params is not None else PolicyParams()
+    envelope = SituationAwareCAV.from_scenario(
+        spec, junction, ctx.own_position_std_m, ctx.camera_std
+    )
+    dt = spec.simulation.step_length_s
+    shield = (
+        Shield(envelope, junction, spec.vehicle, spec.cav, spec.env, dt)
+        if spec.env.safety_shield
+        else None
+    )
+    return PolicyController(
+        ObservationLayout.of(spec.env, junction),
+        envelope,
+        junction,
+        spec.vehicle,
+        action_bounds_mps2(spec),
+        dt,
+        shield,
+        None if params.external else load_policy(params),
+    )
+
+
+def action_bounds_mps2(spec: ScenarioSpec) -> tuple[float, float]:
+    """The acceleration an outside policy may ask for: (-its brake limit, the vehicle's
+    top acceleration), m/s^2 (``env.brake_limit``)."""
+    v = spec.vehicle
+    brake = v.comfort_decel_mps2 if spec.env.brake_limit == "comfort" else v.emergency_decel_mps2
+    return -brake, v.max_accel_mps2
+
+
 SUMO_STRATEGY = Strategy(None)
 BASE1 = Strategy(_base_controller("base1_decision", BaseAV1), "av")
 BASE2 = Strategy(_base_controller("base2_decision", BaseAV2), "av")
 SITUATION_AWARE = Strategy(_situation_aware, "cav")
+POLICY = Strategy(_policy, "cav", params=PolicyParams, label="learned policy")
 
 
 def aggressive_driver(spec: ScenarioSpec) -> DriverModel:

@@ -24,6 +24,7 @@ from leftturn.experiment import cache
 from leftturn.experiment.agents import (
     Agent,
     AsksForGaps,
+    Commandable,
     ReportsIntent,
     TimesDecisions,
     check_names,
@@ -317,6 +318,48 @@ class Episode:
         self.t_s, self.done = self._loop.step()
         return StepInfo(self.t_s, self.done)
 
+    # -- for a caller that drives a vehicle itself (leftturn.env) --------------------------
+    @property
+    def states(self) -> dict[str, VehicleState]:
+        """The studied vehicles' true states at the last step (for a caller's reward or
+        bookkeeping; controllers see only their sensors)."""
+        return dict(self._loop.states) if self._loop is not None else {}
+
+    def reached(self, vid: str) -> bool:
+        """Has role ``vid`` reached its target edge (or left the network)?"""
+        return self._loop is not None and vid in self._loop.reached
+
+    @property
+    def collisions(self) -> tuple[Collision, ...]:
+        """The collisions involving a studied vehicle so far."""
+        return tuple(self._loop.collisions) if self._loop is not None else ()
+
+    def controls(self, vid: str) -> bool:
+        """Is role ``vid``'s speed its agent's at this step (departed, past any hand-over
+        to SUMO's driver, not yet arrived)?"""
+        loop = self._loop
+        return (
+            loop is not None
+            and vid in loop.agents
+            and vid in loop.states
+            and vid not in loop.sumo_driven
+        )
+
+    def command(self, vid: str, speed_mps: float) -> None:
+        """Replace the speed command role ``vid``'s agent gave at this step, m/s: the next
+        :meth:`step` drives it at ``speed_mps`` (SUMO keeps the last command given), and
+        the agent hears the command that was applied (its localiser predicts with it).
+        Refused where the agent does not drive the vehicle now (:meth:`controls`)."""
+        if not self.controls(vid):
+            raise InputError(f"command: {vid!r} is not driven by its agent at this step")
+        assert self.sim is not None and self._loop is not None  # controls() says so
+        if not math.isfinite(speed_mps) or speed_mps < 0.0:
+            raise InputError(f"command: speed_mps must be finite and >= 0 (got {speed_mps})")
+        self.sim.set_speed(vid, speed_mps)
+        agent = self._loop.agents[vid]
+        if isinstance(agent, Commandable):
+            agent.commanded(speed_mps)
+
     def close(self) -> EpisodeResult | None:
         """Measure what was recorded (None if nothing ran), stop SUMO, write the outputs
         (with ``out_dir``) and remove the temporary folder."""
@@ -540,6 +583,8 @@ class _Loop:
             tls_links.append(link)
         self.upstream_signals = {k: (ids, tuple(ls)) for k, (ids, ls) in upstream.items()}
         self.t = math.nan
+        self.states: dict[str, VehicleState] = {}
+        """The studied vehicles' true states at the last step."""
 
     def step(self) -> tuple[float, bool]:
         """One simulation step: (time s, over)."""
@@ -558,7 +603,7 @@ class _Loop:
                         self.sumo_driven.add(vid)
                     else:
                         sim.take_control(vid)
-        states = sim.tracked()
+        states = self.states = sim.tracked()
         nearby = sim.nearby()
         for vid in tuple(self.sumo_driven):
             s = states.get(vid)
