@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 OUT ?= results
 
-.PHONY: install test test-slow reproduce lint bench clean
+.PHONY: install install-rl test test-slow reproduce lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,6 +14,11 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 install: $(STAMP)
+
+# The optional reinforcement-learning extra (stable-baselines3 and a CPU torch) for
+# examples/train_ppo.py; `make test` neither needs nor installs it.
+install-rl: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[test,rl]'
 
 # The default suite (a few minutes on 2 cores, one pytest worker per core); the many-seed
 # statistical checks are marked slow and run by `make test-slow` (CI runs both).

@@ -21,7 +21,7 @@ LAYERS = (
     ("control",),
     ("metrics",),
     ("store",),
-    ("experiment",),
+    ("experiment", "env"),  # the Gymnasium environment wraps the Episode as run_episode does
     ("report",),
     ("cli", "__init__"),
 )

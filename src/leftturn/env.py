@@ -71,6 +71,12 @@ class LeftTurnEnv(gym.Env):
         ``libsumo`` (one environment per process) or ``traci``.
     network_dir
         A folder where built networks and warm-ups are cached between episodes.
+    volumes_vphpl
+        Each reset without a ``volume_vphpl`` option draws one of these (from the
+        environment's generator; training over volumes).
+    seed_range
+        ``(first, last)``: a reset without a seed draws the episode's seed from these
+        (training on seeds kept apart from the ones it is evaluated on); default all.
     """
 
     metadata = {"render_modes": []}
@@ -84,6 +90,8 @@ class LeftTurnEnv(gym.Env):
         volume_vphpl: float | None = None,
         backend: str = "libsumo",
         network_dir: str | Path | None = None,
+        volumes_vphpl: tuple[float, ...] | None = None,
+        seed_range: tuple[int, int] | None = None,
     ) -> None:
         if strategy_observation != "cav":
             raise InputError(f"strategy_observation: allowed: cav (got {strategy_observation!r})")
@@ -98,6 +106,13 @@ class LeftTurnEnv(gym.Env):
         if volume_vphpl is not None:
             base = base.with_volume(volume_vphpl)
         self.scenario = external(base)
+        self.volumes_vphpl = tuple(float(v) for v in volumes_vphpl) if volumes_vphpl else ()
+        lo_seed, hi_seed = seed_range if seed_range is not None else (0, MAX_SEED)
+        if not 0 <= lo_seed <= hi_seed <= MAX_SEED:
+            raise InputError(
+                f"seed_range: must be 0 <= first <= last <= {MAX_SEED} (got {seed_range})"
+            )
+        self.seed_range = (int(lo_seed), int(hi_seed))
         self.follower = follower
         self.backend = backend
         self.network_dir = Path(network_dir) if network_dir is not None else None
@@ -125,12 +140,18 @@ class LeftTurnEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        episode_seed = seed if seed is not None else int(self.np_random.integers(0, MAX_SEED))
+        lo_seed, hi_seed = self.seed_range
+        episode_seed = (
+            seed if seed is not None else int(self.np_random.integers(lo_seed, hi_seed + 1))
+        )
         if not 0 <= episode_seed <= MAX_SEED:
             raise InputError(f"seed: must be in 0..{MAX_SEED} (got {episode_seed})")
         spec = self.scenario
         if options and "volume_vphpl" in options:
             spec = spec.with_volume(float(options["volume_vphpl"]))
+        elif self.volumes_vphpl:
+            pick = int(self.np_random.integers(len(self.volumes_vphpl)))
+            spec = spec.with_volume(self.volumes_vphpl[pick])
         self._close_episode()
         self.episode_seed = episode_seed
         self.result = None

@@ -14,6 +14,7 @@ controller ``leftturn.env.LeftTurnEnv`` drives.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 from collections.abc import Callable
@@ -111,7 +112,12 @@ class ObservationLayout:
         return out
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(low, high) of every entry; times never above the horizon."""
+        """(low, high) of every entry; times never above the horizon (copies)."""
+        low, high = self._bounds
+        return low.copy(), high.copy()
+
+    @functools.cached_property
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         lo = [low for _, _, low, _ in OWN_FIELDS]
         hi = [high for _, _, _, high in OWN_FIELDS]
         slot_lo = [low for _, _, low, _ in SLOT_FIELDS]
@@ -190,8 +196,9 @@ class ObservationLayout:
             for to_area, speed in near:
                 row += [1.0, to_area, speed, clipped_s(max(to_area, 0.0) / max(speed, 0.1))]
             row += [0.0] * ((self.per_lane - len(near)) * len(SLOT_FIELDS))
-        low, high = self.bounds()
-        vec = np.nan_to_num(np.array(row, dtype=np.float32), nan=0.0)
+        low, high = self._bounds
+        vec = np.array(row, dtype=np.float32)
+        vec[np.isnan(vec)] = 0.0
         return np.clip(vec, low, high)
 
 
@@ -357,6 +364,9 @@ class PolicyParams(BaseModel):
     """The stable-baselines3 class that saved ``model``."""
     deterministic: bool = True
     """A stable-baselines3 model acts on its mean, not a sample."""
+    normalization: str = ""
+    """The observation statistics a model was trained with (stable-baselines3's
+    ``VecNormalize``, saved by ``examples/train_ppo.py``); empty: none."""
     external: bool = False
 
 
@@ -395,11 +405,29 @@ def load_policy(params: PolicyParams) -> Callable[[np.ndarray], Any]:
                 f"strategy.policy.algorithm: stable-baselines3 has no {params.algorithm!r}"
             )
         model = algo.load(str(path), device="cpu")
-        return lambda obs: model.predict(obs, deterministic=params.deterministic)[0]
+        scale = _normalizer(params.normalization)
+        return lambda obs: model.predict(scale(obs), deterministic=params.deterministic)[0]
     raise InputError(
         "strategy.policy: give callable = 'module:attr' or model = 'path.zip' in "
         "[strategy.policy] (or drive it from leftturn.env)"
     )
+
+
+def _normalizer(path_text: str) -> Callable[[np.ndarray], np.ndarray]:
+    """The observation scaling a ``VecNormalize`` file holds (identity without one)."""
+    if not path_text:
+        return lambda obs: obs
+    path = Path(path_text)
+    if not path.is_file():
+        raise InputError(f"strategy.policy.normalization: no such file {path_text!r}")
+    import pickle
+
+    with path.open("rb") as f:
+        stats = pickle.load(f)  # stable-baselines3's VecNormalize, saved by train_ppo.py
+    mean = np.asarray(stats.obs_rms.mean, dtype=np.float64)
+    std = np.sqrt(np.asarray(stats.obs_rms.var, dtype=np.float64) + stats.epsilon)
+    clip = float(stats.clip_obs)
+    return lambda obs: np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
 
 
 class PolicyController:

@@ -197,6 +197,8 @@ def measure(
                     note=f"of {d.size} decisions",
                 )
             )
+        say("the Gymnasium environment against bare sumo, steps per second")
+        rows += _env_rate(spec.scenario, volumes, seeds, tmpdir)
         rows.append(
             BenchRow(
                 "peak memory, stack",
@@ -208,6 +210,66 @@ def measure(
         )
         rows.append(BenchRow("peak memory, bare sumo", _maxrss_mb(resource.RUSAGE_CHILDREN), "MB"))
     return rows
+
+
+def _env_rate(scenario, volumes, seeds, tmpdir: Path) -> list[BenchRow]:
+    """Agent steps per second of ``leftturn.env`` (a seeded uniform random policy, the
+    shield on, every reset and the follower's finish included) against bare ``sumo``'s
+    simulation steps per second on the very same scenario files and simulated span (its
+    start-up included). None on a checkout without the environment."""
+    try:
+        from leftturn.env import LeftTurnEnv
+    except ImportError:
+        return []
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.scenario.tools import sumo_binary
+
+    dt_s = scenario.simulation.step_length_s
+    env = LeftTurnEnv(scenario, network_dir=tmpdir / "env-nets")
+    env_steps, env_s, bare_steps, bare_s = 0, 0.0, 0, 0.0
+    try:
+        for volume in volumes:
+            for seed in seeds:
+                rng = np.random.default_rng(seed)
+                t0 = time.perf_counter()
+                env.reset(seed=seed, options={"volume_vphpl": volume})
+                while True:
+                    a = rng.uniform(env.action_space.low, env.action_space.high)
+                    *_, term, trunc, info = env.step(a)
+                    env_steps += 1
+                    if term or trunc:
+                        break
+                env_s += time.perf_counter() - t0
+                end = float(info["summary"]["sim_end_s"])
+                scen = env.scenario.with_volume(volume)
+                folder = tmpdir / "env-bare" / f"{volume:g}-{seed}"
+                files = build_scenario(
+                    scen,
+                    folder,
+                    seed,
+                    EpisodeRandom.from_seed(seed).traffic,
+                    tmpdir / "env-bare-nets",
+                )
+                cmd = [sumo_binary("sumo"), "-c", str(files.sumocfg), "--end", f"{end}"]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                bare_s += time.perf_counter() - t0
+                bare_steps += int(round(end / dt_s))
+    finally:
+        env.close()
+    env_rate, bare_rate = env_steps / env_s, bare_steps / bare_s
+    n = len(volumes) * len(seeds)
+    return [
+        BenchRow("bare sumo steps per second", bare_rate, "1/s", 1.0, f"{n} episodes' files"),
+        BenchRow(
+            "env steps per second",
+            env_rate,
+            "1/s",
+            env_rate / bare_rate,
+            "x bare sumo's: leftturn.env, random policy, shield on, resets included",
+        ),
+    ]
 
 
 def _floor(spec, episodes, tmpdir: Path) -> float | None:
