@@ -136,3 +136,48 @@ def test_an_unseen_vehicle_at_a_held_red_crosses_its_line_at_the_change(hand_jun
     assert min(near[c.opposing_lane]).start_s == pytest.approx(
         10.0 + (40.0 + c.opposing_in_m - 1.8) / 16.0
     )
+
+
+# -- entering the junction to wait for the end of a permissive green -----------------------
+
+
+def test_may_enter_to_wait_known_answers() -> None:
+    from leftturn.state import ALWAYS_PERMISSIVE, may_enter_to_wait
+
+    ends = LinkSignal("g", 8.0, "y", foes=(LinkSignal("G", 8.0, "y"),))
+    assert may_enter_to_wait(ends)
+    assert not may_enter_to_wait(ALWAYS_PERMISSIVE)  # the paper's endless green
+    assert not may_enter_to_wait(ends._replace(state="G"))  # protected: no waiting inside
+    assert not may_enter_to_wait(ends._replace(state="r"))
+    longer = ends._replace(foes=(LinkSignal("G", 20.0, "y"),))
+    assert not may_enter_to_wait(longer)  # the opposing stream would still run after it
+    assert may_enter_to_wait(ends._replace(foes=(LinkSignal("r", 30.0, "G"),)))
+    # An actuated green past its minimum reads "now" every step: a yellow still follows.
+    assert may_enter_to_wait(LinkSignal("g", 0.0, "y", foes=(LinkSignal("G", 0.0, "y"),)))
+    assert not may_enter_to_wait(LinkSignal("g", 0.5, "r"))
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base2", "situation-aware"])
+def test_entering_to_wait_turns_at_the_end_of_a_saturated_green(strategy, network_dir):
+    """A two-phase cycle of 20 s greens at 1000 veh/h/lane: the opposing queue runs through
+    every green and no gap opens. Waiting inside the junction, the turner goes when the
+    opposing stream stops at its red (safe by the bodies, no red entry); waiting at its
+    stop line, it never goes."""
+    out = {}
+    for etw in (True, False):
+        spec = ScenarioSpec.model_validate(
+            {
+                "signal": {"mode": "fixed", "major_green_s": 20.0, "minor_green_s": 20.0},
+                "cav": {"enter_to_wait": etw},
+                "base_av": {"enter_to_wait": etw},
+                "simulation": {"time_limit_s": 200.0},
+                "demand": {"duration_s": 400.0},
+            }
+        ).with_volume(1000)
+        out[etw] = run_episode(spec, strategy, "aggressive", 3, network_dir=network_dir).summary
+    inside, outside = out[True], out[False]
+    assert inside["completed"] and inside["safety_ok"], inside["safety_violation"]
+    assert inside["leader_entered_to_wait"] >= 1 and inside["leader_red_entries"] == 0
+    assert inside["leader_min_pet_s"] >= ScenarioSpec().safety.pet_margin_s
+    assert not outside["completed"] and outside["leader_entered_to_wait"] == 0

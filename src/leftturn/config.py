@@ -333,6 +333,11 @@ class BaseAVSpec(_Spec):
     base2_decision: Literal["d_stop", "rolling"] = "d_stop"
     """Base #2 decides at d_stop (eq. 18) whether to pass without stopping or to stop
     (Fig. 5, profiles a and b). ``rolling``: at every step, like the old rule."""
+    enter_to_wait: bool = True
+    """As ``cav.enter_to_wait``: stopped at its line on a permissive green that ends, with
+    the opposing greens ending no later, it waits inside the junction short of the first
+    conflict area, and turns there by its own rule (beyond the paper; never on the
+    paper's endless green)."""
 
     @model_validator(mode="after")
     def _bounds(self) -> BaseAVSpec:
@@ -438,6 +443,12 @@ class CAVSpec(_Spec):
     outflow_jerk_slope_max_mps4: float = Field(-0.2, ge=-5.0, lt=0.0)
     outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
     outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
+    enter_to_wait: bool = True
+    """Waiting at its stop line on a permissive green whose end the SPaT gives, with the
+    opposing greens ending no later, it enters the junction and waits short of the first
+    conflict area, to turn when the opposing stream stops at its red, as drivers do at the
+    end of a green (beyond the paper; a green without an end, as in the paper's study,
+    never triggers it)."""
 
     @model_validator(mode="after")
     def _bounds(self) -> CAVSpec:

@@ -73,4 +73,33 @@ class LinkSignal(NamedTuple):
 
 
 ALWAYS_PERMISSIVE = LinkSignal("g", float("inf"), "g")
+
+
+def green_left_s(sig: LinkSignal) -> float:
+    """How long the movement's green lasts at most by the SPaT, s: 0 when it shows no
+    green, its next change when that ends the green, inf when the program gives no end
+    (a change to another green, or none at all)."""
+    if not is_green(sig.state):
+        return 0.0
+    return sig.time_to_change_s if not is_green(sig.next_state) else math.inf
+
+
+def may_enter_to_wait(sig: LinkSignal, tolerance_s: float = 1.0, min_left_s: float = 2.0) -> bool:
+    """On a permissive green that ends, but not within ``min_left_s`` (time to roll over
+    the stop line) unless a yellow comes next, with every opposing green (``sig.foes``)
+    ending no later (``tolerance_s``): a turner that enters the junction to wait is
+    cleared by the opposing stream's red before its own phase ends."""
+    if sig.state != "g":
+        return False
+    own = green_left_s(sig)
+    # An actuated green past its minimum may end at any step (its change reads "now"):
+    # a yellow still follows, and rolling over the line from standing takes under a
+    # second of it.
+    return (
+        math.isfinite(own)
+        and (own >= min_left_s or sig.next_state in ("y", "Y"))
+        and all(green_left_s(f) <= own + tolerance_s for f in sig.foes)
+    )
+
+
 """An unsignalised movement that yields: a permanent permissive green."""

@@ -35,7 +35,7 @@ from leftturn.planning.gaps import (
 from leftturn.planning.travel_time import TravelTimeProblem, TravelTimeResult, stopping_distance_m
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading
-from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, is_green
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, is_green, may_enter_to_wait
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +79,9 @@ class StopLineRule:
     camera_uncertainty: Uncertainty = EXACT
     """How far its front camera's constant-speed prediction may be off."""
     own_position_std_m: float = 0.0
+    enter_to_wait: bool = False
+    """Stopped at its line on a permissive green that ends, with the opposing greens
+    ending no later, it waits inside the junction (``base_av.enter_to_wait``)."""
     decision: str = "rolling"
     """When it decides to turn: ``rolling`` (at every step of the approach), ``d_stop``
     (once, on reaching d_stop: pass without stopping or stop, Fig. 5 a/b) or ``stop``
@@ -93,6 +96,9 @@ class StopLineRule:
     """The least time between two opposing vehicles of a lane leaving its conflict area
     (planning.gaps.following_step_s); None: each predicted as if alone."""
     committed: bool = False
+    inside: bool = False
+    """Waiting inside the junction, past its stop line (``base_av.enter_to_wait``)."""
+    entered_to_wait: int = 0
     entry_gap_s: float | None = None
     forced_commits: int = 0
     envelope_vetoes: int = 0
@@ -108,7 +114,15 @@ class StopLineRule:
             "entry_gap_s": self.entry_gap_s,
             "forced_commits": self.forced_commits,
             "envelope_vetoes": self.envelope_vetoes,
+            "entered_to_wait": self.entered_to_wait,
         }
+
+    @property
+    def hold_m(self) -> float:
+        """Waiting inside the junction, its front stops this far past its stop line:
+        short of the first conflict area by its buffer, its own error and its margin, m."""
+        first = min(c.leader_in_m for c in self.junction.conflicts)
+        return max(first - self.buffers_m[0] - self.own_error_m - self.spec.stop_margin_m, 0.0)
 
     @property
     def own_error_m(self) -> float:
@@ -123,10 +137,13 @@ class StopLineRule:
     def gap_s(self, front: FrontReading) -> float:
         return time_to_conflict_s(front, self.junction, *self.buffers_m, self._queue_now)
 
-    def within_envelope(self, front: FrontReading, to_line_s: float, v_line_mps: float) -> bool:
+    def within_envelope(
+        self, front: FrontReading, to_line_s: float, v_line_mps: float, past_m: float = 0.0
+    ) -> bool:
         """Would a turn that crosses the stop line ``to_line_s`` from now at ``v_line_mps``
         keep every opposing vehicle the camera sees ``pet_margin_s`` away, with the camera's
-        and its own uncertainty?"""
+        and its own uncertainty? ``past_m``: it starts that far past the line (waiting
+        inside the junction; ``to_line_s`` 0)."""
         own_err = self.own_error_m
         b_in, b_out = self.buffers_m
         offsets = kinematic_offsets(
@@ -136,6 +153,7 @@ class StopLineRule:
             self.turn_speed_mps,
             b_in + own_err,
             b_out + own_err,
+            past_m,
         )
         occ = predicted_occupations(
             sightings(front.detections),
@@ -197,18 +215,39 @@ class StopLineRule:
         go = gap - to_line >= s.accepted_gap_s
         sig = obs.signal
         # It stops on red and on yellow, and enters on green only if it gets there before
-        # the signal changes to something else.
-        if not sig.green or (to_line >= sig.time_to_change_s and not is_green(sig.next_state)):
+        # the signal changes to something else. Waiting inside the junction, the signal is
+        # behind it: it clears the junction.
+        if not self.inside and (
+            not sig.green or (to_line >= sig.time_to_change_s and not is_green(sig.next_state))
+        ):
             go = False
         if go and not self.within_envelope(
-            obs.front, to_line, self.line_speed_mps(d_go, v, v_turn)
+            obs.front, to_line, self.line_speed_mps(d_go, v, v_turn), max(-d, 0.0)
         ):
             go = False
             self.envelope_vetoes += 1
         # It stops short of the line by its margin plus its own position error: a turn
         # starts when it decides to go, never because its estimate crept over the line.
-        room = max(d - s.stop_margin_m - self.own_error_m, 0.0)
+        # Inside the junction: short of the first conflict area.
+        if self.inside:
+            room = max(d + self.hold_m, 0.0)
+        else:
+            room = max(d - s.stop_margin_m - self.own_error_m, 0.0)
         stopped_at_line = v <= 0.1 and room <= 0.5
+        if (
+            not go
+            and stopped_at_line
+            and not self.inside
+            and self.enter_to_wait
+            and self.hold_m > 0.5
+            and may_enter_to_wait(sig)
+        ):
+            # No gap before its green ends, and the opposing red comes no later: into
+            # the junction, to wait short of the first area.
+            self.inside = True
+            self.entered_to_wait += 1
+            room = max(d + self.hold_m, 0.0)
+            stopped_at_line = False
         if self.decision == "stop":
             go = go and stopped_at_line
         elif self.decision == "d_stop" and not stopped_at_line:
@@ -271,6 +310,7 @@ def stop_line_rule(
         camera_uncertainty=camera_uncertainty(spec.safety, spec.sensors, camera_std),
         own_position_std_m=own_position_std_m,
         decision=decision,
+        enter_to_wait=spec.base_av.enter_to_wait,
         queue=queue_start(spec, junction),
         appear_speed_mps=opposing_top_speed_mps(spec, junction),
         follow_step_s=following_step_s(spec, junction),

@@ -67,7 +67,7 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
 from leftturn.sensing.v2v import LaneWindow, YieldPromise
-from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, may_enter_to_wait
 
 _NEAR_CRUISE_MPS = 0.2
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
@@ -224,6 +224,9 @@ class Tally:
     held_in_junction: int = 0
     """Times it crossed the stop line without a confirmed gap and held short of the
     first conflict area instead."""
+    entered_to_wait: int = 0
+    """Times it entered the junction from its stop line to wait for the end of the
+    opposing green (``cav.enter_to_wait``)."""
     hurried: bool = False
     solve_times_s: list[float] = field(default_factory=list)
     aggressive_at_entry: bool | None = None
@@ -245,6 +248,7 @@ class Tally:
             "plans": self.plans_made,
             "camera_aborts": self.camera_aborts,
             "held_in_junction": self.held_in_junction,
+            "entered_to_wait": self.entered_to_wait,
             "hurried": self.hurried,
             "plan_solve_median_s": float(np.median(times)) if times else math.nan,
             "plan_solve_p99_s": float(np.quantile(times, 0.99)) if times else math.nan,
@@ -583,12 +587,14 @@ class SituationAwareCAV:
         p = self.course.plan
         return p is not None and self._gap(p.arrival_s, self._offsets(p.outflow), occ)
 
-    def _gap(self, arrival_s: float, offsets: dict[int, Interval], *occupations) -> bool:
+    def _gap(
+        self, arrival_s: float, offsets: dict[int, Interval], *occupations, signal: bool = True
+    ) -> bool:
         """A stop-line crossing at ``arrival_s`` keeps the margin to every predicted
-        occupation (of each source: V2I, camera) and falls where the signal allows."""
-        return all(
-            is_gap(occ, offsets, arrival_s, self._margin, self._now.blocked) for occ in occupations
-        )
+        occupation (of each source: V2I, camera) and falls where the signal allows
+        (``signal`` False: past the stop line already, the signal has no say)."""
+        blocked = self._now.blocked if signal else ()
+        return all(is_gap(occ, offsets, arrival_s, self._margin, blocked) for occ in occupations)
 
     # -- the step -------------------------------------------------------------------------
     def act(self, obs: CAVObservation) -> float:
@@ -780,12 +786,23 @@ class SituationAwareCAV:
                 if obs.v2i is not None:
                     occ = self._v2i_occupations(obs.v2i, commit=True)
                 cam = self._camera_occupations(obs.front, commit=True)
-                if self._gap(t, offsets, occ, cam):
+                # Past its stop line the signal is behind it: it clears the junction.
+                if self._gap(t, offsets, occ, cam, signal=d > 0.0):
                     c.mode = Mode.PULLING
                     c.outflow = pull
                     c.pull_s = t
                     c.pull_lead_m = d
                     return self._limit(v, pull.speed(dt), dt)
+            if (
+                c.mode is Mode.STOPLINE
+                and self.spec.enter_to_wait
+                and self._hold_m > 0.5
+                and may_enter_to_wait(obs.signal)
+            ):
+                # No gap before its green ends, and the opposing stream's red comes no
+                # later: into the junction, to wait short of the first area.
+                c.mode = Mode.HELD
+                self.tally.entered_to_wait += 1
             return self._limit(v, 0.0, dt)
         allowed = math.sqrt(2.0 * self.vehicle.comfort_decel_mps2 * max(room, 0.0))
         cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)

@@ -379,16 +379,30 @@ def kinematic_offsets(
     v_top_mps: float,
     buffer_in_m: float,
     buffer_out_m: float,
+    past_m: float = 0.0,
 ) -> dict[int, Interval]:
     """Like :func:`occupation_offsets`, for a vehicle that crosses its stop line at
-    ``v_line_mps`` and then speeds up at ``accel_mps2`` to ``v_top_mps`` (closed form)."""
+    ``v_line_mps`` and then speeds up at ``accel_mps2`` to ``v_top_mps`` (closed form).
+    ``past_m``: it is that far past its stop line already (waiting inside the junction),
+    and the times count from there."""
     length = junction.vehicle_length_m
+
+    def to(target_m: float) -> float:
+        return time_to_travel_s(max(target_m - past_m, 0.0), v_line_mps, accel_mps2, v_top_mps)
+
+    if past_m == 0.0:  # the stop-line crossing itself, as it always was
+        return {
+            c.opposing_lane: Interval(
+                time_to_travel_s(c.leader_in_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
+                time_to_travel_s(
+                    c.leader_out_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
+                ),
+            )
+            for c in junction.conflicts
+        }
     return {
         c.opposing_lane: Interval(
-            time_to_travel_s(c.leader_in_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
-            time_to_travel_s(
-                c.leader_out_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
-            ),
+            to(c.leader_in_m - buffer_in_m), to(c.leader_out_m + buffer_out_m + length)
         )
         for c in junction.conflicts
     }
