@@ -336,9 +336,16 @@ class SituationAwareCAV:
         """What it asks for after its latest decision."""
         self._now = _Moment(queue=queue)
 
-        self._bounds = ProfileBounds.from_spec(spec)
+        # Eq. (16): the outflow goes up to the minor road's speed (the turn path's own
+        # cap included), read from the network unless the spec fixes the bounds.
+        top = (
+            min(junction.turn_speed_mps, junction.minor_speed_mps)
+            if spec.outflow_speed_from == "network"
+            else None
+        )
+        self._bounds = ProfileBounds.from_spec(spec, outflow_top_mps=top)
         self._hurry_bounds = ProfileBounds.from_spec(
-            spec, inflow_max_duration_s=spec.aggressive_inflow_max_duration_s
+            spec, inflow_max_duration_s=spec.aggressive_inflow_max_duration_s, outflow_top_mps=top
         )
         self._buffers = conflict.buffers_m()
         # Its own occupations widen by its own position error: it may be further on, or

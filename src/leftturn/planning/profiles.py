@@ -546,10 +546,19 @@ class ProfileBounds:
     outflow_duration_s: tuple[float, float]
 
     @classmethod
-    def from_spec(cls, spec: CAVSpec, inflow_max_duration_s: float | None = None) -> ProfileBounds:
+    def from_spec(
+        cls,
+        spec: CAVSpec,
+        inflow_max_duration_s: float | None = None,
+        outflow_top_mps: float | None = None,
+    ) -> ProfileBounds:
         """The bounds of a CAV spec; ``inflow_max_duration_s`` overrides T_max (behind an
-        aggressive follower)."""
+        aggressive follower); ``outflow_top_mps`` moves the outflow's final speed bounds
+        to end there, their width kept (``cav.outflow_speed_from = "network"``)."""
         j = spec.initial_jerk_max_mps3
+        out_lo, out_hi = spec.outflow_speed_min_mps, spec.outflow_speed_max_mps
+        if outflow_top_mps is not None and outflow_top_mps != out_hi:
+            out_lo, out_hi = max(outflow_top_mps - (out_hi - out_lo), 0.5), outflow_top_mps
         return cls(
             inflow_final_speed_mps=(spec.inflow_speed_min_mps, spec.inflow_speed_max_mps),
             inflow_initial_jerk_mps3=(-j, j),
@@ -562,7 +571,7 @@ class ProfileBounds:
                 if inflow_max_duration_s is None
                 else inflow_max_duration_s
             ),
-            outflow_final_speed_mps=(spec.outflow_speed_min_mps, spec.outflow_speed_max_mps),
+            outflow_final_speed_mps=(out_lo, out_hi),
             outflow_initial_jerk_mps3=(-j, j),
             outflow_jerk_slope_mps4=(
                 spec.outflow_jerk_slope_min_mps4,
