@@ -124,3 +124,23 @@ def test_outflow_properties(v0: float) -> None:
     res = problem.solve_analytic()
     assert res.success
     _check_bounds(res, problem, None)
+
+
+def test_the_outflow_reaches_the_networks_minor_road_speed_with_the_printed_width():
+    """cav.outflow_speed_from = network: eq. (16)'s "up to the minor road's speed" on a
+    faster road moves the bounds up, their width kept; never below the printed ones, and
+    the paper's own 7 m/s leaves them as printed."""
+    from leftturn.config import CAVSpec
+    from leftturn.planning.approach import outflow_for
+    from leftturn.planning.profiles import ProfileBounds
+
+    spec = CAVSpec()
+    printed = ProfileBounds.from_spec(spec)
+    assert ProfileBounds.from_spec(spec, outflow_top_mps=7.0) == printed
+    assert ProfileBounds.from_spec(spec, outflow_top_mps=5.0) == printed
+    fast = ProfileBounds.from_spec(spec, outflow_top_mps=11.0)
+    assert fast.outflow_final_speed_mps == (10.0, 11.0)
+    assert fast.inflow_final_speed_mps == printed.inflow_final_speed_mps
+    for v0 in (0.0, spec.inflow_speed_max_mps):
+        out = outflow_for(v0, fast)
+        assert out.success and 10.0 - 1e-9 <= out.speed(out.duration_s) <= 11.0 + 1e-9

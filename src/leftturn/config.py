@@ -446,9 +446,9 @@ class CAVSpec(_Spec):
     outflow_speed_from: Literal["network", "spec"] = "network"
     """Where the outflow's final speed bounds come from. ``network``: up to the minor
     road's speed, as eq. (16) says, capped by the turn path's own speed (the network's),
-    the bounds' width kept below it (the paper's junction: 7.0 m/s, so [6, 7] as
-    printed). ``spec``: ``outflow_speed_min_mps`` and ``outflow_speed_max_mps`` as given,
-    on any junction."""
+    the bounds' width kept below it, never below the printed bounds (the paper's
+    junction: 7.0 m/s, so [6, 7] as printed). ``spec``: ``outflow_speed_min_mps`` and
+    ``outflow_speed_max_mps`` as given, on any junction."""
     enter_to_wait: bool = True
     """Waiting at its stop line on a permissive green whose end the SPaT gives, with the
     opposing greens ending no later, it enters the junction and waits short of the first

@@ -554,10 +554,13 @@ class ProfileBounds:
     ) -> ProfileBounds:
         """The bounds of a CAV spec; ``inflow_max_duration_s`` overrides T_max (behind an
         aggressive follower); ``outflow_top_mps`` moves the outflow's final speed bounds
-        to end there, their width kept (``cav.outflow_speed_from = "network"``)."""
+        up to end there, their width kept (``cav.outflow_speed_from = "network"``; a top
+        below the printed one leaves them)."""
         j = spec.initial_jerk_max_mps3
         out_lo, out_hi = spec.outflow_speed_min_mps, spec.outflow_speed_max_mps
-        if outflow_top_mps is not None and outflow_top_mps != out_hi:
+        # Never below the printed bounds: from the inflow's slow arrival (at most
+        # inflow_speed_max_mps) a lower one might be out of reach of a rising profile.
+        if outflow_top_mps is not None and outflow_top_mps > out_hi:
             out_lo, out_hi = max(outflow_top_mps - (out_hi - out_lo), 0.5), outflow_top_mps
         return cls(
             inflow_final_speed_mps=(spec.inflow_speed_min_mps, spec.inflow_speed_max_mps),
