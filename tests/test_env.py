@@ -79,6 +79,33 @@ def test_a_refusing_envelope_never_lets_it_over_the_stop_line(start_m, v0, wishe
     assert not shield.committed
 
 
+@settings(max_examples=40, deadline=None)
+@given(wishes=st.lists(st.floats(-3.0, 6.0), min_size=50, max_size=300))
+def test_at_the_end_of_a_green_it_may_wait_inside_but_never_enter_an_area_unproven(wishes):
+    """Standing at its line on a permissive green that ends with the opposing one, the
+    shield lets the vehicle into the junction (as the CAV enters to wait), never further
+    than its hold point short of the first area while nothing is proven."""
+    from leftturn.state import LinkSignal
+
+    shield, junction = _shield(proves=False)
+    ends = LinkSignal("g", 6.0, "y", foes=(LinkSignal("G", 6.0, "y"),))
+    d, v, t = 0.3, 0.0, 0.0
+    for dv in wishes:
+        obs = CAVObservation(
+            EgoReading(t, junction.stop_line_route_m - d, 0.0, 0.0, v, 0.0),
+            None,
+            FrontReading(t, ()),
+            None,
+            0.1,
+            ends,
+        )
+        cmd, _ = shield.command(obs, v + dv * 0.1, v)
+        d -= cmd * 0.1
+        v, t = cmd, t + 0.1
+        assert -d <= shield.envelope.hold_m + 1e-6
+    assert shield.inside and shield.entered_to_wait == 1 and not shield.committed
+
+
 def test_an_action_it_can_still_stop_after_goes_through_and_a_refused_entry_is_vetoed():
     shield, junction = _shield(proves=False)
     far = _obs(0.0, junction.stop_line_route_m - 200.0, 10.0)

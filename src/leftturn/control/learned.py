@@ -30,7 +30,7 @@ from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
 from leftturn.errors import InputError
 from leftturn.planning.conflicts import Interval
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.state import is_green
+from leftturn.state import is_green, may_enter_to_wait
 
 # -- the observation -----------------------------------------------------------------------
 
@@ -255,6 +255,9 @@ class Shield:
         self.clips = 0
         """Steps where a committed vehicle's action was held inside its proven band."""
         self.committed_s: float | None = None
+        self.inside = False
+        """Allowed past its stop line to wait short of the first area (``cav.enter_to_wait``)."""
+        self.entered_to_wait = 0
         self._band: tuple[np.ndarray, np.ndarray] | None = None
         self._k = 0
 
@@ -277,7 +280,20 @@ class Shield:
             if -d >= self.envelope.clear_m:
                 self.committed, self.cleared = False, True
             return cmd, False
-        room = d - self.cav.stop_margin_m if d > 0.0 else d + self.envelope.hold_m
+        stop_room = d - self.cav.stop_margin_m
+        if (
+            not self.inside
+            and self.cav.enter_to_wait
+            and stop_room <= 0.5
+            and now_mps <= 0.5
+            and self.envelope.hold_m > 0.5
+            and may_enter_to_wait(obs.signal)
+        ):
+            # Standing at its line with the opposing red to come no later than its own:
+            # it may wait inside the junction, short of the first area (as the CAV does).
+            self.inside = True
+            self.entered_to_wait += 1
+        room = stop_room if d > 0.0 and not self.inside else d + self.envelope.hold_m
         if self._can_stop(wish, room):
             return wish, False
         if self._prove(obs, d, now_mps):
@@ -343,7 +359,10 @@ class Shield:
         if any(math.isinf(iv.end_s) for iv in offsets.values()):
             return False
         t = obs.ego.t_s
-        crossing = Interval(t + earliest(past_fast, 0.0), t + latest(past_slow, 0.0))
+        # Past its stop line already, the signal has no say: it clears the junction.
+        crossing = (
+            Interval(t + earliest(past_fast, 0.0), t + latest(past_slow, 0.0)) if d > 0.0 else None
+        )
         return self.envelope.proves_entry(obs, offsets, crossing)
 
 
@@ -518,6 +537,7 @@ class PolicyController:
         return {
             "shield_vetoes": s.vetoes if s is not None else 0,
             "shield_clips": s.clips if s is not None else 0,
+            "shield_entered_to_wait": s.entered_to_wait if s is not None else 0,
             "shield_committed_s": (
                 s.committed_s if s is not None and s.committed_s is not None else math.nan
             ),

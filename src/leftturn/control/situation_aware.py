@@ -745,18 +745,21 @@ class SituationAwareCAV:
         return self._hold_m
 
     def proves_entry(
-        self, obs: CAVObservation, offsets: dict[int, Interval], crossing: Interval
+        self, obs: CAVObservation, offsets: dict[int, Interval], crossing: Interval | None
     ) -> bool:
         """Is an entry safe by the envelope of its own decision to enter? Its occupations
         of the conflict areas relative to now are ``offsets`` (s, by opposing lane) and its
-        stop-line crossing falls within ``crossing`` (absolute s). Safe: the signal allows
-        every crossing in that window, and the occupations keep ``pet_margin_s`` to every
-        opposing occupation the roadside unit's report and the front camera predict with
-        the full envelope. Never without a report: beyond the camera anything may come."""
+        stop-line crossing falls within ``crossing`` (absolute s; None: it is past its
+        stop line already). Safe: the signal allows every crossing in that window, and
+        the occupations keep ``pet_margin_s`` to every opposing occupation the roadside
+        unit's report and the front camera predict with the full envelope. Never without a
+        report: beyond the camera anything may come."""
         self._now = self._moment(obs)
         if obs.v2i is None:
             return False
-        if any(s <= crossing.end_s and crossing.start_s < e for s, e in self._now.blocked):
+        if crossing is not None and any(
+            s <= crossing.end_s and crossing.start_s < e for s, e in self._now.blocked
+        ):
             return False
         t = obs.ego.t_s
         occ = self._v2i_occupations(obs.v2i, commit=True)
