@@ -240,7 +240,7 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
     )
     # What it is measuring, as each part starts (the command line puts it on stderr and
     # only the table on stdout).
-    assert said[0].startswith("the stack: a sweep of 2 episodes") and len(said) == 3
+    assert said[0].startswith("the stack: a sweep of 2 episodes") and len(said) == 4
     names = [r.measure for r in rows]
     for want in (
         "bare sumo, same files",
@@ -250,6 +250,8 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
         "CAV decision, p99",
         "CAV decision, worst",
         "peak memory, stack",
+        "bare sumo steps per second",
+        "env steps per second",
     ):
         assert want in names
     assert all(r.value > 0 for r in rows)

@@ -61,12 +61,12 @@ def test_batch_equals_each_row_alone(bounds, v0, dist) -> None:
         alone = one.solve_analytic()
         assert bool(batch.success[i]) == alone.success
         if one._free_scalar() is not None:
-            # The float path for one row is the array path's arithmetic, to the last bit.
+            # The float path for one row is the array path's arithmetic, but for the cube
+            # root: math.cbrt and numpy's cbrt differ by an ulp on about half of all inputs
+            # (Hypothesis found 12 x 0.03125 / 1.0: 0.721124785153704 against ...042).
             row = batch.result(i)
-            assert (row.duration_s, row.jerk_slope_mps4) == (
-                alone.duration_s,
-                alone.jerk_slope_mps4,
-            )
+            assert row.duration_s == pytest.approx(alone.duration_s, rel=4e-16, abs=0.0)
+            assert row.jerk_slope_mps4 == pytest.approx(alone.jerk_slope_mps4, rel=2e-15, abs=0.0)
         if alone.success:
             assert batch.final_speed_mps[i] == pytest.approx(alone.final_speed_mps, abs=1e-12)
             assert batch.duration_s[i] == pytest.approx(alone.duration_s, rel=1e-12)
