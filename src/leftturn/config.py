@@ -457,6 +457,10 @@ class CAVSpec(_Spec):
     conflict area, to turn when the opposing stream stops at its red, as drivers do at the
     end of a green (beyond the paper; a green without an end, as in the paper's study,
     never triggers it)."""
+    enter_to_wait_within_s: float = Field(6.0, gt=0.0, le=600.0)
+    """It enters only once its green has at most this long to run: standing closer to the
+    areas, its jerk-limited start from standstill occupies them longer, so during the
+    green the stop line is the better place to wait for a gap."""
 
     @model_validator(mode="after")
     def _bounds(self) -> CAVSpec:

@@ -84,11 +84,17 @@ def green_left_s(sig: LinkSignal) -> float:
     return sig.time_to_change_s if not is_green(sig.next_state) else math.inf
 
 
-def may_enter_to_wait(sig: LinkSignal, tolerance_s: float = 1.0, min_left_s: float = 2.0) -> bool:
+def may_enter_to_wait(
+    sig: LinkSignal,
+    tolerance_s: float = 1.0,
+    min_left_s: float = 2.0,
+    within_s: float = math.inf,
+) -> bool:
     """On a permissive green that ends, but not within ``min_left_s`` (time to roll over
     the stop line) unless a yellow comes next, with every opposing green (``sig.foes``)
     ending no later (``tolerance_s``): a turner that enters the junction to wait is
-    cleared by the opposing stream's red before its own phase ends."""
+    cleared by the opposing stream's red before its own phase ends. ``within_s``: only
+    once its green has at most that long to run."""
     if sig.state != "g":
         return False
     own = green_left_s(sig)
@@ -97,6 +103,7 @@ def may_enter_to_wait(sig: LinkSignal, tolerance_s: float = 1.0, min_left_s: flo
     # second of it.
     return (
         math.isfinite(own)
+        and own <= within_s
         and (own >= min_left_s or sig.next_state in ("y", "Y"))
         and all(green_left_s(f) <= own + tolerance_s for f in sig.foes)
     )

@@ -204,6 +204,8 @@ class Course:
     """When it pulled away from standing at the line (None: it did not)."""
     pull_lead_m: float = 0.0
     """How far short of the stop line it stood when it pulled away, m."""
+    waiting_inside: bool = False
+    """It entered the junction to wait for the end of the opposing green."""
     last_plan_s: float = -math.inf
     planned_class: bool | float | None = None
     """The follower's class (or hurry share) the last plan was made for."""
@@ -789,7 +791,11 @@ class SituationAwareCAV:
         room = d - self.spec.stop_margin_m
         if c.mode is Mode.HELD:
             room = d + self._hold_m
-        if room <= 0.5 and v <= 0.5:
+        standing = room <= 0.5 and v <= 0.5
+        # Rolling in to wait, it may go on the moment a gap opens (stopping first at its
+        # hold point would only lose the gap).
+        rolling_in = c.waiting_inside and v <= self.spec.inflow_speed_max_mps
+        if standing or rolling_in:
             pull = outflow_for(round(v, 6), self._bounds)
             if pull.success:
                 offsets = self._offsets(pull, lead_m=d)
@@ -803,19 +809,23 @@ class SituationAwareCAV:
                     c.pull_s = t
                     c.pull_lead_m = d
                     return self._limit(v, pull.speed(dt), dt)
+        if standing:
             if (
                 c.mode is Mode.STOPLINE
                 and self.spec.enter_to_wait
                 and self._hold_m > 0.5
-                and may_enter_to_wait(obs.signal)
+                and may_enter_to_wait(obs.signal, within_s=self.spec.enter_to_wait_within_s)
             ):
                 # No gap before its green ends, and the opposing stream's red comes no
                 # later: into the junction, to wait short of the first area.
                 c.mode = Mode.HELD
+                c.waiting_inside = True
                 self.tally.entered_to_wait += 1
             return self._limit(v, 0.0, dt)
         allowed = math.sqrt(2.0 * self.vehicle.comfort_decel_mps2 * max(room, 0.0))
         cruise = min(v + self.spec.accel_mps2 * dt, self.junction.major_speed_mps)
+        if c.waiting_inside:
+            cruise = min(cruise, self.spec.inflow_speed_max_mps)  # rolling in, ready to go
         return self._limit(v, min(cruise, allowed), dt)
 
     def _enter(self, t: float, v: float) -> None:
