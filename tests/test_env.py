@@ -34,6 +34,9 @@ class Envelope:
         self.clear_m = 20.0
         self.hold_m = 4.0
 
+    def surely_past(self, to_stop_line_m: float) -> bool:
+        return to_stop_line_m < 0.0
+
     def proves_entry(self, obs, offsets, crossing) -> bool:
         self.asked.append((offsets, crossing))
         return self.proves

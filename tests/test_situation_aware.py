@@ -268,3 +268,20 @@ def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(hand_junction
     assert max(speeds_after) == pytest.approx(hand_junction.minor_speed_mps)
     steps = np.diff(speeds_after)
     assert (steps <= spec.cav.accel_mps2 * dt + 1e-9).all()
+
+
+def test_past_its_stop_line_for_sure_only_beyond_its_own_position_error(hand_junction):
+    """The signal stops counting for the CAV only once it is past its stop line whatever
+    its position error, or waiting inside the junction: a noisy estimate that creeps over
+    the line while it stands at a red is not past it (a Hamburg CAV under the realistic
+    preset pulled away on red that way)."""
+    spec = ScenarioSpec()
+    cav = SituationAwareCAV.from_scenario(spec, hand_junction, own_position_std_m=0.4)
+    err = spec.safety.noise_sigmas * 0.4
+    assert not cav.surely_past(0.3)
+    assert not cav.surely_past(-0.5 * err)
+    assert cav.surely_past(-err - 0.01)
+    exact = SituationAwareCAV.from_scenario(spec, hand_junction)
+    assert exact.surely_past(-1e-9) and not exact.surely_past(0.0)
+    cav.course.waiting_inside = True
+    assert cav.surely_past(0.3)

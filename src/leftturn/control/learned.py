@@ -359,9 +359,11 @@ class Shield:
         if any(math.isinf(iv.end_s) for iv in offsets.values()):
             return False
         t = obs.ego.t_s
-        # Past its stop line already, the signal has no say: it clears the junction.
+        # Past its stop line already (for sure: waiting inside, or further than its own
+        # position error), the signal has no say: it clears the junction.
+        past = self.inside or self.envelope.surely_past(d)
         crossing = (
-            Interval(t + earliest(past_fast, 0.0), t + latest(past_slow, 0.0)) if d > 0.0 else None
+            None if past else Interval(t + earliest(past_fast, 0.0), t + latest(past_slow, 0.0))
         )
         return self.envelope.proves_entry(obs, offsets, crossing)
 

@@ -352,7 +352,7 @@ class SituationAwareCAV:
         self._buffers = conflict.buffers_m()
         # Its own occupations widen by its own position error: it may be further on, or
         # further back, than it believes.
-        own_err = self.safety.noise_sigmas * own_position_std_m
+        own_err = self._own_err_m = self.safety.noise_sigmas * own_position_std_m
         self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
         self._margin = self.safety.pet_margin_s
         # Past the stop line this far (its own error included), its rear has left every
@@ -741,6 +741,11 @@ class SituationAwareCAV:
         """Past the stop line this far (its front), its rear has left every area, m."""
         return self._clear_m
 
+    def surely_past(self, to_stop_line_m: float) -> bool:
+        """Is it past its stop line whatever its position error (``to_stop_line_m``: its
+        estimate of the distance to the line, m), or waiting inside the junction?"""
+        return self.course.waiting_inside or to_stop_line_m < -self._own_err_m
+
     @property
     def hold_m(self) -> float:
         """Past the stop line unconfirmed, it stops this far on: short of the first area, m."""
@@ -803,7 +808,9 @@ class SituationAwareCAV:
                     occ = self._v2i_occupations(obs.v2i, commit=True)
                 cam = self._camera_occupations(obs.front, commit=True)
                 # Past its stop line the signal is behind it: it clears the junction.
-                if self._gap(t, offsets, occ, cam, signal=d > 0.0):
+                # Past it for sure, that is: in the junction to wait, or further than its
+                # own position error (a noisy estimate creeps over the line at a red).
+                if self._gap(t, offsets, occ, cam, signal=not self.surely_past(d)):
                     c.mode = Mode.PULLING
                     c.outflow = pull
                     c.pull_s = t
