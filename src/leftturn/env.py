@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 from leftturn.config import MAX_SEED, ScenarioSpec, load_scenario
-from leftturn.control.learned import PolicyController, PolicyParams
+from leftturn.control.learned import ObservationLayout, PolicyController, PolicyParams
 from leftturn.errors import InputError
 from leftturn.experiment.agents import action_bounds_mps2
 from leftturn.experiment.episode import Episode, EpisodeResult
@@ -121,8 +121,8 @@ class LeftTurnEnv(gym.Env):
         self.action_space = gym.spaces.Box(
             np.float32(lo), np.float32(hi), shape=(1,), dtype=np.float32
         )
-        from leftturn.control.learned import ObservationLayout
-
+        # The layout's shape (the junction's lane count is checked when an episode builds
+        # its controller: ObservationLayout.of).
         self.layout = ObservationLayout(env.max_opposing_lanes, env.nearest_per_lane, env.horizon_s)
         low, high = self.layout.bounds()
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
@@ -198,10 +198,8 @@ class LeftTurnEnv(gym.Env):
                 reward += self._finish(dt)
             result = self._close_episode()
             summary = result.summary if result is not None else {}
-            if summary and not summary.get("safety_ok", True):
-                reward -= w.violation
-            elif hit:
-                reward -= w.violation
+            if hit or (summary and not summary.get("safety_ok", True)):
+                reward -= w.violation  # once, measured from the truth
             info = self._info()
             info["summary"] = summary
         else:
