@@ -208,6 +208,13 @@ def _posterior(controller: SituationAwareCAV) -> float:
     return controller.intent.prior if p is None or not math.isfinite(p) else p
 
 
+def within_limits(wish_mps: float, now_mps: float, vehicle: VehicleSpec, dt_s: float) -> float:
+    """The speed for the next step nearest ``wish_mps`` that the vehicle can reach from
+    ``now_mps`` (its top acceleration, its emergency deceleration, never backwards), m/s."""
+    lo = max(now_mps - vehicle.emergency_decel_mps2 * dt_s, 0.0)
+    return min(max(wish_mps, lo), now_mps + vehicle.max_accel_mps2 * dt_s)
+
+
 # -- the shield ----------------------------------------------------------------------------
 
 
@@ -266,8 +273,7 @@ class Shield:
         drives now, ``now_mps``: (command, vetoed)."""
         dt, veh = self.dt_s, self.vehicle
         d = self.junction.stop_line_route_m - obs.ego.route_pos_m
-        wish = min(max(wish_mps, now_mps - veh.emergency_decel_mps2 * dt, 0.0), self.top_mps)
-        wish = min(wish, now_mps + veh.max_accel_mps2 * dt)
+        wish = min(within_limits(wish_mps, now_mps, veh, dt), self.top_mps)
         if self.cleared:
             return wish, False
         if self.committed:
@@ -525,11 +531,7 @@ class PolicyController:
         if self.shield is not None:
             cmd, self.vetoed = self.shield.command(self.obs, wish, now)
         else:
-            dt, veh = self.dt_s, self.vehicle
-            cmd = min(
-                max(wish, now - veh.emergency_decel_mps2 * dt, 0.0), now + veh.max_accel_mps2 * dt
-            )
-            self.vetoed = False
+            cmd, self.vetoed = within_limits(wish, now, self.vehicle, self.dt_s), False
         self.last_cmd = cmd
         return cmd
 
