@@ -333,11 +333,14 @@ class BaseAVSpec(_Spec):
     base2_decision: Literal["d_stop", "rolling"] = "d_stop"
     """Base #2 decides at d_stop (eq. 18) whether to pass without stopping or to stop
     (Fig. 5, profiles a and b). ``rolling``: at every step, like the old rule."""
-    enter_to_wait: bool = True
+    enter_to_wait: bool = False
     """As ``cav.enter_to_wait``: stopped at its line on a permissive green that ends, with
     the opposing greens ending no later, it waits inside the junction short of the first
     conflict area, and turns there by its own rule (beyond the paper; never on the
-    paper's endless green)."""
+    paper's endless green). Off: the paper's baselines wait at their stop line, and under
+    the realistic preset a base AV turning from inside broke the PET margin where one
+    waiting at its line kept it (its camera predicts an opposing car speeding up from a
+    signal upstream at constant speed; docs/results/junctions.md, fifth part)."""
 
     @model_validator(mode="after")
     def _bounds(self) -> BaseAVSpec:
