@@ -73,6 +73,7 @@ class LinkSignal(NamedTuple):
 
 
 ALWAYS_PERMISSIVE = LinkSignal("g", float("inf"), "g")
+"""An unsignalised movement that yields: a permanent permissive green."""
 
 
 def green_left_s(sig: LinkSignal) -> float:
@@ -107,6 +108,3 @@ def may_enter_to_wait(
         and (own >= min_left_s or sig.next_state in ("y", "Y"))
         and all(green_left_s(f) <= own + tolerance_s for f in sig.foes)
     )
-
-
-"""An unsignalised movement that yields: a permanent permissive green."""

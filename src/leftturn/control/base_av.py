@@ -25,6 +25,7 @@ from leftturn.planning.conflicts import (
 from leftturn.planning.gaps import (
     camera_uncertainty,
     following_step_s,
+    hold_point_m,
     is_gap,
     kinematic_offsets,
     opposing_top_speed_mps,
@@ -121,8 +122,9 @@ class StopLineRule:
     def hold_m(self) -> float:
         """Waiting inside the junction, its front stops this far past its stop line:
         short of the first conflict area by its buffer, its own error and its margin, m."""
-        first = min(c.leader_in_m for c in self.junction.conflicts)
-        return max(first - self.buffers_m[0] - self.own_error_m - self.spec.stop_margin_m, 0.0)
+        return hold_point_m(
+            self.junction, self.buffers_m[0] + self.own_error_m, self.spec.stop_margin_m
+        )
 
     @property
     def own_error_m(self) -> float:

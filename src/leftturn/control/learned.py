@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from leftturn.config import CAVSpec, EnvSpec, VehicleSpec
-from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV
+from leftturn.control.situation_aware import CAVObservation, SituationAwareCAV, within_limits
 from leftturn.errors import InputError
 from leftturn.planning.conflicts import Interval
 from leftturn.scenario.geometry import JunctionMap
@@ -206,13 +206,6 @@ def _posterior(controller: SituationAwareCAV) -> float:
     """P(aggressive) now: the prior before any evidence."""
     p = controller.belief.recogniser.posterior
     return controller.intent.prior if p is None or not math.isfinite(p) else p
-
-
-def within_limits(wish_mps: float, now_mps: float, vehicle: VehicleSpec, dt_s: float) -> float:
-    """The speed for the next step nearest ``wish_mps`` that the vehicle can reach from
-    ``now_mps`` (its top acceleration, its emergency deceleration, never backwards), m/s."""
-    lo = max(now_mps - vehicle.emergency_decel_mps2 * dt_s, 0.0)
-    return min(max(wish_mps, lo), now_mps + vehicle.max_accel_mps2 * dt_s)
 
 
 # -- the shield ----------------------------------------------------------------------------

@@ -53,6 +53,7 @@ from leftturn.planning.gaps import (
     earliest_gap_s,
     first_outside_s,
     following_step_s,
+    hold_point_m,
     is_gap,
     keep_promises,
     occupation_offsets,
@@ -72,6 +73,14 @@ from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, may_enter_to_wait
 _NEAR_CRUISE_MPS = 0.2
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
 _FINE_CRUISE_STEP_MPS = 0.01
+
+
+def within_limits(wish_mps: float, now_mps: float, vehicle: VehicleSpec, dt_s: float) -> float:
+    """The speed for the next step nearest ``wish_mps`` that the vehicle can reach from
+    ``now_mps`` (its top acceleration, its emergency deceleration, never backwards), m/s."""
+    lo = now_mps - vehicle.emergency_decel_mps2 * dt_s
+    hi = now_mps + vehicle.max_accel_mps2 * dt_s
+    return max(0.0, min(max(wish_mps, lo), hi))
 
 
 def _lane_windows(
@@ -362,9 +371,8 @@ class SituationAwareCAV:
             + junction.vehicle_length_m
             + self._own_buffers[1]
         )
-        first = min(c.leader_in_m for c in junction.conflicts)
         # Past the stop line unconfirmed, it stops this far on: short of the first area.
-        self._hold_m = max(first - self._own_buffers[0] - spec.stop_margin_m, 0.0)
+        self._hold_m = hold_point_m(junction, self._own_buffers[0], spec.stop_margin_m)
         # A plan must survive the camera's confirmation later, so it keeps the camera's
         # error as slack even on the roadside unit's exact report.
         self._camera_plan_uncertainty = replace(camera_uncertainty, drift_mps2=0.0)
@@ -854,9 +862,7 @@ class SituationAwareCAV:
         return min(c.outflow.speed(t - c.crossed_s), self.junction.minor_speed_mps)
 
     def _limit(self, v: float, cmd: float, dt: float) -> float:
-        lo = v - self.vehicle.emergency_decel_mps2 * dt
-        hi = v + self.vehicle.max_accel_mps2 * dt
-        return max(0.0, min(max(cmd, lo), hi))
+        return within_limits(cmd, v, self.vehicle, dt)
 
     def summary(self) -> dict[str, Any]:
         return self.tally.summary(self.belief)

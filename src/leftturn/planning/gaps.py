@@ -372,6 +372,14 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
     return (Interval(-math.inf, math.inf),)
 
 
+def hold_point_m(junction: JunctionMap, buffer_in_m: float, stop_margin_m: float) -> float:
+    """Where a turner waiting inside the junction stops, its front this far past its stop
+    line: short of the first conflict area by ``buffer_in_m`` (its own position error
+    included) and ``stop_margin_m``; 0 where there is no room, m."""
+    first = min(c.leader_in_m for c in junction.conflicts)
+    return max(first - buffer_in_m - stop_margin_m, 0.0)
+
+
 def kinematic_offsets(
     junction: JunctionMap,
     v_line_mps: float,
@@ -388,18 +396,10 @@ def kinematic_offsets(
     length = junction.vehicle_length_m
 
     def to(target_m: float) -> float:
-        return time_to_travel_s(max(target_m - past_m, 0.0), v_line_mps, accel_mps2, v_top_mps)
+        # x - 0.0 is x, and a distance at or below 0 takes no time: past_m 0 is the
+        # stop-line crossing to the bit.
+        return time_to_travel_s(target_m - past_m, v_line_mps, accel_mps2, v_top_mps)
 
-    if past_m == 0.0:  # the stop-line crossing itself, as it always was
-        return {
-            c.opposing_lane: Interval(
-                time_to_travel_s(c.leader_in_m - buffer_in_m, v_line_mps, accel_mps2, v_top_mps),
-                time_to_travel_s(
-                    c.leader_out_m + buffer_out_m + length, v_line_mps, accel_mps2, v_top_mps
-                ),
-            )
-            for c in junction.conflicts
-        }
     return {
         c.opposing_lane: Interval(
             to(c.leader_in_m - buffer_in_m), to(c.leader_out_m + buffer_out_m + length)
