@@ -63,10 +63,12 @@ def test_batch_equals_each_row_alone(bounds, v0, dist) -> None:
         if one._free_scalar() is not None:
             # The float path for one row is the array path's arithmetic, but for the cube
             # root: math.cbrt and numpy's cbrt differ by an ulp on about half of all inputs
-            # (Hypothesis found 12 x 0.03125 / 1.0: 0.721124785153704 against ...042).
+            # (Hypothesis found 12 x 0.03125 / 1.0: 0.721124785153704 against ...042), and
+            # the durations built on it by up to a few (8.436702627459756 against ...760,
+            # 2.3 ulp): the same to 1e-14.
             row = batch.result(i)
-            assert row.duration_s == pytest.approx(alone.duration_s, rel=4e-16, abs=0.0)
-            assert row.jerk_slope_mps4 == pytest.approx(alone.jerk_slope_mps4, rel=2e-15, abs=0.0)
+            assert row.duration_s == pytest.approx(alone.duration_s, rel=1e-14, abs=0.0)
+            assert row.jerk_slope_mps4 == pytest.approx(alone.jerk_slope_mps4, rel=1e-14, abs=0.0)
         if alone.success:
             assert batch.final_speed_mps[i] == pytest.approx(alone.final_speed_mps, abs=1e-12)
             assert batch.duration_s[i] == pytest.approx(alone.duration_s, rel=1e-12)
