@@ -410,6 +410,63 @@ class EnvSpec(_Spec):
 _DEFAULT_ENV = EnvSpec()
 
 
+class TrafficSpec(_Spec):
+    """Traffic on the study approach instead of the paper's pair (``[traffic]``, issue
+    "traffic, not a pair"): arrivals on every approach lane, turning shares, a share of
+    CAVs and the human drivers' aggressiveness drawn per vehicle. Off (``approach_volume_vphpl
+    = 0``, the default) an episode is the paper's leader and follower; a default
+    ``[traffic]`` is left out of the scenario's identity (docs/traffic.md)."""
+
+    approach_volume_vphpl: float = Field(0.0, ge=0.0, le=SATURATION_VPHPL)
+    """Arrivals per approach lane, veh/h/lane (0: the paper's pair). Drawn as the opposing
+    stream is (``demand.min_headway_s``, the speed factors), from a generator of its own."""
+    left_share: float = Field(0.3, ge=0.0, le=1.0)
+    """Share of approach vehicles that turn left (they use the study lane)."""
+    right_share: float = Field(0.1, ge=0.0, le=1.0)
+    """Share that turn right (from the lanes that allow it)."""
+    cav_share: float = Field(0.0, ge=0.0, le=1.0)
+    """Share of approach vehicles that are CAVs. A left-turning CAV runs the episode's
+    strategy; any other CAV drives the plain automated policy (the IDM driver of
+    ``[normal]`` on the study lane, SUMO's driver without dawdling on the others)."""
+    aggressive_share: float = Field(0.5, ge=0.0, le=1.0)
+    """Share of human drivers that drive the paper's aggressive model (``[aggressive]``);
+    the rest drive the careful one (``[normal]``)."""
+    human_model: Literal["models", "sumo"] = "models"
+    """``models``: humans on the study lane drive the follower models above (the rest
+    SUMO's driver with their class's headway); ``sumo``: every human is SUMO's own driver
+    (the realism anchor's setting)."""
+    duration_s: float = Field(600.0, gt=0.0, le=7200.0)
+    """How long approach vehicles arrive after the warm-up, s: the traffic period the
+    summary measures."""
+    clearance_s: float = Field(120.0, ge=0.0, le=3600.0)
+    """After the last arrival the episode runs on until every vehicle reached its road,
+    for at most this long, s. A vehicle still on its way then (an approach over its
+    capacity) is measured as far as it came (``vehicles_unfinished``)."""
+
+    @model_validator(mode="after")
+    def _shares(self) -> TrafficSpec:
+        if self.left_share + self.right_share > 1.0 + 1e-12:
+            raise ValueError(
+                "left_share + right_share must be at most 1 "
+                f"(got {self.left_share} + {self.right_share})"
+            )
+        if self.approach_volume_vphpl > 0.0:
+            mean_s = 3600.0 / self.approach_volume_vphpl
+            if mean_s <= 1.0:
+                raise ValueError(
+                    "approach_volume_vphpl must leave a mean headway above 1 s "
+                    f"(got {self.approach_volume_vphpl:g} veh/h/lane)"
+                )
+        return self
+
+    @property
+    def enabled(self) -> bool:
+        return self.approach_volume_vphpl > 0.0
+
+
+_DEFAULT_TRAFFIC = TrafficSpec()
+
+
 class CAVSpec(_Spec):
     """The situation-aware CAV (Section III)."""
 
@@ -579,6 +636,7 @@ class ScenarioSpec(_Spec):
     conflict: ConflictSpec = ConflictSpec()
     cav: CAVSpec = CAVSpec()
     env: EnvSpec = EnvSpec()
+    traffic: TrafficSpec = TrafficSpec()
     strategy: dict[str, dict[str, Any]] = Field(default_factory=dict)
     """A plug-in strategy's own parameters, ``[strategy.<name>]`` in TOML, each section
     validated by the model the strategy registered
@@ -594,6 +652,9 @@ class ScenarioSpec(_Spec):
         data = handler(self)
         if isinstance(data, dict) and self.env == _DEFAULT_ENV:
             data.pop("env", None)
+        # The same for [traffic]: off, an episode is the paper's pair.
+        if isinstance(data, dict) and self.traffic == _DEFAULT_TRAFFIC:
+            data.pop("traffic", None)
         return data
 
     @model_validator(mode="before")
@@ -671,6 +732,13 @@ class ScenarioSpec(_Spec):
             raise ValueError(
                 "demand.duration_s must cover demand.warmup_s + simulation.time_limit_s "
                 f"(got {self.demand.duration_s} < {end_s}): the opposing stream would stop"
+            )
+        tr = self.traffic
+        if tr.enabled and tr.duration_s + tr.clearance_s > self.simulation.time_limit_s:
+            raise ValueError(
+                "traffic.duration_s + traffic.clearance_s must not exceed "
+                f"simulation.time_limit_s (got {tr.duration_s} + {tr.clearance_s} > "
+                f"{self.simulation.time_limit_s})"
             )
         if self.network.net_file is None and (
             self.demand.entry_speed_mps > self.network.major_speed_mps
@@ -1019,6 +1087,30 @@ CAV_SHARE = _field(
     "cooperation",
     "cav_share",
     help="Shares of connected, cooperative opposing vehicles, e.g. 0,0.5,1.",
+)
+
+
+def _traffic_setter(key: str) -> Callable[[dict[str, Any], Any], None]:
+    def apply(data: dict[str, Any], value: Any) -> None:
+        # A default [traffic] is left out of a dump (the scenario's identity).
+        data.setdefault("traffic", {})[key] = value
+
+    return apply
+
+
+TRAFFIC_CAV_SHARE = SweepDimension(
+    "--traffic-cav-share",
+    "traffic_cav_share",
+    _traffic_setter("cav_share"),
+    read=lambda spec: spec.traffic.cav_share,
+    help="Shares of CAVs in the approach traffic ([traffic]), e.g. 0,0.5,1.",
+)
+APPROACH_VOLUME = SweepDimension(
+    "--approach-volume",
+    "approach_volume_vphpl",
+    _traffic_setter("approach_volume_vphpl"),
+    read=lambda spec: spec.traffic.approach_volume_vphpl,
+    help="Approach volumes of [traffic], veh/h/lane, e.g. 300,500 (0: the pair).",
 )
 WEATHER = _field(
     "--weather", "weather", "weather", "preset", str, help="Weather presets, e.g. dry,wet,snow."

@@ -108,6 +108,9 @@ class CAVObservation:
     """Its own movement's signal state and timing (SPaT from the roadside unit)."""
     promises: tuple[YieldPromise, ...] = ()
     """Connected opposing vehicles' replies to its gap request (V2V, beyond the paper)."""
+    rear_automated: bool = False
+    """The vehicle behind told it over V2V that it is automated (traffic with CAVs): no
+    human to classify, it plans as for a careful follower."""
 
 
 class Mode(enum.Enum):
@@ -551,6 +554,12 @@ class SituationAwareCAV:
 
     def _make_plan(self, t: float, v: float, d: float, occ) -> ApproachPlan | None:
         course = self.course
+        blocked = self._now.blocked
+        if blocked and blocked[0].start_s == -math.inf and blocked[0].end_s == math.inf:
+            # A red with no end in sight (an actuated phase waiting for its call; a stop
+            # line closed while the vehicle ahead is in the way): no arrival it could plan
+            # is allowed, and the grid would be solved for nothing.
+            return None
         share = self.belief.hurry_share(self.spec.hurry_by)
         bounds = self._profile_bounds(share)
         coarse, both = self._grids(self._cruise_bounds(share))
@@ -701,6 +710,9 @@ class SituationAwareCAV:
         commit = self._within_check(v, d)
         occ = self._v2i_occupations(obs.v2i, commit=commit)
         cls = self.belief.planning_class(self.spec.hurry_by)
+        if obs.rear_automated:
+            # A CAV behind keeps its own distance: nothing to hurry for.
+            cls = False if self.spec.hurry_by == "class" else 0.0
         good = self._plan_still_good(occ)
         replan = not good or cls != c.planned_class or t - c.last_plan_s >= self.spec.replan_s
         if replan and d > self.spec.stop_margin_m + 1.0:

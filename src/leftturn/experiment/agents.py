@@ -200,6 +200,8 @@ class SituationAwareAgent:
     decision_times_s: list[float] = field(default_factory=list)
     promises: tuple[YieldPromise, ...] = ()
     """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
+    rear_automated: bool = False
+    """The vehicle behind is a CAV that says so over V2V (set by the traffic loop)."""
     _last_cmd: float | None = field(default=None, init=False)
     _needs_windows: bool = field(default=False, init=False)
     """Does its controller say when it needs the areas (asked once, not every step)?"""
@@ -219,6 +221,7 @@ class SituationAwareAgent:
             dt_s=self.dt_s,
             signal=signal,
             promises=self.promises,
+            rear_automated=self.rear_automated,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
         return self._last_cmd
@@ -441,11 +444,14 @@ class LeaderParts:
     upstream: tuple[Upstream, ...]
     insertion: Insertion
     """How SUMO puts the opposing drivers in from the road beyond (their type's)."""
+    vid: str = LEADER_ID
+    rsu: RoadsideUnit | None = None
+    """The roadside unit it hears (None: one of its own; traffic's CAVs share one)."""
 
     def every_leaders(self) -> dict[str, Any]:
         """The agent fields every leader has."""
         return {
-            "vid": LEADER_ID,
+            "vid": self.vid,
             "controller": self.controller,
             "gps": self.gps,
             "localiser": self.localiser,
@@ -467,7 +473,7 @@ def _cav_agent(p: LeaderParts) -> Agent:
     return SituationAwareAgent(
         **p.every_leaders(),
         rear=RearCamera(p.spec.sensors, p.junction, p.rnd.sensors),
-        rsu=RoadsideUnit(p.spec.v2i, p.junction, p.upstream, p.insertion),
+        rsu=p.rsu or RoadsideUnit(p.spec.v2i, p.junction, p.upstream, p.insertion),
         radio=V2IReceiver(p.spec.v2i, p.rnd.v2i),
     )
 
@@ -492,42 +498,63 @@ def make_agents(
     check_names(strategy, follower)
     dt = spec.simulation.step_length_s
     agents: dict[str, Agent] = {}
-    sens = spec.sensors
-    localiser = Localiser(sens.gps_std_m, sens.speed_std_mps)
-    tracker = DetectionTracker(sens.front_camera_distance_std_m, sens.front_camera_speed_std_mps)
-    entry = strategies.get(strategy)
-    if entry.controller is not None:
-        ctx = StrategyContext(
-            spec,
-            junction,
-            localiser.steady_position_std_m(dt),
-            tracker.steady_std(dt),
-            strategy,
-            spec.strategy_params(strategy),
-        )
-        if entry.observation not in LEADER_AGENTS:
-            raise InputError(
-                f"strategy {strategy!r}: observation {entry.observation!r}; allowed: "
-                f"{', '.join(LEADER_AGENTS)}"
-            )
-        v = spec.vehicle
-        insertion = Insertion(v.length_m, v.min_gap_m, v.comfort_decel_mps2)
-        parts = LeaderParts(
-            entry.controller(ctx),
-            Gps(sens, rnd.sensors),
-            localiser,
-            tracker,
-            FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
-            spec,
-            junction,
-            rnd,
-            upstream,
-            insertion,
-        )
-        agents[LEADER_ID] = LEADER_AGENTS[entry.observation](parts)
+    leader = make_leader_agent(spec, strategy, rnd, junction, upstream)
+    if leader is not None:
+        agents[LEADER_ID] = leader
     driver = followers.get(follower)(spec)
     if driver is not None:
         agents[FOLLOWER_ID] = FollowerAgent(
             FOLLOWER_ID, LEADER_ID, driver, junction, dt, spec.vehicle.yellow_stop_decel_mps2
         )
     return agents
+
+
+def make_leader_agent(
+    spec: ScenarioSpec,
+    strategy: str,
+    rnd: EpisodeRandom,
+    junction: JunctionMap,
+    upstream: tuple[Upstream, ...] = (),
+    vid: str = LEADER_ID,
+    rsu: RoadsideUnit | None = None,
+) -> Agent | None:
+    """The agent of a left-turner that ``strategy`` drives (None: SUMO drives it): its
+    controller from the registry, inside the sensors its observation names."""
+    strategies.check(strategy, "strategy")
+    dt = spec.simulation.step_length_s
+    sens = spec.sensors
+    localiser = Localiser(sens.gps_std_m, sens.speed_std_mps)
+    tracker = DetectionTracker(sens.front_camera_distance_std_m, sens.front_camera_speed_std_mps)
+    entry = strategies.get(strategy)
+    if entry.controller is None:
+        return None
+    ctx = StrategyContext(
+        spec,
+        junction,
+        localiser.steady_position_std_m(dt),
+        tracker.steady_std(dt),
+        strategy,
+        spec.strategy_params(strategy),
+    )
+    if entry.observation not in LEADER_AGENTS:
+        raise InputError(
+            f"strategy {strategy!r}: observation {entry.observation!r}; allowed: "
+            f"{', '.join(LEADER_AGENTS)}"
+        )
+    v = spec.vehicle
+    insertion = Insertion(v.length_m, v.min_gap_m, v.comfort_decel_mps2)
+    parts = LeaderParts(
+        entry.controller(ctx),
+        Gps(sens, rnd.sensors),
+        localiser,
+        tracker,
+        FrontCamera(sens, junction, rnd.sensors, upstream, insertion),
+        spec,
+        junction,
+        rnd,
+        upstream,
+        insertion,
+        vid,
+        rsu,
+    )
+    return LEADER_AGENTS[entry.observation](parts)

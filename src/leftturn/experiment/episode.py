@@ -32,8 +32,10 @@ from leftturn.experiment.agents import (
     make_fleet,
 )
 from leftturn.experiment.rng import EpisodeRandom
+from leftturn.experiment.traffic import TrafficLoop
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
+from leftturn.metrics import traffic as tm
 from leftturn.metrics.ssm import collision_typed, ssm_pair
 from leftturn.provenance import json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics, sweep_dimensions
@@ -233,6 +235,7 @@ class Episode:
         self._tmp: Path | None = None
         self._loop: _Loop | None = None
         self._ssm_file: Path | None = None
+        self._trip_file = Path()
         self._wall0 = math.nan
 
     # -- the seam -------------------------------------------------------------------------
@@ -253,7 +256,14 @@ class Episode:
             work = self.out_dir
         self.work = work
         try:
-            files = build_scenario(spec, work, seed, rnd.traffic, network_dir=self.network_dir)
+            files = build_scenario(
+                spec,
+                work,
+                seed,
+                rnd.traffic,
+                network_dir=self.network_dir,
+                approach_rng=rnd.approach,
+            )
             junction = read_junction_map(files.network.net, spec)
             # Safety is measured on the network's own geometry, whatever the controllers
             # think.
@@ -269,6 +279,9 @@ class Episode:
                 Upstream(o.vid, o.depart_s, o.lane, junction.opposing_speed_mps * o.speed_factor)
                 for o in files.opposing
             )
+            if spec.traffic.enabled:
+                self._reset_traffic(files, junction, truth, upstream, rnd, work)
+                return StepInfo(self.t_s, False)
             agents = make_agents(spec, self.strategy, self.follower, rnd, junction, upstream)
             roads = truth.roads
             self.roles = (
@@ -310,6 +323,44 @@ class Episode:
             self._shut()
             raise
         return StepInfo(self.t_s, False)
+
+    def _reset_traffic(self, files, junction, truth, upstream, rnd, work: Path) -> None:
+        """:meth:`reset` for ``[traffic]``: every approach vehicle a role."""
+        spec = self.spec
+        assert files.lanes is not None  # build_scenario reads them with [traffic]
+        exits = files.lanes.exits
+        self.roles = tuple(Role(v.vid, exits[v.movement]) for v in files.approach)
+        self._trip_file = work / "tripinfo.xml"
+        extra = [
+            "--tripinfo-output",
+            str(self._trip_file),
+            "--tripinfo-output.write-unfinished",
+            "true",
+        ]
+        if self.out_dir is not None:
+            extra += ["--fcd-output", str(work / "fcd.xml")]
+        self._wall0 = time.perf_counter()
+        self.sim = SumoBackend(
+            files.sumocfg,
+            backend=self.backend,
+            junction=junction.roads.junction,
+            nearby_range_m=nearby_range_m(spec),
+            extra_args=extra,
+            state=warm_state(spec, files, work, self.backend, self.network_dir),
+        )
+        recorder = _Recorder(truth.center_xy, truth.opposing_lane_at)
+        self._loop = TrafficLoop(  # type: ignore[assignment]
+            spec,
+            self.sim,
+            files.approach,
+            exits,
+            self.strategy,
+            rnd,
+            junction,
+            truth,
+            upstream,
+            recorder,
+        )
 
     def step(self) -> StepInfo:
         """One simulation step; refused once the episode is over or before :meth:`reset`."""
@@ -366,6 +417,8 @@ class Episode:
         try:
             if self._loop is None or self.sim is None:
                 return None
+            if isinstance(self._loop, TrafficLoop):
+                return self._close_traffic(self._loop)
             result = self._loop.result()
             sumo_release = self.sim.sumo_version
             self.sim.close()  # SSM writes its file as SUMO closes
@@ -396,6 +449,29 @@ class Episode:
             return result
         finally:
             self._shut()
+
+    def _close_traffic(self, loop: TrafficLoop) -> EpisodeResult:
+        assert self.sim is not None
+        sumo_release = self.sim.sumo_version
+        self.sim.close()  # SUMO writes the trip information as it closes
+        traj, opp = loop.rec.frames()
+        summary = loop.summary(traj, opp, tm.trips(self._trip_file))
+        summary.update(
+            strategy=self.strategy,
+            follower=self.follower,
+            seed=self.seed,
+            backend=self.backend,
+            wall_time_s=time.perf_counter() - self._wall0,
+            leftturn_version=leftturn_version(),
+            sumo_version=sumo_release,
+            scenario_hash=scenario_hash(self.given.model_dump_json()),
+        )
+        times = tuple(x for a in loop.turners.values() for x in getattr(a, "decision_times_s", ()))
+        result = EpisodeResult(summary, traj, opp, loop.collisions, decision_times_s=times)
+        if self.out_dir is not None:
+            _write_outputs(result, self.out_dir)
+            result.scenario_dir = self.out_dir
+        return result
 
     def _shut(self) -> None:
         if self.sim is not None:

@@ -23,17 +23,40 @@ class EpisodeRandom:
     cooperation: np.random.SeedSequence
     """Which opposing vehicles are connected: one draw per vehicle name
     (:meth:`connected_draw`), so the draw does not depend on the order vehicles are seen."""
+    approach: np.random.Generator | None = None
+    """The approach traffic of ``[traffic]``: arrivals, movements, kinds."""
+    vehicles: np.random.SeedSequence | None = None
+    """Each controlled vehicle's own sensors and radio in traffic (:meth:`of_vehicle`)."""
 
     @classmethod
     def from_seed(cls, seed: int) -> EpisodeRandom:
-        # spawn(4) gives the first three children spawn(3) gave: older streams unchanged.
-        traffic, sensors, v2i, cooperation = np.random.SeedSequence(seed).spawn(4)
+        # spawn(n) gives the first children spawn(n - 1) gave: older streams unchanged.
+        traffic, sensors, v2i, cooperation, approach, vehicles = np.random.SeedSequence(seed).spawn(
+            6
+        )
         return cls(
             seed=seed,
             traffic=np.random.default_rng(traffic),
             sensors=np.random.default_rng(sensors),
             v2i=np.random.default_rng(v2i),
             cooperation=cooperation,
+            approach=np.random.default_rng(approach),
+            vehicles=vehicles,
+        )
+
+    def of_vehicle(self, vid: str) -> EpisodeRandom:
+        """The streams of one controlled vehicle of the approach traffic, keyed by its name:
+        what one CAV's sensors draw does not depend on which other vehicles are CAVs."""
+        assert self.vehicles is not None  # from_seed sets it
+        key = int.from_bytes(hashlib.sha256(vid.encode()).digest()[:8], "little")
+        child = np.random.SeedSequence(self.vehicles.entropy, spawn_key=(5, key))
+        sensors, v2i = child.spawn(2)
+        return EpisodeRandom(
+            seed=self.seed,
+            traffic=self.traffic,
+            sensors=np.random.default_rng(sensors),
+            v2i=np.random.default_rng(v2i),
+            cooperation=self.cooperation,
         )
 
     def connected_draw(self, vid: str) -> float:

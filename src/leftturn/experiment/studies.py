@@ -278,3 +278,63 @@ JUNCTIONS = NamedStudy(
     metrics=BASE_METRICS,
     needs_net=True,
 )
+
+
+PENETRATION_APPROACH_VPHPL = (300.0, 500.0)
+"""The approach volumes of the penetration study, veh/h/lane (each a part of its own)."""
+
+TRAFFIC_METRICS = (
+    ("mean_delay_s", "mean delay per approach vehicle (s)"),
+    ("p95_delay_s", "95th percentile delay (s)"),
+    ("mean_delay_left_s", "mean delay of the left-turners (s)"),
+    ("left_turn_throughput_vph", "left-turn throughput (veh/h)"),
+    ("abrupt_brakes_per_100_human", "abrupt braking events per 100 human drivers"),
+    ("rear_end_conflicts", "rear-end conflicts (TTC < 1.5 s), pairs per episode"),
+    ("opposing_delay_s", "time lost per opposing vehicle recorded (s)"),
+    ("min_pet_s", "smallest PET of a controlled turn (s)"),
+)
+
+
+def _penetration(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
+    """One part per approach volume: the CAV share of the approach traffic over
+    :data:`SHARES`, each of the three strategies driving every left-turning CAV."""
+    parts = []
+    for approach in PENETRATION_APPROACH_VPHPL:
+        traffic = base.traffic.model_copy(update={"approach_volume_vphpl": approach})
+        scen = base.model_copy(update={"traffic": traffic})
+        sweep = SweepSpec(
+            volumes_vphpl=volumes,
+            seeds=seeds,
+            scenario=scen,
+            strategies=("base1", "base2", "situation-aware"),
+            dimensions={"traffic_cav_shares": SHARES},
+        )
+        parts.append(
+            StudyPart(
+                f"Approach {approach:g} veh/h/lane",
+                sweep,
+                "traffic_cav_share",
+                "CAV share of the approach traffic",
+            )
+        )
+    return parts
+
+
+PENETRATION = NamedStudy(
+    "penetration",
+    "Traffic: a growing share of CAVs on the approach",
+    "Instead of the paper's pair, traffic arrives on every approach lane ([traffic]: 30% turn "
+    "left from the shared lane, 10% right; half the human drivers are the paper's aggressive "
+    "driver, half the careful one). A share of the arrivals are CAVs: every left-turning CAV "
+    "runs the strategy, the other CAVs drive the careful model. What does situation-awareness "
+    "give every vehicle on the approach at 0, 25, 50, 75 and 100% CAVs: delay, left-turn "
+    "throughput, abrupt braking per 100 human drivers, rear-end conflicts, and safety from "
+    "the recorded bodies for every controlled turn? At a share of 0 no vehicle is controlled: "
+    "the three strategies' cells are the same traffic.",
+    _penetration,
+    seeds=5,
+    volumes_vphpl=(600.0, 900.0),
+    metrics=TRAFFIC_METRICS,
+)

@@ -101,12 +101,17 @@ def run_task(task: Task) -> EpisodeRecord:
         )
         s = res.summary
         status, error = episode_status(s)
+        traj = res.trajectories
+        if spec.traffic.enabled:
+            # Traffic records every approach vehicle (a few MB an episode): the store keeps
+            # the controlled turners' paths, what the safety table is measured on.
+            traj = traj[traj["vid"].str.startswith("cav")]
         return _record(
             task,
             status,
             error,
             s,
-            frame_to_parquet(res.trajectories),
+            frame_to_parquet(traj),
             frame_to_parquet(res.intent) if not res.intent.empty else None,
         )
     except Exception as err:  # isolation: one broken episode must not stop the sweep
@@ -124,6 +129,10 @@ def episode_status(summary: dict[str, Any]) -> tuple[str, str | None]:
     if not summary["safety_ok"]:
         return "failed", f"{SAFETY_FAILURE}: {summary['safety_violation']}"
     if not summary["completed"]:
+        if "controlled_turns" in summary:
+            # [traffic]: a fixed traffic period; vehicles still on their way at its end
+            # (an approach over capacity) are measured, not a failure.
+            return "ok", None
         return "failed", "time limit reached before both vehicles reached their target roads"
     return "ok", None
 

@@ -184,20 +184,25 @@ def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
     """Per x value: episodes, failed (safety or time limit), collisions, forced yields,
     smallest PET and the share within the safety envelope."""
     rows = []
+    # The pair's columns, or those of [traffic] (every controlled turn of the approach).
+    yields = "opposing_forced_yields" if "opposing_forced_yields" in episodes else "forced_yields"
+    pet = "leader_min_pet_s" if "leader_min_pet_s" in episodes else "min_pet_s"
     for xv, g in episodes.groupby(x, observed=True, sort=True):
-        rows.append(
-            {
-                x: xv,
-                "episodes": len(g),
-                "not ok": int((g["status"] != "ok").sum()),
-                "collisions": int(pd.to_numeric(g["collisions"], errors="coerce").sum()),
-                "forced yields": int(
-                    pd.to_numeric(g["opposing_forced_yields"], errors="coerce").sum()
-                ),
-                "min PET (s)": float(pd.to_numeric(g["leader_min_pet_s"], errors="coerce").min()),
-                "safe share": float(g["safe"].mean()),
-            }
-        )
+        row = {
+            x: xv,
+            "episodes": len(g),
+            "not ok": int((g["status"] != "ok").sum()),
+            "collisions": int(pd.to_numeric(g["collisions"], errors="coerce").sum()),
+            "forced yields": int(pd.to_numeric(g[yields], errors="coerce").sum()),
+            "min PET (s)": float(pd.to_numeric(g[pet], errors="coerce").min()),
+            "safe share": float(g["safe"].mean()),
+        }
+        if "controlled_turns" in g:
+            row["controlled turns"] = int(pd.to_numeric(g["controlled_turns"]).sum())
+            row["controlled collisions"] = int(
+                pd.to_numeric(g["controlled_collisions"], errors="coerce").sum()
+            )
+        rows.append(row)
     return pd.DataFrame(rows)
 
 

@@ -17,11 +17,24 @@ import sumolib
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError, require_regular
 from leftturn.provenance import json_hash
-from leftturn.scenario.demand import OpposingVehicle, opposing_stream, write_routes
+from leftturn.scenario.demand import (
+    OpposingVehicle,
+    opposing_stream,
+    vehicle_attributes,
+    write_routes,
+)
 from leftturn.scenario.geometry import study_corridor, study_roads, waiting_setback_m
 from leftturn.scenario.network import NetworkFiles, build_network
 from leftturn.scenario.roads import Corridor, Roads, load_net
 from leftturn.scenario.tools import netconvert_version
+from leftturn.scenario.traffic import (
+    ApproachLanes,
+    ApproachVehicle,
+    approach_lanes,
+    approach_traffic,
+    controlled_turners,
+    route_parts,
+)
 
 
 @dataclass(frozen=True)
@@ -36,6 +49,10 @@ class ScenarioFiles:
     before the stop line)."""
     opposing: tuple[OpposingVehicle, ...]
     roads: Roads
+    approach: tuple[ApproachVehicle, ...] = ()
+    """The approach traffic of ``[traffic]`` (empty: the paper's pair)."""
+    lanes: ApproachLanes | None = None
+    """The approach's lanes by movement (with ``[traffic]``)."""
 
 
 def corridor_start_m(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> float:
@@ -199,8 +216,10 @@ def build_scenario(
     seed: int,
     traffic_rng: np.random.Generator,
     network_dir: Path | None = None,
+    approach_rng: np.random.Generator | None = None,
 ) -> ScenarioFiles:
-    """Write network (or reuse a cached one), routes for ``seed`` and the sumocfg."""
+    """Write network (or reuse a cached one), routes for ``seed`` and the sumocfg.
+    ``approach_rng`` draws the approach traffic of ``[traffic]`` (needed with it)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if spec.network.net_file is not None:
         network = external_network(spec)
@@ -211,6 +230,18 @@ def build_scenario(
     net, roads, entry = _movement(spec, network)
     vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
     setback = waiting_setback_m(net, roads, spec.vehicle.length_m, spec.vehicle.width_m)
+    approach: list[ApproachVehicle] = []
+    lanes = None
+    extra: dict = {}
+    if spec.traffic.enabled:
+        if approach_rng is None:
+            raise ValueError("build_scenario: [traffic] needs the approach generator")
+        lanes = approach_lanes(net, roads, entry)
+        approach = approach_traffic(spec, approach_rng, lanes)
+        extra = {
+            "traffic": route_parts(spec, approach, lanes, entry, roads, vehicle_attributes(spec)),
+            "ignored": controlled_turners(approach),
+        }
     routes = write_routes(
         spec,
         vehicles,
@@ -219,6 +250,9 @@ def build_scenario(
         spec.demand.entry_speed_mps,
         roads,
         waiting_setback_m=setback,
+        **extra,
     )
     cfg = write_sumocfg(spec, out_dir / "scenario.sumocfg", network.net, routes, seed)
-    return ScenarioFiles(network, routes, cfg, entry.depart_pos_m, tuple(vehicles), roads)
+    return ScenarioFiles(
+        network, routes, cfg, entry.depart_pos_m, tuple(vehicles), roads, tuple(approach), lanes
+    )

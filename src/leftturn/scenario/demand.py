@@ -86,6 +86,16 @@ def follower_depart_s(spec: ScenarioSpec) -> float:
     return spec.demand.warmup_s + spec.demand.follower_delay_s
 
 
+def vehicle_attributes(spec: ScenarioSpec) -> str:
+    """The size and limits every vehicle type of the route file shares (no dawdling)."""
+    v = spec.vehicle
+    return (
+        f'length="{v.length_m}" width="{v.width_m}" minGap="{v.min_gap_m}" '
+        f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
+        f'emergencyDecel="{v.emergency_decel_mps2}" sigma="0"'
+    )
+
+
 def write_routes(
     spec: ScenarioSpec,
     vehicles: list[OpposingVehicle],
@@ -94,6 +104,8 @@ def write_routes(
     entry_speed_mps: float,
     roads: Roads,
     waiting_setback_m: float = 0.0,
+    traffic: tuple[list[str], list[tuple[float, str]]] | None = None,
+    ignored: tuple[str, ...] = (LEADER_ID,),
 ) -> Path:
     """Write the route file: vehicle types, routes, and every vehicle sorted by departure.
 
@@ -103,8 +115,12 @@ def write_routes(
     left turn leaves a waiting car in an opposing lane (``waiting_setback_m`` > 0,
     :func:`~leftturn.scenario.geometry.waiting_setback_m`), the SUMO-driven turners (the
     leader under SUMO's driver, a follower turning from a bay) wait that much short of it
-    (SUMO's ``jmStoplineGapMinor``)."""
-    v = spec.vehicle
+    (SUMO's ``jmStoplineGapMinor``).
+
+    ``traffic``: the approach traffic's types and routes and its vehicles
+    (:func:`~leftturn.scenario.traffic.route_parts`), which then replace the leader and
+    the follower; ``ignored``: the controlled turners the opposing drivers' strict right
+    of way ignores."""
     inner = entry.depart_lane
     corridor_start_m = entry.depart_pos_m
     approach = " ".join(entry.edges)
@@ -131,15 +147,12 @@ def write_routes(
     # detects. Towards everyone else (the human follower) they drive as SUMO's drivers do.
     # (A vehicle's own parameter: SUMO reads the ignore list from the vehicle, not its type.)
     close = (
-        f'>\n        <param key="junctionModel.ignoreIDs" value="{LEADER_ID}"/>\n    </vehicle>'
-        if spec.safety.strict_opposing
+        f'>\n        <param key="junctionModel.ignoreIDs" value="{" ".join(ignored)}"/>\n'
+        "    </vehicle>"
+        if spec.safety.strict_opposing and ignored
         else "/>"
     )
-    common = (
-        f'length="{v.length_m}" width="{v.width_m}" minGap="{v.min_gap_m}" '
-        f'accel="{v.max_accel_mps2}" decel="{v.comfort_decel_mps2}" '
-        f'emergencyDecel="{v.emergency_decel_mps2}" sigma="0"'
-    )
+    common = vehicle_attributes(spec)
     # Read only while SUMO drives a vehicle: a controlled leader's own speed mode passes
     # SUMO's junction logic by.
     setback = f' jmStoplineGapMinor="{waiting_setback_m:.2f}"' if waiting_setback_m > 0 else ""
@@ -173,6 +186,9 @@ def write_routes(
             f"{follower_end}/>",
         ),
     ]
+    if traffic is not None:
+        lines += traffic[0]
+        studied = traffic[1]
     entries = studied + [
         (
             o.depart_s,

@@ -204,6 +204,7 @@ class RoadsideUnit:
         self._beyond = RoadBeyond(upstream if beyond else (), insertion)
         self._last_t_s = math.nan
         self._last_speed: dict[str, float] = {}
+        self._last_message: V2IMessage | None = None
 
     @property
     def reach_m(self) -> float:
@@ -214,6 +215,14 @@ class RoadsideUnit:
         return self._spec.coverage_m + self._junction.opposing_stop_line_m
 
     def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
+        """This step's message (one per step: every receiver asking again at the same
+        time hears the same broadcast)."""
+        if t_s == self._last_t_s and self._last_message is not None:
+            return self._last_message
+        self._last_message = message = self._broadcast(t_s, nearby)
+        return message
+
+    def _broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
         cover = self._spec.coverage_m
         # Each vehicle's acceleration from its previous frame's speed (one frame back, as
         # SUMO's own acceleration is: exact under the paper's perfect camera).

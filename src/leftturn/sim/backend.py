@@ -54,6 +54,7 @@ class Backend(Protocol):
     def arrived(self) -> list[str]: ...
     def track(self, vid: str) -> None: ...
     def tracked(self) -> dict[str, VehicleState]: ...
+    def leader(self, vid: str, range_m: float) -> tuple[str, float] | None: ...
     def nearby(self) -> dict[str, VehicleState]: ...
     def look_within(self, radius_m: float) -> None: ...
     def set_speed(self, vid: str, speed_mps: float) -> None: ...
@@ -192,6 +193,7 @@ class SumoBackend:
         self._durations: dict[str, list[float]] = {}
         """Each phase's duration (its minimum, for an actuated program), s."""
         self._rests: dict[tuple[str, int, int, str], tuple[float, ...] | None] = {}
+        self._min_gaps: dict[str, float] = {}
         self._open = True
 
     # -- stepping -------------------------------------------------------------------
@@ -234,6 +236,10 @@ class SumoBackend:
 
     def tracked(self) -> dict[str, VehicleState]:
         """States of the tracked vehicles still in the network."""
+        arrived = self._step.get(self._tc.VAR_ARRIVED_VEHICLES_IDS, ())
+        if arrived:  # gone for good: never asked again (traffic tracks hundreds)
+            gone = set(arrived)
+            self._tracked = [vid for vid in self._tracked if vid not in gone]
         out = {}
         for vid in self._tracked:
             res = self._conn.vehicle.getSubscriptionResults(vid)
@@ -259,6 +265,21 @@ class SumoBackend:
             # SUMO's doubles arrive as Python floats on both backends.
             out[vid] = make(vid, place[0], place[1], r[pos], x, y, r[speed], nan, nan, r[angle])
         return out
+
+    def leader(self, vid: str, range_m: float) -> tuple[str, float] | None:
+        """The vehicle ahead of ``vid`` along its route within ``range_m`` (SUMO's own
+        leader search, across junctions) and the bumper gap to it, m; None: nobody.
+        (SUMO reports the gap less the vehicle's ``minGap``: it is added back.)"""
+        res = self._conn.vehicle.getLeader(vid, range_m)
+        if not res or not res[0]:
+            return None
+        return str(res[0]), float(res[1]) + self._min_gap(vid)
+
+    def _min_gap(self, vid: str) -> float:
+        gap = self._min_gaps.get(vid)
+        if gap is None:
+            gap = self._min_gaps[vid] = float(self._conn.vehicle.getMinGap(vid))
+        return gap
 
     def look_within(self, radius_m: float) -> None:
         """Report the vehicles within ``radius_m`` of the junction from the next step on
