@@ -32,14 +32,17 @@ SATURATION_VPHPL = 1800.0
 loss; its own measure on the Table I network is close to 1800), veh/h/lane."""
 
 
-def anchor_spec(opposing_vphpl: float, mode: str, duration_s: float) -> ScenarioSpec:
+def anchor_spec(
+    opposing_vphpl: float, mode: str, duration_s: float, approach_vphpl: float = 600.0
+) -> ScenarioSpec:
     data = ScenarioSpec().model_dump()
     data["demand"]["opposing_volume_vphpl"] = opposing_vphpl
     data["signal"]["mode"] = mode
     data["traffic"] = {
-        # Every arrival turns left from the shared lane, more than it can serve: its
-        # queue reaches back past the corridor's start, and what turns is the capacity.
-        "approach_volume_vphpl": 400.0,
+        # Every arrival turns left from the shared lane (both lanes' arrivals: 1200 veh/h
+        # at 600 veh/h/lane), more than it can serve: its queue reaches back past the
+        # corridor's start, and what turns is the capacity.
+        "approach_volume_vphpl": approach_vphpl,
         "left_share": 1.0,
         "right_share": 0.0,
         "cav_share": 0.0,
@@ -90,13 +93,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--volumes", default="300,600,900")
     ap.add_argument("--modes", default="permissive,fixed")
+    ap.add_argument("--approach", type=float, default=600.0, help="veh/h/lane, both lanes")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     network_dir = Path(".cache-anchor")
     rows = []
     for mode in args.modes.split(","):
         for vol in (float(x) for x in args.volumes.split(",")):
-            spec = anchor_spec(vol, mode, args.duration)
+            spec = anchor_spec(vol, mode, args.duration, args.approach)
             seeds = range(args.first_seed, args.first_seed + args.seeds)
             got = np.array([measured_vph(spec, k, network_dir) for k in seeds])
             half = 1.96 * got.std(ddof=1) / math.sqrt(len(got)) if len(got) > 1 else math.nan
@@ -105,6 +109,7 @@ def main() -> None:
                 "opposing_vphpl": vol,
                 "opposing_vph": 2 * vol,
                 "seeds": len(got),
+                "left_demand_vph": 2 * args.approach,
                 "sumo_vph": got.mean(),
                 "sumo_ci95_vph": half,
                 **hcm_vph(spec, 2),

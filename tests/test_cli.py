@@ -236,11 +236,16 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
 
     said: list[str] = []
     rows = measure(
-        (1000.0,), (3,), ("base1", "situation-aware"), backend_seeds=1, progress=said.append
+        (1000.0,),
+        (3,),
+        ("base1", "situation-aware"),
+        backend_seeds=1,
+        progress=said.append,
+        traffic_duration_s=60.0,
     )
     # What it is measuring, as each part starts (the command line puts it on stderr and
     # only the table on stdout).
-    assert said[0].startswith("the stack: a sweep of 2 episodes") and len(said) == 4
+    assert said[0].startswith("the stack: a sweep of 2 episodes") and len(said) == 5
     names = [r.measure for r in rows]
     for want in (
         "bare sumo, same files",
@@ -252,6 +257,8 @@ def test_bench_measures_every_row(tmp_path: Path) -> None:
         "peak memory, stack",
         "bare sumo steps per second",
         "env steps per second",
+        "traffic episode, the stack",
+        "traffic, one CAV decision p99",
     ):
         assert want in names
     assert all(r.value > 0 for r in rows)

@@ -258,3 +258,24 @@ def test_at_a_cav_share_of_zero_every_strategy_sees_the_same_traffic(network_dir
     b = run_episode(spec, strategy="situation-aware", seed=3, network_dir=network_dir)
     assert a.summary["controlled_turns"] == b.summary["controlled_turns"] == 0
     pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
+
+
+def test_hcm_permitted_left_known_answers() -> None:
+    # s_p = v e^(-v 4.5/3600) / (1 - e^(-v 2.5/3600)) at v = 1200 veh/h, by hand.
+    by_hand = 1200 * math.exp(-1.5) / (1 - math.exp(-1200 * 2.5 / 3600))
+    assert tm.hcm_permitted_saturation_vph(1200.0) == pytest.approx(by_hand)
+    assert by_hand == pytest.approx(473.6, abs=0.1)
+    # No opposing flow: one turner per follow-up headway.
+    assert tm.hcm_permitted_saturation_vph(0.0) == pytest.approx(3600 / 2.5)
+    assert tm.hcm_permitted_saturation_vph(1e-6) == pytest.approx(3600 / 2.5, rel=1e-3)
+    # g_u / C of it, plus the sneakers of every cycle.
+    cap = tm.hcm_permitted_capacity_vph(1200.0, 33.0, 66.0, 2.0)
+    assert cap == pytest.approx(by_hand / 2 + 2 * 3600 / 66)
+    # A deterministic queue: 600 veh/h arriving through 26 s of red, 1800 veh/h discharge.
+    assert tm.queue_clearance_s(600.0, 1800.0, 26.0) == pytest.approx(13.0)
+
+
+@given(st.floats(1.0, 3000.0), st.floats(1.0, 3000.0))
+def test_hcm_saturation_falls_as_the_opposing_flow_grows(a, b) -> None:
+    lo, hi = sorted((a, b))
+    assert tm.hcm_permitted_saturation_vph(hi) <= tm.hcm_permitted_saturation_vph(lo) + 1e-9

@@ -290,8 +290,22 @@ def run(
         out_dir=out,
     )
     s = result.summary
+    traffic = "controlled_turns" in s
     if as_json:
         typer.echo(json.dumps(s, default=str))
+    elif traffic:
+        typer.echo(
+            f"{s['strategy']} in traffic at {s['volume_vphpl']:g} veh/h/lane opposing, "
+            f"{s['approach_volume_vphpl']:g} approaching, CAV share "
+            f"{s['traffic_cav_share']:g}, seed {s['seed']}: {s['vehicles']} vehicles, "
+            f"{s['controlled_turns']} controlled turns, mean delay {s['mean_delay_s']:.1f} s "
+            f"(p95 {s['p95_delay_s']:.1f} s), left turns {s['left_turn_throughput_vph']:.0f} "
+            f"veh/h, abrupt brakes per 100 humans {s['abrupt_brakes_per_100_human']:.1f}, "
+            f"rear-end conflicts {s['rear_end_conflicts']}, min PET {s['min_pet_s']:.2f} s, "
+            f"collisions {s['collisions']}"
+        )
+        if out is not None:
+            typer.echo(f"outputs in {out}")
     else:
         typer.echo(
             f"{s['strategy']} / {s['follower']} at {s['volume_vphpl']:g} veh/h/lane, "
@@ -302,7 +316,14 @@ def run(
         )
         if out is not None:
             typer.echo(f"outputs in {out}")
-    if not s["completed"]:
+    if traffic and not s["completed"]:
+        typer.echo(
+            f"note: {s['vehicles_unfinished']} vehicles still on their way and "
+            f"{s['vehicles_not_inserted']} never inserted at {s['sim_end_s']:.1f} s (measured "
+            "as far as they came)",
+            err=True,
+        )
+    elif not s["completed"]:
         typer.echo(
             f"warning: time limit reached at {s['sim_end_s']:.1f} s before both vehicles "
             "reached their target roads",

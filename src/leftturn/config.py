@@ -1103,14 +1103,14 @@ TRAFFIC_CAV_SHARE = SweepDimension(
     "traffic_cav_share",
     _traffic_setter("cav_share"),
     read=lambda spec: spec.traffic.cav_share,
-    help="Shares of CAVs in the approach traffic ([traffic]), e.g. 0,0.5,1.",
+    help="Shares of CAVs in the approach traffic (the traffic section), e.g. 0,0.5,1.",
 )
 APPROACH_VOLUME = SweepDimension(
     "--approach-volume",
     "approach_volume_vphpl",
     _traffic_setter("approach_volume_vphpl"),
     read=lambda spec: spec.traffic.approach_volume_vphpl,
-    help="Approach volumes of [traffic], veh/h/lane, e.g. 300,500 (0: the pair).",
+    help="Approach traffic volumes, veh/h/lane, e.g. 300,500 (0: the pair).",
 )
 WEATHER = _field(
     "--weather", "weather", "weather", "preset", str, help="Weather presets, e.g. dry,wet,snow."

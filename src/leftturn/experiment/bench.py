@@ -25,6 +25,7 @@ import contextlib
 import csv
 import datetime as dt
 import json
+import math
 import os
 import platform
 import resource
@@ -81,6 +82,7 @@ def measure(
     backend_seeds: int = 2,
     parallel: int = 0,
     progress: Callable[[str], None] | None = None,
+    traffic_duration_s: float = 300.0,
 ) -> list[BenchRow]:
     """Every measurement of the module docstring, in this process. ``progress`` is told
     what is being measured as each part starts (the command line: on stderr)."""
@@ -197,6 +199,8 @@ def measure(
                     note=f"of {d.size} decisions",
                 )
             )
+        say("traffic: a queue of controlled left-turners against bare sumo")
+        rows += _traffic_rate(tmpdir, duration_s=traffic_duration_s)
         say("the Gymnasium environment against bare sumo, steps per second")
         rows += _env_rate(spec.scenario, volumes, seeds, tmpdir)
         rows.append(
@@ -210,6 +214,67 @@ def measure(
         )
         rows.append(BenchRow("peak memory, bare sumo", _maxrss_mb(resource.RUSAGE_CHILDREN), "MB"))
     return rows
+
+
+TRAFFIC_BENCH = {
+    "approach_volume_vphpl": 500.0,
+    "left_share": 0.6,
+    "right_share": 0.1,
+    "cav_share": 1.0,
+    "duration_s": 300.0,
+    "clearance_s": 60.0,
+}
+"""The traffic row's approach: most arrivals left-turning CAVs, more than the permitted
+phase at 900 veh/h/lane serves, so that a queue of them is controlled at once."""
+
+
+def _traffic_rate(tmpdir: Path, seed: int = 1, duration_s: float = 300.0) -> list[BenchRow]:
+    """One ``[traffic]`` episode (:data:`TRAFFIC_BENCH`, the situation-aware CAV) against
+    bare ``sumo`` on the same files and simulated span, with how many controlled vehicles
+    it drove at once and the p99 of one vehicle's decision."""
+    from leftturn.config import ScenarioSpec, validate_scenario
+    from leftturn.experiment.episode import run_episode
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.scenario.tools import sumo_binary
+
+    data = ScenarioSpec().model_dump()
+    data["demand"]["opposing_volume_vphpl"] = 900.0
+    data["traffic"] = {**TRAFFIC_BENCH, "duration_s": duration_s}
+    spec = validate_scenario(data)
+    nets = tmpdir / "traffic-nets"
+    t0 = time.perf_counter()
+    res = run_episode(spec, strategy="situation-aware", seed=seed, network_dir=nets)
+    stack = time.perf_counter() - t0
+    traj = res.trajectories
+    mine = traj[traj["vid"].isin(res.controlled)]
+    at_once = int(mine.groupby("time_s")["vid"].nunique().max()) if not mine.empty else 0
+    rnd = EpisodeRandom.from_seed(seed)
+    files = build_scenario(
+        spec, tmpdir / "traffic-bare", seed, rnd.traffic, nets, approach_rng=rnd.approach
+    )
+    end = float(res.summary["sim_end_s"])
+    cmd = [sumo_binary("sumo"), "-c", str(files.sumocfg), "--end", f"{end}"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    bare = time.perf_counter() - t0
+    d = np.asarray(res.decision_times_s)
+    return [
+        BenchRow("traffic, bare sumo", bare, "s", 1.0, "same files and span"),
+        BenchRow(
+            "traffic episode, the stack",
+            stack,
+            "s",
+            stack / bare,
+            f"x bare sumo: {len(res.controlled)} controlled turners, up to {at_once} at once",
+        ),
+        BenchRow(
+            "traffic, one CAV decision p99",
+            float(np.quantile(d, 0.99)) * 1e3 if d.size else math.nan,
+            "ms",
+            note=f"of {d.size} decisions, every controlled vehicle's",
+        ),
+    ]
 
 
 def _env_rate(scenario, volumes, seeds, tmpdir: Path) -> list[BenchRow]:

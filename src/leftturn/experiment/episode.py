@@ -95,6 +95,8 @@ class EpisodeResult:
     """P(aggressive) over time, as the situation-aware CAV updated it."""
     decision_times_s: tuple[float, ...] = ()
     """Wall time of each of the leader controller's decisions, s."""
+    controlled: tuple[str, ...] = ()
+    """With ``[traffic]``: the vehicles the strategy drove (the left-turning CAVs)."""
 
     def to_frame(self) -> pd.DataFrame:
         """One row: the summary."""
@@ -467,7 +469,14 @@ class Episode:
             scenario_hash=scenario_hash(self.given.model_dump_json()),
         )
         times = tuple(x for a in loop.turners.values() for x in getattr(a, "decision_times_s", ()))
-        result = EpisodeResult(summary, traj, opp, loop.collisions, decision_times_s=times)
+        result = EpisodeResult(
+            summary,
+            traj,
+            opp,
+            loop.collisions,
+            decision_times_s=times,
+            controlled=tuple(loop.turners),
+        )
         if self.out_dir is not None:
             _write_outputs(result, self.out_dir)
             result.scenario_dir = self.out_dir
