@@ -396,6 +396,11 @@ class SituationAwareCAV:
         self._occupation_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = (
             BoundedMemo("opposing occupations by reading", 8)
         )
+        # The same for the roadside unit's messages alone: CAVs built alike that hear one
+        # unit may share it (:meth:`share_predictions`), one prediction a message for all.
+        self._v2i_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = (
+            BoundedMemo("opposing occupations by V2I message", 8)
+        )
         # The coarse and fine cruise grids, by cruise bounds (one per hurry share).
         shares = (0.0, 0.25, 0.5, 0.75, 1.0) if spec.hurry_by == "level" else (0.0, 1.0)
         self._grid_memo: BoundedMemo[tuple[float, float], tuple[int, np.ndarray]] = BoundedMemo(
@@ -477,11 +482,21 @@ class SituationAwareCAV:
             self.cooperator_min_speed_mps,
         )
 
-    def _predicted(self, reading: object, commit: bool, make) -> dict[int, list[Interval]]:
+    def _predicted(
+        self, reading: object, commit: bool, make, memo: BoundedMemo | None = None
+    ) -> dict[int, list[Interval]]:
         """One prediction per reading, envelope, queue rule and promises. The memo keeps
         the reading itself, so its ``id`` is no other object's while it is held."""
         key = (id(reading), commit, self._now.queue, self._now.promises)
-        return self._occupation_memo.get(key, lambda: (reading, make()))[1]
+        return (memo or self._occupation_memo).get(key, lambda: (reading, make()))[1]
+
+    def share_predictions(self, other: SituationAwareCAV) -> None:
+        """Use ``other``'s memo of predictions from V2I messages (and of its cruise grids
+        and own occupations): for CAVs of one episode built from one spec (every input of
+        those predictions is then the same), each message is predicted once for all."""
+        self._v2i_memo = other._v2i_memo
+        self._grid_memo = other._grid_memo
+        self._offset_memo = other._offset_memo
 
     def _v2i_occupations(self, msg: V2IMessage, commit: bool = False) -> dict[int, list[Interval]]:
         """Predicted occupations from the roadside unit's report. ``commit``: for the
@@ -508,6 +523,7 @@ class SituationAwareCAV:
                 queue=self._now.queue,
                 follow_step_s=self.follow_step_s,
             ),
+            self._v2i_memo,
         )
 
     def _camera_occupations(

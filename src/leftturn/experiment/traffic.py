@@ -28,6 +28,7 @@ import pandas as pd
 
 from leftturn.config import ScenarioSpec
 from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
+from leftturn.control.situation_aware import SituationAwareCAV
 from leftturn.experiment.agents import Agent, Commandable, make_leader_agent
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
@@ -136,6 +137,7 @@ class TrafficLoop:
         """Steps each turner was held by the vehicle ahead (its stop line closed)."""
         self.capped_steps: dict[str, int] = {}
         """Steps each turner's command was cut by its safe following speed."""
+        self._first_cav: SituationAwareCAV | None = None
         # What the Episode's seam reads of a loop.
         self.agents = self.turners
         self.sumo_driven: set[str] = set()
@@ -158,6 +160,13 @@ class TrafficLoop:
                 self.rsu,
             )
             if agent is not None:
+                controller = getattr(agent, "controller", None)
+                if isinstance(controller, SituationAwareCAV):
+                    # Built alike, hearing one roadside unit: one prediction a message.
+                    if self._first_cav is None:
+                        self._first_cav = controller
+                    else:
+                        controller.share_predictions(self._first_cav)
                 self.turners[vid] = agent
                 sim.take_control(vid)
             return
