@@ -33,7 +33,11 @@ loss; its own measure on the Table I network is close to 1800), veh/h/lane."""
 
 
 def anchor_spec(
-    opposing_vphpl: float, mode: str, duration_s: float, approach_vphpl: float = 600.0
+    opposing_vphpl: float,
+    mode: str,
+    duration_s: float,
+    approach_vphpl: float = 600.0,
+    aggressive_share: float = 0.5,
 ) -> ScenarioSpec:
     data = ScenarioSpec().model_dump()
     data["demand"]["opposing_volume_vphpl"] = opposing_vphpl
@@ -47,6 +51,7 @@ def anchor_spec(
         "right_share": 0.0,
         "cav_share": 0.0,
         "human_model": "sumo",
+        "aggressive_share": aggressive_share,
         "duration_s": duration_s,
         "clearance_s": 0.0,
     }
@@ -94,13 +99,20 @@ def main() -> None:
     ap.add_argument("--volumes", default="300,600,900")
     ap.add_argument("--modes", default="permissive,fixed")
     ap.add_argument("--approach", type=float, default=600.0, help="veh/h/lane, both lanes")
+    ap.add_argument(
+        "--aggressive-share",
+        type=float,
+        default=0.5,
+        help="share of SUMO's drivers with [aggressive]'s 1 s headway and 2.5 m/s^2 launch "
+        "(the rest [normal]'s 2 s and 1.5 m/s^2)",
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     network_dir = Path(".cache-anchor")
     rows = []
     for mode in args.modes.split(","):
         for vol in (float(x) for x in args.volumes.split(",")):
-            spec = anchor_spec(vol, mode, args.duration, args.approach)
+            spec = anchor_spec(vol, mode, args.duration, args.approach, args.aggressive_share)
             seeds = range(args.first_seed, args.first_seed + args.seeds)
             got = np.array([measured_vph(spec, k, network_dir) for k in seeds])
             half = 1.96 * got.std(ddof=1) / math.sqrt(len(got)) if len(got) > 1 else math.nan
@@ -110,6 +122,7 @@ def main() -> None:
                 "opposing_vph": 2 * vol,
                 "seeds": len(got),
                 "left_demand_vph": 2 * args.approach,
+                "aggressive_share": args.aggressive_share,
                 "sumo_vph": got.mean(),
                 "sumo_ci95_vph": half,
                 **hcm_vph(spec, 2),

@@ -279,3 +279,28 @@ def test_hcm_permitted_left_known_answers() -> None:
 def test_hcm_saturation_falls_as_the_opposing_flow_grows(a, b) -> None:
     lo, hi = sorted((a, b))
     assert tm.hcm_permitted_saturation_vph(hi) <= tm.hcm_permitted_saturation_vph(lo) + 1e-9
+
+
+def test_the_spectrum_draws_one_level_per_human_from_the_class_uniform() -> None:
+    classes = _draw(9, aggressiveness="classes", aggressive_share=0.5)
+    spectrum = _draw(9, aggressiveness="spectrum")
+    levels = [v.level for v in spectrum]
+    assert all(0.0 <= x < 1.0 for x in levels) and len(set(levels)) == len(levels)
+    # The same uniforms: the class is the level's half at a share of 0.5.
+    assert [v.aggressive for v in classes] == [v.level < 0.5 for v in spectrum]
+
+
+@pytest.mark.sumo
+def test_shared_lane_greens_are_counted_on_a_fixed_cycle(network_dir) -> None:
+    from leftturn.experiment.episode import run_episode
+
+    data = traffic_spec(600.0, duration_s=140.0, cav_share=0.5).model_dump()
+    data["signal"]["mode"] = "fixed"
+    spec = validate_scenario(data)
+    s = run_episode(spec, strategy="situation-aware", seed=2, network_dir=network_dir).summary
+    # A 66 s cycle from time 0 (40 s green): green at the period's start (90 s), then its
+    # onsets at 132 s and 198 s before 230 s.
+    assert s["shared_lane_greens"] == 3
+    crossings = s["shared_lane_throughput_vph"] * 140.0 / 3600.0
+    assert s["shared_lane_per_green"] == pytest.approx(crossings / 3)
+    assert s["safety_ok"], s["safety_violation"]

@@ -431,6 +431,11 @@ class TrafficSpec(_Spec):
     aggressive_share: float = Field(0.5, ge=0.0, le=1.0)
     """Share of human drivers that drive the paper's aggressive model (``[aggressive]``);
     the rest drive the careful one (``[normal]``)."""
+    aggressiveness: Literal["classes", "spectrum"] = "classes"
+    """``classes``: a human is the aggressive driver with ``aggressive_share``, else the
+    careful one; ``spectrum``: each human draws a level uniform in [0, 1] and drives the
+    spectrum model at it (``[spectrum]``'s interpolation; SUMO's drivers take the
+    aggressive type from 0.5 up)."""
     human_model: Literal["models", "sumo"] = "models"
     """``models``: humans on the study lane drive the follower models above (the rest
     SUMO's driver with their class's headway); ``sumo``: every human is SUMO's own driver

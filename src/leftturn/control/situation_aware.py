@@ -398,8 +398,8 @@ class SituationAwareCAV:
         )
         # The same for the roadside unit's messages alone: CAVs built alike that hear one
         # unit may share it (:meth:`share_predictions`), one prediction a message for all.
-        self._v2i_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = (
-            BoundedMemo("opposing occupations by V2I message", 8)
+        self._v2i_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = BoundedMemo(
+            "opposing occupations by V2I message", 8
         )
         # The coarse and fine cruise grids, by cruise bounds (one per hurry share).
         shares = (0.0, 0.25, 0.5, 0.75, 1.0) if spec.hurry_by == "level" else (0.0, 1.0)

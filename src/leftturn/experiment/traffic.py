@@ -27,7 +27,13 @@ from typing import Any
 import pandas as pd
 
 from leftturn.config import ScenarioSpec
-from leftturn.control.follower import AggressiveDriver, DriverObservation, NormalDriver, next_speed
+from leftturn.control.follower import (
+    AggressiveDriver,
+    DriverObservation,
+    NormalDriver,
+    SpectrumDriver,
+    next_speed,
+)
 from leftturn.control.situation_aware import SituationAwareCAV
 from leftturn.experiment.agents import Agent, Commandable, make_leader_agent
 from leftturn.experiment.rng import EpisodeRandom
@@ -138,6 +144,9 @@ class TrafficLoop:
         self.capped_steps: dict[str, int] = {}
         """Steps each turner's command was cut by its safe following speed."""
         self._first_cav: SituationAwareCAV | None = None
+        self.greens = 0
+        """Onsets of the study lane's through green within the traffic period."""
+        self._was_green: bool | None = None
         # What the Episode's seam reads of a loop.
         self.agents = self.turners
         self.sumo_driven: set[str] = set()
@@ -174,10 +183,14 @@ class TrafficLoop:
             return  # SUMO's driver
         if v.kind == "hv" and spec.traffic.human_model == "sumo":
             return
-        if v.kind == "cav" or not v.aggressive:
-            model: Any = NormalDriver(spec.normal)
-        else:
+        if v.kind == "cav":
+            model: Any = NormalDriver(spec.normal)  # the plain automated policy
+        elif spec.traffic.aggressiveness == "spectrum":
+            model = SpectrumDriver(spec.normal, spec.aggressive, v.level)
+        elif v.aggressive:
             model = AggressiveDriver(spec.aggressive)
+        else:
+            model = NormalDriver(spec.normal)
         limit = self.junction.major_speed_mps * (1.0 if v.kind == "cav" else v.speed_factor)
         self.drivers[vid] = LaneDriver(
             model, self.junction, limit, spec.vehicle.yellow_stop_decel_mps2, self.dt
@@ -244,6 +257,10 @@ class TrafficLoop:
         roads = self.truth.roads
         left_sig, through_sig, *opp_sig = sim.signal(roads.tls, self.links)
         left_sig = left_sig._replace(foes=tuple(opp_sig))
+        green = through_sig.green
+        if self.t0 <= t < self.arrivals_end and green and not self._was_green:
+            self.greens += 1  # the first step of the period counts a green already on
+        self._was_green = green
         signals: dict[str, LinkSignal] = {}
         for vid in states:
             v = self.vehicles[vid]
@@ -372,6 +389,9 @@ class TrafficLoop:
         out["shared_lane_throughput_vph"] = tm.throughput_vph(
             cross, self.t0, spec.traffic.duration_s
         )
+        in_period = int(((cross >= self.t0) & (cross < self.arrivals_end)).sum())
+        out["shared_lane_greens"] = self.greens
+        out["shared_lane_per_green"] = in_period / self.greens if self.greens else math.nan
         thr = spec.metrics
         humans = [vid for vid in vehicles if kinds[vid] == "hv" and vid in self.departed]
         brakes = 0

@@ -102,6 +102,8 @@ class ApproachVehicle:
     """For a human: drives the aggressive model (else the careful one)."""
     lane_is_study: bool = False
     """It drives the study lane (the leader's: every left-turner does)."""
+    level: float = 1.0
+    """For a human under ``traffic.aggressiveness = "spectrum"``: its level in [0, 1]."""
 
 
 def approach_traffic(
@@ -155,8 +157,13 @@ def approach_traffic(
                 lane=lane,
                 depart_s=t0 + t,
                 speed_factor=float(factors[k]),
-                aggressive=bool(u_class[k] < tr.aggressive_share),
+                aggressive=bool(
+                    u_class[k] < tr.aggressive_share
+                    if tr.aggressiveness == "classes"
+                    else u_class[k] >= 0.5
+                ),
                 lane_is_study=lane == lanes.study_lane,
+                level=float(u_class[k]),
             )
         )
     return out
