@@ -304,3 +304,22 @@ def test_shared_lane_greens_are_counted_on_a_fixed_cycle(network_dir) -> None:
     crossings = s["shared_lane_throughput_vph"] * 140.0 / 3600.0
     assert s["shared_lane_per_green"] == pytest.approx(crossings / 3)
     assert s["safety_ok"], s["safety_violation"]
+
+
+def test_the_top_opposing_speed_is_the_fastest_road_the_opposing_stream_comes_along(
+    hand_junction,
+) -> None:
+    """An unseen opposing vehicle beyond the coverage is assumed at the top speed: that of
+    the fastest road upstream, not the approach's (Bad Hersfeld: 22 m/s off a 120 km/h
+    road where 15 m/s was assumed, 0.38 s of PET)."""
+    from dataclasses import replace
+
+    from leftturn.planning.gaps import opposing_top_speed_mps
+
+    spec = ScenarioSpec()
+    factor = spec.demand.speed_factor_max
+    assert opposing_top_speed_mps(spec, hand_junction) == pytest.approx(13.4 * factor)
+    faster = replace(hand_junction, opposing_road_speed_mps=33.33)
+    assert opposing_top_speed_mps(spec, faster) == pytest.approx(33.33 * factor)
+    slower = replace(hand_junction, opposing_road_speed_mps=8.0)
+    assert opposing_top_speed_mps(spec, slower) == pytest.approx(13.4 * factor)

@@ -208,12 +208,15 @@ class TrafficLoop:
             if s is not None:  # else beyond what is reported: far enough to ignore
                 accel = 0.0 if math.isnan(s.accel_mps2) else s.accel_mps2
                 best = lid, LeadPerception(gap, s.speed_mps, accel)
-        # SUMO's search follows the route's lanes: a vehicle ahead that turned off onto
-        # another internal lane drops out of it while its body still stands where the
-        # two paths overlap (a through driver ran into a left-turner 2 m into the
-        # junction). Along the study lane the odometers share their origin: a vehicle
-        # ahead on a diverging movement is in the way until its rear is clear of the
-        # other path (the pair's follower perceives its leader so).
+        # Along the study lane the odometers share their origin (every vehicle on it
+        # enters at the corridor's start and keeps its lane), and the distance driven is
+        # the gap the paths give: SUMO's search misses a vehicle ahead that turned off onto
+        # another internal lane while its body still stands where the two paths overlap (a
+        # through driver ran into a left-turner 2 m into the junction), and on a curved
+        # internal lane of an upstream node it reported 2.5 m where the odometers said
+        # -0.7 m (a careful driver crept into the one ahead). A vehicle ahead on the same
+        # movement is in the way all along; on the other, until its rear is clear of this
+        # one's path (the pair's follower perceives its leader so).
         own = self.states[vid]
         mine = self.vehicles[vid]
         if not mine.lane_is_study:
@@ -221,12 +224,16 @@ class TrafficLoop:
         j = self.truth
         for oid, o in self.states.items():
             other = self.vehicles[oid]
-            if oid == vid or not other.lane_is_study or other.movement == mine.movement:
+            if oid == vid or not other.lane_is_study or o.odometer_m <= own.odometer_m:
                 continue
             gap = o.odometer_m - j.vehicle_length_m - own.odometer_m
-            if o.odometer_m <= own.odometer_m or (best is not None and gap >= best[1].gap_m):
+            if best is not None and gap >= best[1].gap_m:
                 continue
-            if o.odometer_m - j.vehicle_length_m - j.stop_line_route_m >= j.clear_s_m:
+            if gap > LEADER_RANGE_M:
+                continue
+            if other.movement != mine.movement and (
+                o.odometer_m - j.vehicle_length_m - j.stop_line_route_m >= j.clear_s_m
+            ):
                 continue
             accel = 0.0 if math.isnan(o.accel_mps2) else o.accel_mps2
             best = oid, LeadPerception(gap, o.speed_mps, accel)

@@ -68,8 +68,15 @@ def red_hold_s(foes: Iterable) -> float:
 
 def opposing_top_speed_mps(spec: ScenarioSpec, junction: JunctionMap) -> float:
     """The fastest an opposing driver goes: the speed limit times the largest speed
-    factor the demand draws, m/s."""
-    return junction.major_speed_mps * spec.demand.speed_factor_max
+    factor the demand draws, m/s. The limit is the fastest of the major road's and the
+    opposing road's as far upstream as the study reads it (on Bad Hersfeld an opposing
+    car came at 22 m/s off a faster road upstream, unseen beyond the roadside unit's
+    coverage, where one at the approach's 15 m/s was assumed: 0.38 s of PET)."""
+    limit = junction.major_speed_mps
+    for other in (junction.opposing_speed_mps, junction.opposing_road_speed_mps):
+        if not math.isnan(other):
+            limit = max(limit, other)
+    return limit * spec.demand.speed_factor_max
 
 
 def following_step_s(spec: ScenarioSpec, junction: JunctionMap) -> float | None:

@@ -210,6 +210,10 @@ class JunctionMap:
     opposing_speed_mps: float = math.nan
     """Speed limit of the opposing approach's through lanes (the fastest), m/s (NaN: not
     known, as on a hand-made map)."""
+    opposing_road_speed_mps: float = math.nan
+    """The fastest speed limit along every opposing lane's chain (the road upstream as far
+    as the study reads it: a faster road before the last edge brings faster drivers), m/s
+    (NaN: not known)."""
     opposing_edge_m: float = math.nan
     """Length of the opposing edge itself (NaN: ``opposing_approach_m``, the edge being
     the whole approach)."""
@@ -745,6 +749,13 @@ def read_junction_map(
         opposing_speed_mps=max(
             float(net.getLane(f"{roads.opposing_edge}_{k}").getSpeed())
             for k in roads.opposing_lanes
+        ),
+        opposing_road_speed_mps=max(
+            [float(net.getLane(lane).getSpeed()) for c in roads.opposing_chains for lane in c.lanes]
+            + [
+                float(net.getLane(f"{roads.opposing_edge}_{k}").getSpeed())
+                for k in roads.opposing_lanes
+            ]
         ),
         opposing_edge_m=edge_m,
         opposing_places=tuple(places),

@@ -72,11 +72,6 @@ def approach_lanes(net: sumolib.net.Net, roads: Roads, entry: Corridor) -> Appro
                         and lane.getIndex() not in lanes[movement]
                     ):
                         lanes[movement].append(lane.getIndex())
-    if not lanes["through"]:
-        raise InputError(
-            f"traffic: approach {roads.approach_edge!r} has no through movement to carry "
-            "traffic; set traffic.approach_volume_vphpl = 0 for the pair"
-        )
     entry_edge = net.getEdge(entry.edges[0])
     return ApproachLanes(
         exits=exits,
@@ -133,9 +128,22 @@ def approach_traffic(
     factors = truncated_normal(
         rng, d.speed_factor_mean, d.speed_factor_std, d.speed_factor_min, d.speed_factor_max, n
     )
+    # A movement the approach does not have gives its share to the others, in proportion
+    # (a T-junction's stem: left and right alone).
     allowed = set(lanes.lanes)
-    left = tr.left_share if "left" in allowed else 0.0
-    right = tr.right_share if "right" in allowed else 0.0
+    shares = {
+        "left": tr.left_share,
+        "right": tr.right_share,
+        "through": 1.0 - tr.left_share - tr.right_share,
+    }
+    total = sum(v for k, v in shares.items() if k in allowed)
+    if total <= 0.0:
+        raise InputError(
+            f"traffic: the shares give no arrival a movement this approach has "
+            f"({', '.join(sorted(allowed))})"
+        )
+    left = shares["left"] / total if "left" in allowed else 0.0
+    right = shares["right"] / total if "right" in allowed else 0.0
     out = []
     for k, t in enumerate(departs):
         movement: Movement
@@ -170,14 +178,11 @@ def approach_traffic(
 
 
 def depart_lane(v: ApproachVehicle, lanes: ApproachLanes, entry: Corridor) -> int:
-    """The entry edge's lane a vehicle departs on: the study chain's for the study lane;
-    its own lane where the corridor is the approach edge alone, else the entry edge's
-    lane of the same rank from the right (clamped), SUMO's driver finding its way."""
-    if v.lane_is_study:
-        return entry.depart_lane
-    if lanes.single_edge:
-        return v.lane
-    return min(v.lane, lanes.entry_lanes - 1)
+    """The lane a vehicle departs on: the study chain's first for the study lane, else its
+    own lane of the approach edge (where the corridor runs over several edges, the other
+    lanes' traffic enters at the approach edge's start: upstream, lanes may merge into the
+    study lane's path, and a controlled driver does not give way at a merge)."""
+    return entry.depart_lane if v.lane_is_study else v.lane
 
 
 def route_parts(
@@ -208,6 +213,11 @@ def route_parts(
         f'    <route id="{m}_route" edges="{approach} {exit_edge}"/>'
         for m, exit_edge in lanes.exits.items()
     ]
+    if not lanes.single_edge:
+        routes += [
+            f'    <route id="{m}_near_route" edges="{roads.approach_edge} {exit_edge}"/>'
+            for m, exit_edge in lanes.exits.items()
+        ]
     pinned = {"left": roads.turn_lane, "through": roads.follower_exit_lane}
     out = []
     for v in vehicles:
@@ -218,12 +228,15 @@ def route_parts(
             else ""
         )
         factor = "" if v.kind == "cav" else f' speedFactor="{v.speed_factor:.6f}"'
+        near = not lanes.single_edge and not v.lane_is_study
+        route = f"{v.movement}_near_route" if near else f"{v.movement}_route"
+        pos = 0.0 if near else entry.depart_pos_m
         out.append(
             (
                 v.depart_s,
-                f'    <vehicle id="{v.vid}" type="{vtype}" route="{v.movement}_route" '
+                f'    <vehicle id="{v.vid}" type="{vtype}" route="{route}" '
                 f'depart="{v.depart_s:.3f}" departLane="{depart_lane(v, lanes, entry)}" '
-                f'departPos="{entry.depart_pos_m:.2f}" departSpeed="max"{factor}{end}/>',
+                f'departPos="{pos:.2f}" departSpeed="max"{factor}{end}/>',
             )
         )
     return types + routes, out
