@@ -387,6 +387,9 @@ class TrafficLoop:
             out[f"p95_delay_{move}_{kind}_s"] = tm.quantile(g["delay_s"], 0.95)
         for move, g in done.groupby("movement"):
             out[f"mean_delay_{move}_s"] = float(g["delay_s"].mean())
+        for kind, g in done.groupby("kind"):
+            out[f"mean_delay_{kind}_s"] = float(g["delay_s"].mean())
+            out[f"p95_delay_{kind}_s"] = tm.quantile(g["delay_s"], 0.95)
         lefts = traj[traj["vid"].map(moves) == "left"]
         out["left_turn_throughput_vph"] = tm.throughput_vph(
             tm.first_on_edge_s(lefts, truth.roads.turn_edge), self.t0, spec.traffic.duration_s
