@@ -1103,19 +1103,28 @@ def _traffic_setter(key: str) -> Callable[[dict[str, Any], Any], None]:
     return apply
 
 
-TRAFFIC_CAV_SHARE = SweepDimension(
+def _traffic_field(flag: str, key: str, column: str, help: str) -> SweepDimension:
+    """A dimension that is one ``[traffic]`` field, its value the episode's column."""
+    return SweepDimension(
+        flag,
+        column,
+        _traffic_setter(key),
+        read=lambda spec: getattr(spec.traffic, key),
+        help=help,
+    )
+
+
+TRAFFIC_CAV_SHARE = _traffic_field(
     "--traffic-cav-share",
+    "cav_share",
     "traffic_cav_share",
-    _traffic_setter("cav_share"),
-    read=lambda spec: spec.traffic.cav_share,
-    help="Shares of CAVs in the approach traffic (the traffic section), e.g. 0,0.5,1.",
+    "Shares of CAVs in the approach traffic (the traffic section), e.g. 0,0.5,1.",
 )
-APPROACH_VOLUME = SweepDimension(
+APPROACH_VOLUME = _traffic_field(
     "--approach-volume",
     "approach_volume_vphpl",
-    _traffic_setter("approach_volume_vphpl"),
-    read=lambda spec: spec.traffic.approach_volume_vphpl,
-    help="Approach traffic volumes, veh/h/lane, e.g. 300,500 (0: the pair).",
+    "approach_volume_vphpl",
+    "Approach traffic volumes, veh/h/lane, e.g. 300,500 (0: the pair).",
 )
 WEATHER = _field(
     "--weather", "weather", "weather", "preset", str, help="Weather presets, e.g. dry,wet,snow."

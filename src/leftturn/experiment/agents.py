@@ -96,6 +96,13 @@ class ReportsIntent(Protocol):
 
 
 @runtime_checkable
+class HearsWhoIsBehind(Protocol):
+    """An agent told over V2V whether the vehicle behind it is automated (traffic)."""
+
+    rear_automated: bool
+
+
+@runtime_checkable
 class TimesDecisions(Protocol):
     """An agent that keeps the wall time of each of its controller's decisions, s."""
 

@@ -311,20 +311,27 @@ class Episode:
                     "--fcd-output",
                     str(work / "fcd.xml"),
                 ]
-            self._wall0 = time.perf_counter()
-            self.sim = SumoBackend(
-                files.sumocfg,
-                backend=self.backend,
-                junction=junction.roads.junction,
-                nearby_range_m=nearby_range_m(spec),
-                extra_args=extra,
-                state=warm_state(spec, files, work, self.backend, self.network_dir),
-            )
+            self.sim = self._start_sumo(files, junction, extra, work)
             self._loop = _Loop(spec, self.sim, self.roles, truth, fleet)
         except BaseException:
             self._shut()
             raise
         return StepInfo(self.t_s, False)
+
+    def _start_sumo(
+        self, files: ScenarioFiles, junction: JunctionMap, extra: list[str], work: Path
+    ) -> SumoBackend:
+        """SUMO on the episode's files from the end of the warm-up (the wall clock of
+        ``wall_time_s`` starts here)."""
+        self._wall0 = time.perf_counter()
+        return SumoBackend(
+            files.sumocfg,
+            backend=self.backend,
+            junction=junction.roads.junction,
+            nearby_range_m=nearby_range_m(self.spec),
+            extra_args=extra,
+            state=warm_state(self.spec, files, work, self.backend, self.network_dir),
+        )
 
     def _reset_traffic(self, files, junction, truth, upstream, rnd, work: Path) -> None:
         """:meth:`reset` for ``[traffic]``: every approach vehicle a role."""
@@ -341,15 +348,7 @@ class Episode:
         ]
         if self.out_dir is not None:
             extra += ["--fcd-output", str(work / "fcd.xml")]
-        self._wall0 = time.perf_counter()
-        self.sim = SumoBackend(
-            files.sumocfg,
-            backend=self.backend,
-            junction=junction.roads.junction,
-            nearby_range_m=nearby_range_m(spec),
-            extra_args=extra,
-            state=warm_state(spec, files, work, self.backend, self.network_dir),
-        )
+        self.sim = self._start_sumo(files, junction, extra, work)
         recorder = _Recorder(truth.center_xy, truth.opposing_lane_at)
         self._loop = TrafficLoop(  # type: ignore[assignment]
             spec,
@@ -468,7 +467,7 @@ class Episode:
             sumo_version=sumo_release,
             scenario_hash=scenario_hash(self.given.model_dump_json()),
         )
-        times = tuple(x for a in loop.turners.values() for x in getattr(a, "decision_times_s", ()))
+        times = tuple(loop.decision_times_s())
         result = EpisodeResult(
             summary,
             traj,

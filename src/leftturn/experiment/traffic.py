@@ -35,7 +35,14 @@ from leftturn.control.follower import (
     next_speed,
 )
 from leftturn.control.situation_aware import SituationAwareCAV
-from leftturn.experiment.agents import Agent, Commandable, make_leader_agent
+from leftturn.experiment.agents import (
+    Agent,
+    Commandable,
+    HearsWhoIsBehind,
+    SituationAwareAgent,
+    TimesDecisions,
+    make_leader_agent,
+)
 from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
@@ -57,6 +64,8 @@ LEADER_RANGE_M = 150.0
 """How far ahead SUMO's leader search looks for a driver on the study lane, m."""
 TURN_CLEAR_M = 10.0
 """A left-turner ahead is off a CAV's path once its rear is this far onto the turn road, m."""
+CAV_REACTION_S = 1.0
+"""The reaction time of a CAV's safe following speed, s (its SUMO type's ``tau``)."""
 TTC_THRESHOLD_S = 1.5
 """A rear-end conflict: time to collision with the vehicle ahead below this, s."""
 PET_WINDOW_S = 30.0
@@ -169,7 +178,7 @@ class TrafficLoop:
                 self.rsu,
             )
             if agent is not None:
-                controller = getattr(agent, "controller", None)
+                controller = agent.controller if isinstance(agent, SituationAwareAgent) else None
                 if isinstance(controller, SituationAwareCAV):
                     # Built alike, hearing one roadside unit: one prediction a message.
                     if self._first_cav is None:
@@ -310,8 +319,8 @@ class TrafficLoop:
             if ahead is not None and self._blocks(ahead[0]):
                 sig = CLOSED._replace(foes=left_sig.foes)
                 self.closed_steps[vid] = self.closed_steps.get(vid, 0) + 1
-            behind = _behind(own, states, self.vehicles)
-            if hasattr(agent, "rear_automated"):
+            if isinstance(agent, HearsWhoIsBehind):
+                behind = _behind(own, states, self.vehicles)
                 agent.rear_automated = behind is not None and self.vehicles[behind].kind == "cav"
             cmd = agent.act(t, states, nearby, sig)
             if cmd is None:
@@ -323,7 +332,7 @@ class TrafficLoop:
                     lead.speed_mps,
                     lead.gap_m,
                     v_spec.comfort_decel_mps2,
-                    1.0,
+                    CAV_REACTION_S,
                     v_spec.min_gap_m,
                 )
                 # Never harder than the emergency deceleration in one step.
@@ -354,6 +363,15 @@ class TrafficLoop:
                     self.yielding.add(vid)
             cmd = driver.speed(t, own, ahead[1] if ahead is not None else None, signals[vid])
             self.sim.set_speed(vid, cmd)
+
+    def decision_times_s(self) -> list[float]:
+        """Every controlled turner's decisions' wall times, s."""
+        return [
+            x
+            for a in self.turners.values()
+            if isinstance(a, TimesDecisions)
+            for x in a.decision_times_s
+        ]
 
     # -- the measures ----------------------------------------------------------------
     def summary(self, traj: pd.DataFrame, opp: pd.DataFrame, trip: pd.DataFrame) -> dict[str, Any]:
@@ -475,7 +493,7 @@ class TrafficLoop:
         out["completed"] = self.completed
         out["sim_end_s"] = self.t
         out["opposing_seen"] = int(opp["vid"].nunique()) if not opp.empty else 0
-        times = [x for a in self.turners.values() for x in getattr(a, "decision_times_s", ())]
+        times = self.decision_times_s()
         if times:
             out["turner_decision_median_s"] = float(pd.Series(times).median())
             out["turner_decision_p99_s"] = tm.quantile(pd.Series(times), 0.99)
