@@ -323,3 +323,38 @@ def test_the_top_opposing_speed_is_the_fastest_road_the_opposing_stream_comes_al
     assert opposing_top_speed_mps(spec, faster) == pytest.approx(33.33 * factor)
     slower = replace(hand_junction, opposing_road_speed_mps=8.0)
     assert opposing_top_speed_mps(spec, slower) == pytest.approx(13.4 * factor)
+
+
+def test_the_penetration_study_sweeps_the_share_per_approach_volume_never_pooled() -> None:
+    from leftturn.experiment.studies import PENETRATION, SHARES
+
+    parts = PENETRATION.parts((1, 2), (600.0, 900.0), ScenarioSpec())
+    assert [p.sweep.scenario.traffic.approach_volume_vphpl for p in parts] == [300.0, 500.0]
+    for p in parts:
+        assert p.x == "traffic_cav_share"
+        assert p.sweep.dimensions == {"traffic_cav_shares": SHARES}
+        assert set(p.sweep.strategies) == {"base1", "base2", "situation-aware"}
+        assert p.sweep.volumes_vphpl == (600.0, 900.0)
+
+
+def test_the_safety_table_reads_the_traffic_columns() -> None:
+    from leftturn.report.named import derived_columns, safety_rows
+
+    episodes = pd.DataFrame(
+        {
+            "traffic_cav_share": [0.5, 0.5, 1.0],
+            "status": ["ok", "failed", "ok"],
+            "collisions": [0, 1, 0],
+            "controlled_collisions": [0, 1, 0],
+            "forced_yields": [0, 2, 0],
+            "min_pet_s": [1.4, 0.8, 2.0],
+            "controlled_turns": [3, 4, 5],
+            "safety_ok": [True, False, True],
+        }
+    )
+    rows = safety_rows(derived_columns(episodes), "traffic_cav_share").set_index(
+        "traffic_cav_share"
+    )
+    assert rows.loc[0.5, "forced yields"] == 2 and rows.loc[0.5, "min PET (s)"] == 0.8
+    assert rows.loc[0.5, "controlled turns"] == 7 and rows.loc[0.5, "controlled collisions"] == 1
+    assert rows.loc[1.0, "safe share"] == 1.0 and rows.loc[0.5, "safe share"] == 0.5
