@@ -115,6 +115,7 @@ def hand_built_junction():
         lane_width_m=3.6,
         opposing_stop_line_m=9.323089616645332,
         opposing_speed_mps=13.4,
+        opposing_road_speed_mps=13.4,
         opposing_edge_m=402.0,
         opposing_places=(("exit:0", 0, 2, 15.2), ("exit:1", 1, 2, 15.2)),
         approach_lanes=frozenset({"W2C_1"}),
