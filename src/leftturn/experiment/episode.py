@@ -434,20 +434,7 @@ class Episode:
                     self._ssm_file, LEADER_ID, OPPOSING_PREFIX
                 ),
             )
-            result.summary.update(
-                strategy=self.strategy,
-                follower=self.follower,
-                seed=self.seed,
-                backend=self.backend,
-                wall_time_s=time.perf_counter() - self._wall0,
-                leftturn_version=leftturn_version(),
-                sumo_version=sumo_release,
-                scenario_hash=scenario_hash(self.given.model_dump_json()),
-            )
-            if self.out_dir is not None:
-                _write_outputs(result, self.out_dir)
-                result.scenario_dir = self.out_dir
-            return result
+            return self._finish(result, sumo_release)
         finally:
             self._shut()
 
@@ -457,16 +444,6 @@ class Episode:
         self.sim.close()  # SUMO writes the trip information as it closes
         traj, opp = loop.rec.frames()
         summary = loop.summary(traj, opp, tm.trips(self._trip_file))
-        summary.update(
-            strategy=self.strategy,
-            follower=self.follower,
-            seed=self.seed,
-            backend=self.backend,
-            wall_time_s=time.perf_counter() - self._wall0,
-            leftturn_version=leftturn_version(),
-            sumo_version=sumo_release,
-            scenario_hash=scenario_hash(self.given.model_dump_json()),
-        )
         times = tuple(loop.decision_times_s())
         result = EpisodeResult(
             summary,
@@ -475,6 +452,21 @@ class Episode:
             loop.collisions,
             decision_times_s=times,
             controlled=tuple(loop.turners),
+        )
+        return self._finish(result, sumo_release)
+
+    def _finish(self, result: EpisodeResult, sumo_release: str) -> EpisodeResult:
+        """What ran, by whom and with what (either episode kind's summary), and the
+        outputs written with ``out_dir``."""
+        result.summary.update(
+            strategy=self.strategy,
+            follower=self.follower,
+            seed=self.seed,
+            backend=self.backend,
+            wall_time_s=time.perf_counter() - self._wall0,
+            leftturn_version=leftturn_version(),
+            sumo_version=sumo_release,
+            scenario_hash=scenario_hash(self.given.model_dump_json()),
         )
         if self.out_dir is not None:
             _write_outputs(result, self.out_dir)
