@@ -224,6 +224,7 @@ def occupation_window(
     top_speed_mps: float = math.inf,
     uncertainty: Uncertainty | None = None,
     t_ref_s: float = 0.0,
+    speed_up: tuple[float, float, float] | None = None,
 ) -> Interval | None:
     """When one opposing vehicle, seen at ``t_ref_s``, occupies its conflict area, s; None
     once it is past. The one definition every prediction of the opposing stream uses (the
@@ -239,6 +240,9 @@ def occupation_window(
     signal upstream); one seen slowing down leaves as late as going on slowing brings it,
     never if it would stop first (a car slowing for a lower speed inside a joined
     junction). Each enters no later, and leaves no sooner, than at constant speed.
+    With ``speed_up`` (m ahead, speed m/s, acceleration m/s^2: a faster road ahead,
+    :meth:`~leftturn.scenario.geometry.JunctionMap.speed_up`) it enters no later than
+    speeding up there to that speed brings it.
 
     One slower than ``queue.speed_mps`` is a queue that may pull away at any moment
     (:func:`waiting_entry_s`; while the queue is held, one that can stop for its red waits
@@ -265,6 +269,12 @@ def occupation_window(
         leave = time_to_brake_through_s(
             to_stop_line_m + exit_m + length_m + buffer_out_m, speed_mps, -accel_mps2
         )
+    if speed_up is not None:
+        ahead_m, v_up, a_up = speed_up
+        to_go = to_entry - buffer_in_m
+        if ahead_m < to_go and v_up > speed_mps:
+            at = ahead_m if ahead_m > 0.0 else 0.0
+            enter = min(enter, at / v + time_to_travel_s(to_go - at, speed_mps, a_up, v_up))
     waits = queue is not None and speed_mps < queue.speed_mps
     held = queue is not None and queue.holds_moving
     if uncertainty is None or uncertainty.exact:
@@ -341,7 +351,28 @@ def lane_windows(
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
     exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
     length = junction.vehicle_length_m
+    rising = junction.rising_limits
+    # How far back a road's lower limit may still hold a driver below its new pace: the
+    # distance to speed up from standing to the top speed (1.2 times the road's fastest
+    # limit where no top is given).
+    if rising:
+        top = top_speed_mps
+        if math.isinf(top):
+            top = 1.2 * junction.opposing_road_speed_mps
+        back_m = top * top / (2.0 * junction.opposing_accel_mps2) if top == top else 0.0
     for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
+        up = None
+        if rising and lane in rising:
+            # A faster road before its area: it speeds up there, as drivers do (keeping
+            # its speed factor), up to the top speed at most.
+            found = junction.speed_up(lane, to_stop_line_m, to_stop_line_m + entry[lane], back_m)
+            if found is not None:
+                ahead_m, ratio = found
+                up = (
+                    ahead_m,
+                    min(speed_mps * ratio, top_speed_mps),
+                    junction.opposing_accel_mps2,
+                )
         w = occupation_window(
             to_stop_line_m,
             speed_mps,
@@ -355,6 +386,7 @@ def lane_windows(
             top_speed_mps,
             uncertainty,
             t_ref_s,
+            up,
         )
         if w is not None:
             yield lane, to_stop_line_m, w

@@ -239,6 +239,64 @@ class JunctionMap:
     opposing_signals_ahead: tuple[tuple[str, str, int], ...] = ()
     """(lane id, traffic light, link index) of each opposing lane whose next signal is
     one upstream of the study junction (the stream comes through it)."""
+    opposing_limits: tuple[tuple[int, tuple[tuple[float, float, float], ...]], ...] = ()
+    """For each opposing lane, the speed limits along its way: (from, to, limit m/s)
+    stretches by distance to its stop line in m (positive before the line, negative past
+    it, inside the junction), upstream first. Empty: unknown (a hand-made map), and no
+    driver is predicted to speed up for a faster road ahead (:meth:`speed_up`)."""
+    opposing_accel_mps2: float = 0.0
+    """How hard an opposing driver speeds up where the road ahead is faster, m/s^2 (the
+    vehicle type's ``accel``; 0: not predicted)."""
+
+    @cached_property
+    def rising_limits(self) -> dict[int, tuple[tuple[float, float, float], ...]]:
+        """The lanes of :attr:`opposing_limits` on which a limit rises on the way (only
+        there does :meth:`speed_up` find anything; on a road of one limit, nothing)."""
+        if self.opposing_accel_mps2 <= 0.0:
+            return {}
+        out = {}
+        for lane, stretches in self.opposing_limits:
+            if any(b[2] > a[2] for a, b in zip(stretches, stretches[1:], strict=False)):
+                out[lane] = stretches
+        return out
+
+    def speed_up(
+        self, lane: int, to_stop_line_m: float, ahead_m: float, back_m: float
+    ) -> tuple[float, float] | None:
+        """Where a driver on opposing ``lane``, ``to_stop_line_m`` before its stop line,
+        may speed up for a faster limit within ``ahead_m``: (m ahead where the first
+        stretch faster than its present one begins, at most 0; the fastest limit within
+        ``ahead_m`` over the present one). None: none faster (or the map does not say).
+
+        SUMO's drivers keep their speed factor: on a lane of a higher limit a driver at
+        its own pace speeds up by the limits' ratio (on Bad Hersfeld a car at 7.3 m/s on
+        a 30 km/h street came on at 12.1 m/s on the 50 km/h one before the junction; at
+        constant speed it was predicted 3 s later than it came). Its present limit is the
+        slowest of the last ``back_m`` it drove (m): a driver that has just reached the
+        faster road is still on its way up to its new speed."""
+        stretches = self.rising_limits.get(lane)
+        if stretches is None:
+            return None
+        d = to_stop_line_m
+        behind = d + back_m
+        present = math.inf
+        for start, end, limit in stretches:
+            if end < behind and start >= d:
+                present = min(present, limit)
+        if math.isinf(present):
+            return None
+        first, best = None, present
+        horizon = d - ahead_m
+        for start, end, limit in stretches:
+            if end >= d or start <= horizon:
+                continue  # behind it, or beyond its area
+            if limit > present + 1e-6:
+                if first is None:
+                    first = d - start
+                best = max(best, limit)
+        if first is None:
+            return None
+        return first, best / present
 
     def conflict(self, order: int) -> ConflictPoint:
         return next(c for c in self.conflicts if c.order == order)
@@ -660,20 +718,33 @@ def read_junction_map(
     edge_m = net.getEdge(roads.opposing_edge).getLength()
     places: list[tuple[str, int, int, float]] = []
     starts = [edge_m]
+    # Each opposing lane's speed limits on its way, upstream first (opposing_limits).
+    limits: dict[int, list[tuple[float, float, float]]] = {}
     for k, chain in zip(roads.opposing_lanes, roads.opposing_chains, strict=False):
         # Upstream of the opposing edge: its length, and the lanes between.
         to_end = chain.to_stop_line_m()
+        ups = []
         for lid in chain.lanes[:-1]:
             places.append((lid, k, 0, to_end[lid] - chain.lengths_m[-1] + edge_m))
+            ups.append((to_end[lid] - chain.lengths_m[-1] + edge_m, lid))
+        limits[k] = [
+            (start, ups[j + 1][0] if j + 1 < len(ups) else edge_m, _speed(net, lid))
+            for j, (start, lid) in enumerate(ups)
+        ]
         starts.append(chain.length_m - chain.lengths_m[-1] + edge_m)
     for lane in roads.opposing_lanes:
         via = _via_chain(net, f"{roads.opposing_edge}_{lane}", roads.opposing_exit_edge)
         opposing_via.append((lane, via[0]))
+        into_lane = f"{roads.opposing_edge}_{lane}"
+        way = limits.setdefault(lane, [])
+        way.append((edge_m, 0.0, _speed(net, into_lane)))
         inside = 0.0  # of the through path inside the junction, before each part
         for part in via:
             if part != via[0]:
                 places.append((part, lane, 1, inside))
-            inside += net.getLane(part).getLength()
+            part_m = net.getLane(part).getLength()
+            way.append((-inside, -(inside + part_m), _speed(net, part)))
+            inside += part_m
         places.append((f"{_EXIT}{lane}", lane, 2, inside))
         path = _shape(net, via)
         stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
@@ -769,6 +840,8 @@ def read_junction_map(
             )
         ),
         follower_turns=roads.follower_turns,
+        opposing_limits=tuple((k, tuple(limits[k])) for k in sorted(limits)),
+        opposing_accel_mps2=spec.vehicle.max_accel_mps2,
         opposing_signals_ahead=tuple(
             sorted(
                 {
@@ -783,6 +856,10 @@ def read_junction_map(
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)
     return junction
+
+
+def _speed(net: sumolib.net.Net, lane_id: str) -> float:
+    return float(net.getLane(lane_id).getSpeed())
 
 
 def with_parabolic_path(junction: JunctionMap, lane_width_m: float) -> JunctionMap:
