@@ -185,6 +185,10 @@ def scenario_build(
 def scenario_import_osm(
     osm: Annotated[Path, typer.Argument(help="An OpenStreetMap extract (.osm).")],
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("osm-scenario"),
+    pedestrians: Annotated[
+        bool,
+        typer.Option("--pedestrians", help="With sidewalks and crosswalks (for [pedestrians])."),
+    ] = False,
 ) -> None:
     """Import an OSM extract with netconvert: OUT/net.net.xml and OUT/scenario.toml, a
     template naming the left-turn movements the study can run on it."""
@@ -198,7 +202,7 @@ def scenario_import_osm(
     # import leaves an earlier one in OUT as it was (network and template together).
     work = Path(tempfile.mkdtemp(prefix=".import-", dir=out))
     try:
-        staged = convert_osm(osm, work)
+        staged = convert_osm(osm, work, pedestrians)
         candidates = left_turn_candidates(staged)
         (work / "scenario.toml").write_text(scenario_template(staged.name, candidates))
         net = out / staged.name

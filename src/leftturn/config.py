@@ -472,6 +472,65 @@ class TrafficSpec(_Spec):
 _DEFAULT_TRAFFIC = TrafficSpec()
 
 
+class PedestrianSpec(_Spec):
+    """People on the crosswalks (``[pedestrians]``, issue "pedestrians on the crosswalks").
+    With ``volume_pph > 0`` the generated intersection gets sidewalks on every road and a
+    crosswalk on every arm, each walk signal green with the parallel vehicle green; people
+    arrive at the crosswalks at random, walk at speeds of their own and never yield to a
+    turning vehicle. Off (the default) the network, the episodes and the scenario's
+    identity are today's (docs/pedestrians.md)."""
+
+    volume_pph: float = Field(0.0, ge=0.0, le=5000.0)
+    """People per hour crossing each crosswalk of ``crosswalks``, both directions together
+    (0: no pedestrians, no sidewalks)."""
+    sidewalks: bool = False
+    """Build the sidewalks and crosswalks even without people (they are built whenever
+    ``volume_pph > 0``): a study comparing volumes of people, none included, compares them
+    on one network."""
+    crosswalks: Literal["target", "all"] = "target"
+    """``target``: people cross the road the leader turns into only; ``all``: every arm's
+    crosswalk at ``volume_pph``."""
+    walk_speed_mean_mps: float = Field(1.34, gt=0.0, le=3.0)
+    """Mean walking speed, m/s (each person draws one: a normal truncated to the bounds)."""
+    walk_speed_std_mps: float = Field(0.26, ge=0.0, le=1.5)
+    walk_speed_min_mps: float = Field(0.7, gt=0.0, le=3.0)
+    walk_speed_max_mps: float = Field(2.0, gt=0.0, le=4.0)
+    sidewalk_width_m: float = Field(2.0, ge=1.0, le=6.0)
+    """Width of the generated sidewalks (and so of the crosswalks, twice it), m."""
+    pet_margin_s: float = Field(2.0, ge=0.0, le=10.0)
+    """The issue's ``pedestrian_pet_margin_s``: a controlled vehicle's occupation of a
+    crosswalk keeps this far from every person's, s (people are more vulnerable and less
+    predictable than cars: more than the vehicles' ``safety.pet_margin_s``)."""
+    speed_change_mps: float = Field(0.3, ge=0.0, le=2.0)
+    """How much faster or slower than seen a walking person may go on, m/s (the envelope
+    widens each predicted occupation by it)."""
+    sensing_range_m: float = Field(40.0, gt=0.0, le=200.0)
+    """How far from a crosswalk the roadside unit's camera reports people, m; one unseen
+    beyond it may come walking at ``walk_speed_max_mps``."""
+
+    @model_validator(mode="after")
+    def _speeds(self) -> PedestrianSpec:
+        lo, mean, hi = self.walk_speed_min_mps, self.walk_speed_mean_mps, self.walk_speed_max_mps
+        if not lo <= mean <= hi:
+            raise ValueError(
+                "walk_speed_min_mps <= walk_speed_mean_mps <= walk_speed_max_mps must hold "
+                f"(got {lo:g}, {mean:g}, {hi:g})"
+            )
+        return self
+
+    @property
+    def enabled(self) -> bool:
+        return self.volume_pph > 0.0
+
+    @property
+    def walkable(self) -> bool:
+        """Does the generated network have sidewalks and crosswalks?"""
+        return self.sidewalks or self.enabled
+
+
+_DEFAULT_PEDESTRIANS = PedestrianSpec()
+
+
 class CAVSpec(_Spec):
     """The situation-aware CAV (Section III)."""
 
@@ -642,6 +701,7 @@ class ScenarioSpec(_Spec):
     cav: CAVSpec = CAVSpec()
     env: EnvSpec = EnvSpec()
     traffic: TrafficSpec = TrafficSpec()
+    pedestrians: PedestrianSpec = PedestrianSpec()
     strategy: dict[str, dict[str, Any]] = Field(default_factory=dict)
     """A plug-in strategy's own parameters, ``[strategy.<name>]`` in TOML, each section
     validated by the model the strategy registered
@@ -660,6 +720,9 @@ class ScenarioSpec(_Spec):
         # The same for [traffic]: off, an episode is the paper's pair.
         if isinstance(data, dict) and self.traffic == _DEFAULT_TRAFFIC:
             data.pop("traffic", None)
+        # And for [pedestrians]: off, there are none, and no sidewalks.
+        if isinstance(data, dict) and self.pedestrians == _DEFAULT_PEDESTRIANS:
+            data.pop("pedestrians", None)
         return data
 
     @model_validator(mode="before")
@@ -739,6 +802,11 @@ class ScenarioSpec(_Spec):
                 f"(got {self.demand.duration_s} < {end_s}): the opposing stream would stop"
             )
         tr = self.traffic
+        if tr.enabled and self.pedestrians.enabled:
+            raise ValueError(
+                "pedestrians.volume_pph: people on the crosswalks run with the paper's pair "
+                "only, not yet with [traffic] (set one of them to 0)"
+            )
         if tr.enabled and tr.duration_s + tr.clearance_s > self.simulation.time_limit_s:
             raise ValueError(
                 "traffic.duration_s + traffic.clearance_s must not exceed "
@@ -1125,6 +1193,20 @@ APPROACH_VOLUME = _traffic_field(
     "approach_volume_vphpl",
     "approach_volume_vphpl",
     "Approach traffic volumes, veh/h/lane, e.g. 300,500 (0: the pair).",
+)
+
+
+def _pedestrian_setter(data: dict[str, Any], value: Any) -> None:
+    # A default [pedestrians] is left out of a dump (the scenario's identity).
+    data.setdefault("pedestrians", {})["volume_pph"] = value
+
+
+PEDESTRIAN_VOLUME = SweepDimension(
+    "--pedestrian-volume",
+    "pedestrian_volume_pph",
+    _pedestrian_setter,
+    read=lambda spec: spec.pedestrians.volume_pph,
+    help="People per hour on the crosswalk(s) (the pedestrians section), e.g. 0,600,1200.",
 )
 WEATHER = _field(
     "--weather", "weather", "weather", "preset", str, help="Weather presets, e.g. dry,wet,snow."

@@ -43,6 +43,43 @@ class VehicleState(NamedTuple):
     the truth metric measures (``metrics.bodies``)."""
 
 
+class PersonState(NamedTuple):
+    """Ground truth of one person on foot at one step (``[pedestrians]``)."""
+
+    pid: str
+    edge: str
+    """Where it walks: a sidewalk's road, a walking area or a crossing (``:<j>_c<k>``)."""
+    x_m: float
+    y_m: float
+    speed_mps: float
+    angle_deg: float
+    """Heading, SUMO's navigational degrees (0 north, clockwise)."""
+
+
+class PersonSighting(NamedTuple):
+    """A person on foot as a sensor reports it."""
+
+    pid: str
+    x_m: float
+    y_m: float
+    speed_mps: float
+    angle_deg: float
+    """Heading, SUMO's navigational degrees (0 north, clockwise)."""
+    on_crossing: str | None = None
+    """The crossing edge it walks on (None: a sidewalk or a walking area)."""
+
+
+class CrosswalkSignal(NamedTuple):
+    """A crosswalk's walk signal as the SPaT carries it: green now, or red until
+    ``green_in_s`` from now (inf: not known to turn green)."""
+
+    green: bool
+    green_in_s: float = math.inf
+
+
+WALKING = CrosswalkSignal(True)
+
+
 class LinkSignal(NamedTuple):
     """What the signal shows one movement (SUMO's link state characters; a tuple: the
     backend makes one per link every step)."""

@@ -22,6 +22,8 @@ from leftturn.planning.conflicts import (
     sightings,
     time_to_travel_s,
 )
+from leftturn.planning.crosswalk import PersonEnvelope, person_envelope
+from leftturn.planning.crosswalk import occupations as person_occupations
 from leftturn.planning.gaps import (
     camera_uncertainty,
     following_step_s,
@@ -96,6 +98,9 @@ class StopLineRule:
     follow_step_s: float | None = None
     """The least time between two opposing vehicles of a lane leaving its conflict area
     (planning.gaps.following_step_s); None: each predicted as if alone."""
+    people: PersonEnvelope | None = None
+    """How it predicts the people on the crosswalks it drives over from its front camera
+    (``[pedestrians]``; None: there are none)."""
     committed: bool = False
     inside: bool = False
     """Waiting inside the junction, past its stop line (``base_av.enter_to_wait``)."""
@@ -175,6 +180,14 @@ class StopLineRule:
             queue=self._queue_now,
             follow_step_s=self.follow_step_s,
         )
+        if self.people is not None and self.junction.crosswalks:
+            occ = {
+                **occ,
+                **person_occupations(
+                    front.people, self.junction.crosswalks, front.t_s, self.people,
+                    dict(front.walks),
+                ),
+            }  # fmt: skip
         return is_gap(occ, offsets, front.t_s + to_line_s, self.safety.pet_margin_s)
 
     def line_speed_mps(self, d_m: float, v_mps: float, v_turn_mps: float) -> float:
@@ -316,6 +329,7 @@ def stop_line_rule(
         queue=queue_start(spec, junction),
         appear_speed_mps=opposing_top_speed_mps(spec, junction),
         follow_step_s=following_step_s(spec, junction),
+        people=person_envelope(spec, camera=True),
     )
 
 

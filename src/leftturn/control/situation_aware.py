@@ -48,6 +48,8 @@ from leftturn.planning.approach import (
     warm_plan_grid,
 )
 from leftturn.planning.conflicts import EXACT, Interval, QueueStart, Uncertainty, sightings
+from leftturn.planning.crosswalk import PersonEnvelope, person_envelope
+from leftturn.planning.crosswalk import occupations as person_occupations
 from leftturn.planning.gaps import (
     camera_uncertainty,
     earliest_gap_s,
@@ -58,6 +60,7 @@ from leftturn.planning.gaps import (
     keep_promises,
     occupation_offsets,
     opposing_top_speed_mps,
+    own_areas,
     predicted_occupations,
     queue_start,
     queue_under,
@@ -68,7 +71,13 @@ from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
 from leftturn.sensing.v2v import LaneWindow, YieldPromise
-from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, may_enter_to_wait
+from leftturn.state import (
+    ALWAYS_PERMISSIVE,
+    CrosswalkSignal,
+    LinkSignal,
+    PersonSighting,
+    may_enter_to_wait,
+)
 
 _NEAR_CRUISE_MPS = 0.2
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
@@ -307,6 +316,8 @@ class SituationAwareCAV:
         follow_step_s: float | None = None,
         request_gaps: bool = False,
         cooperator_min_speed_mps: float | None = None,
+        people: PersonEnvelope | None = None,
+        camera_people: PersonEnvelope | None = None,
     ) -> None:
         """``opposing_max_speed_mps``: top speed assumed for an opposing vehicle nobody has
         seen yet. ``follower_position_std_m``: error of eq. (1)'s follower position (GPS
@@ -320,6 +331,9 @@ class SituationAwareCAV:
         conflict areas while it needs them (``[cooperation]``, beyond the paper).
         ``cooperator_min_speed_mps``: the slowest a connected opposing vehicle drives
         while it keeps a promise (``cooperation.min_speed_mps``; None: its default), m/s.
+        ``people`` / ``camera_people``: how it predicts people on the crosswalks it drives
+        over from the roadside unit's report / its front camera (``[pedestrians]``; None:
+        there are none).
         """
         self.spec = spec
         self.junction = junction
@@ -337,6 +351,8 @@ class SituationAwareCAV:
         self.queue = queue
         self.follow_step_s = follow_step_s
         self.request_gaps = request_gaps
+        self.people = people
+        self.camera_people = camera_people if camera_people is not None else people
         self.cooperator_min_speed_mps = (
             CooperationSpec().min_speed_mps
             if cooperator_min_speed_mps is None
@@ -369,8 +385,9 @@ class SituationAwareCAV:
         self._margin = self.safety.pet_margin_s
         # Past the stop line this far (its own error included), its rear has left every
         # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
+        # Every crosswalk it drives over too: past them all it speeds up to the road's limit.
         self._clear_m = (
-            max(c.leader_out_m for c in junction.conflicts)
+            max(out for _, _, out in own_areas(junction))
             + junction.vehicle_length_m
             + self._own_buffers[1]
         )
@@ -444,6 +461,8 @@ class SituationAwareCAV:
             follow_step_s=following_step_s(spec, junction),
             request_gaps=spec.cooperation.cav_share > 0.0,
             cooperator_min_speed_mps=spec.cooperation.min_speed_mps,
+            people=person_envelope(spec),
+            camera_people=person_envelope(spec, camera=True),
         )
 
     # -- what the episode reads -------------------------------------------------------------
@@ -505,23 +524,30 @@ class SituationAwareCAV:
         return self._predicted(
             msg,
             commit,
-            lambda: predicted_occupations(
-                self._sighted(msg.vehicles, msg.sent_s),
+            lambda: self._with_people(
+                msg.people,
+                msg.walks,
                 msg.sent_s,
-                self.junction,
-                *self._buffers,
-                # A plan may look past what the report covers (re-planning covers it);
-                # the decision to enter may not: beyond it a vehicle may come unseen (on
-                # a network cut short, one appears where the approach begins).
-                coverage_m=(
-                    None
-                    if self.spec.plan_beyond_coverage and not commit
-                    else min(self.v2i.coverage_m, msg.covered_m)
+                self.people,
+                commit,
+                predicted_occupations(
+                    self._sighted(msg.vehicles, msg.sent_s),
+                    msg.sent_s,
+                    self.junction,
+                    *self._buffers,
+                    # A plan may look past what the report covers (re-planning covers it);
+                    # the decision to enter may not: beyond it a vehicle may come unseen (on
+                    # a network cut short, one appears where the approach begins).
+                    coverage_m=(
+                        None
+                        if self.spec.plan_beyond_coverage and not commit
+                        else min(self.v2i.coverage_m, msg.covered_m)
+                    ),
+                    max_speed_mps=self.opposing_max_speed_mps,
+                    uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
+                    queue=self._now.queue,
+                    follow_step_s=self.follow_step_s,
                 ),
-                max_speed_mps=self.opposing_max_speed_mps,
-                uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
-                queue=self._now.queue,
-                follow_step_s=self.follow_step_s,
             ),
             self._v2i_memo,
         )
@@ -534,16 +560,46 @@ class SituationAwareCAV:
         return self._predicted(
             front,
             commit,
-            lambda: predicted_occupations(
-                self._sighted(front.detections, front.t_s),
+            lambda: self._with_people(
+                front.people,
+                front.walks,
                 front.t_s,
-                self.junction,
-                *self._buffers,
-                uncertainty=self.camera_uncertainty if commit else self._camera_plan_uncertainty,
-                queue=self._now.queue,
-                follow_step_s=self.follow_step_s,
+                self.camera_people,
+                commit,
+                predicted_occupations(
+                    self._sighted(front.detections, front.t_s),
+                    front.t_s,
+                    self.junction,
+                    *self._buffers,
+                    uncertainty=self.camera_uncertainty
+                    if commit
+                    else self._camera_plan_uncertainty,
+                    queue=self._now.queue,
+                    follow_step_s=self.follow_step_s,
+                ),
             ),
         )
+
+    def _with_people(
+        self,
+        people: tuple[PersonSighting, ...],
+        walks: tuple[tuple[str, CrosswalkSignal], ...],
+        t_ref_s: float,
+        envelope: PersonEnvelope | None,
+        commit: bool,
+        occ: dict[int, list[Interval]],
+    ) -> dict[int, list[Interval]]:
+        """The opposing occupations and, with people on the crosswalks, theirs of each
+        crosswalk it drives over (:mod:`~leftturn.planning.crosswalk`; one unseen beyond
+        the sensing range is reckoned with in the decision to enter)."""
+        if envelope is None or not self.junction.crosswalks:
+            return occ
+        return {
+            **occ,
+            **person_occupations(
+                people, self.junction.crosswalks, t_ref_s, envelope, dict(walks), unseen=commit
+            ),
+        }
 
     def _offsets(self, outflow: ProfileResult, lead_m: float = 0.0) -> dict[int, Interval]:
         """Occupations relative to the stop-line crossing (or to now, ``lead_m`` short).

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -38,12 +38,13 @@ from leftturn.registry import Strategy, followers, strategies
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.localisation import Localiser
+from leftturn.sensing.pedestrians import PeopleCamera, roadside_people
 from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
 from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
-from leftturn.state import LinkSignal, VehicleState
+from leftturn.state import CrosswalkSignal, LinkSignal, PersonState, VehicleState
 
 
 class Agent(Protocol):
@@ -164,13 +165,26 @@ class BaseAVAgent:
     center_xy: tuple[float, float]
     """The junction's centre (what :meth:`reach_m` measures from), m."""
     decision_times_s: list[float] = field(default_factory=list)
+    people_camera: PeopleCamera | None = None
+    """Its front camera for people (``[pedestrians]``; None: there are none)."""
+    people: Mapping[str, PersonState] = field(default_factory=dict)
+    """The people on foot at this step (set by the episode loop)."""
+    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
+    """The crosswalks' walk signals at this step (set by the episode loop)."""
     _last_cmd: float | None = field(default=None, init=False)
 
     def act(self, t_s, states, nearby, signal) -> float | None:
         own = states[self.vid]
+        # The sensors draw from one generator: in this order, always (GPS, then camera).
+        ego = self.localiser.update(self.gps.measure(t_s, own), self._last_cmd)
+        front = self.tracker.update(self.front.measure(t_s, own, nearby))
+        if self.people_camera is not None:
+            front = replace(
+                front, people=self.people_camera.measure(own, self.people), walks=self.walks
+            )
         obs = AVObservation(
-            ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
-            front=self.tracker.update(self.front.measure(t_s, own, nearby)),
+            ego=ego,
+            front=front,
             dt_s=self.dt_s,
             signal=signal,
         )
@@ -209,6 +223,14 @@ class SituationAwareAgent:
     """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
     rear_automated: bool = False
     """The vehicle behind is a CAV that says so over V2V (set by the traffic loop)."""
+    people_camera: PeopleCamera | None = None
+    """Its front camera for people (``[pedestrians]``; None: there are none)."""
+    people: Mapping[str, PersonState] = field(default_factory=dict)
+    """The people on foot at this step (set by the episode loop)."""
+    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
+    """The crosswalks' walk signals at this step (set by the episode loop)."""
+    people_range_m: float = 0.0
+    """How far from the junction the roadside unit's camera reports people, m."""
     _last_cmd: float | None = field(default=None, init=False)
     _needs_windows: bool = field(default=False, init=False)
     """Does its controller say when it needs the areas (asked once, not every step)?"""
@@ -220,11 +242,23 @@ class SituationAwareAgent:
         own = states[self.vid]
         others = {**nearby, **states}
         dist = math.hypot(own.x_m - self.center_xy[0], own.y_m - self.center_xy[1])
+        # The sensors draw from one generator: in this order, always (GPS, rear camera,
+        # front camera).
+        ego = self.localiser.update(self.gps.measure(t_s, own), self._last_cmd)
+        rear = self.rear.measure(t_s, own, others)
+        front = self.tracker.update(self.front.measure(t_s, own, nearby))
+        if self.people_camera is not None:
+            cam = self.people_camera
+            front = replace(front, people=cam.measure(own, self.people), walks=self.walks)
+            seen = roadside_people(self.people, self.center_xy, self.people_range_m, cam.crossings)
+            message = self.rsu.broadcast(t_s, nearby, seen, self.walks)
+        else:
+            message = self.rsu.broadcast(t_s, nearby)
         obs = CAVObservation(
-            ego=self.localiser.update(self.gps.measure(t_s, own), self._last_cmd),
-            rear=self.rear.measure(t_s, own, others),
-            front=self.tracker.update(self.front.measure(t_s, own, nearby)),
-            v2i=self.radio.step(t_s, self.rsu.broadcast(t_s, nearby), dist),
+            ego=ego,
+            rear=rear,
+            front=front,
+            v2i=self.radio.step(t_s, message, dist),
             dt_s=self.dt_s,
             signal=signal,
             promises=self.promises,
@@ -564,4 +598,31 @@ def make_leader_agent(
         vid,
         rsu,
     )
-    return LEADER_AGENTS[entry.observation](parts)
+    agent = LEADER_AGENTS[entry.observation](parts)
+    if spec.pedestrians.enabled and junction.crosswalks:
+        see_people(agent, spec, junction, rnd)
+    return agent
+
+
+def see_people(agent: Agent, spec: ScenarioSpec, junction: JunctionMap, rnd: EpisodeRandom) -> None:
+    """Give a leader's agent its front camera for people, and the roadside unit's reach
+    for them: the sensing range around every crosswalk it drives over."""
+    sens = spec.sensors
+    assert rnd.people_sensors is not None  # from_seed makes it
+    crossings = frozenset(c.edge for c in junction.crosswalks)
+    cx, cy = junction.center_xy
+    reach = max(
+        math.hypot(c.origin_xy[0] - cx, c.origin_xy[1] - cy) + c.length_m
+        for c in junction.crosswalks
+    )
+    camera = PeopleCamera(
+        sens.front_camera_range_m,
+        sens.front_camera_distance_std_m,
+        sens.front_camera_speed_std_mps,
+        rnd.people_sensors,
+        crossings,
+    )
+    if hasattr(agent, "people_camera"):
+        agent.people_camera = camera  # type: ignore[attr-defined]
+    if hasattr(agent, "people_range_m"):
+        agent.people_range_m = reach + spec.pedestrians.sensing_range_m  # type: ignore[attr-defined]

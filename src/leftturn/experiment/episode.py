@@ -35,6 +35,7 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.experiment.traffic import TrafficLoop
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
+from leftturn.metrics import pedestrians as pm
 from leftturn.metrics import traffic as tm
 from leftturn.metrics.ssm import collision_typed, ssm_pair
 from leftturn.provenance import json_hash, leftturn_version, scenario_hash
@@ -45,7 +46,7 @@ from leftturn.scenario.geometry import JunctionMap, read_junction_map
 from leftturn.scenario.roads import Roads
 from leftturn.sensing.v2i import Upstream
 from leftturn.sim.backend import BackendName, Collision, SumoBackend, sumo_version, warm_up
-from leftturn.state import LinkSignal, VehicleState
+from leftturn.state import CrosswalkSignal, LinkSignal, VehicleState
 
 TRAJ_COLUMNS = [
     "time_s",
@@ -97,6 +98,8 @@ class EpisodeResult:
     """Wall time of each of the leader controller's decisions, s."""
     controlled: tuple[str, ...] = ()
     """With ``[traffic]``: the vehicles the strategy drove (the left-turning CAVs)."""
+    pedestrians: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=pm.PED_COLUMNS))
+    """The people on foot within ``simulation.record_range_m`` (``[pedestrians]``)."""
 
     def to_frame(self) -> pd.DataFrame:
         """One row: the summary."""
@@ -124,6 +127,7 @@ class _Recorder:
     ) -> None:
         self.rows: list[tuple] = []
         self.opp: list[tuple] = []
+        self.ped: list[tuple] = []
         self.center_xy = center_xy
         self.lane_of = lane_of
         """The opposing lane whose path an (edge, lane index) is on (None: off them)."""
@@ -168,6 +172,15 @@ class _Recorder:
                 if lane_signal:
                     sig = lane_signal.get(f"{s.edge}_{s.lane_index}", sig)
                 append((t, *s[:7], sig, s.angle_deg))
+
+    def record_people(self, t: float, people: dict, record_range_m: float) -> None:
+        cx, cy = self.center_xy
+        for pid, p in people.items():
+            if math.hypot(p.x_m - cx, p.y_m - cy) <= record_range_m:
+                self.ped.append((t, pid, p.edge, p.x_m, p.y_m, p.speed_mps, p.angle_deg))
+
+    def people_frame(self) -> pd.DataFrame:
+        return pd.DataFrame(self.ped, columns=pm.PED_COLUMNS)
 
     def frames(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         return (
@@ -265,6 +278,7 @@ class Episode:
                 rnd.traffic,
                 network_dir=self.network_dir,
                 approach_rng=rnd.approach,
+                pedestrian_rng=rnd.pedestrians,
             )
             junction = read_junction_map(files.network.net, spec)
             # Safety is measured on the network's own geometry, whatever the controllers
@@ -313,6 +327,7 @@ class Episode:
                 ]
             self.sim = self._start_sumo(files, junction, extra, work)
             self._loop = _Loop(spec, self.sim, self.roles, truth, fleet)
+            self._loop.desired_mps = {p.pid: p.speed_mps for p in files.pedestrians}
         except BaseException:
             self._shut()
             raise
@@ -661,6 +676,13 @@ class _Loop:
         self.t = math.nan
         self.states: dict[str, VehicleState] = {}
         """The studied vehicles' true states at the last step."""
+        # People on the crosswalks: watched, recorded, and shown to the leader's sensors
+        # with the walk signals of the crosswalks it drives over.
+        self.people_on = spec.pedestrians.enabled
+        self.walk_links = [(c.edge, c.tls, c.link_index) for c in truth.crosswalks if c.tls]
+        self.desired_mps: dict[str, float] = {}
+        if self.people_on:
+            sim.watch_people()
 
     def step(self) -> tuple[float, bool]:
         """One simulation step: (time s, over)."""
@@ -711,6 +733,8 @@ class _Loop:
         self.rec.record(
             t, states, nearby, spec.simulation.record_range_m, signals, opposing_signal, lane_signal
         )
+        if self.people_on:
+            self._people_step(t)
         for c in sim.collisions():
             if c.collider in targets or c.victim in targets:
                 self.collisions.append(c)
@@ -746,6 +770,21 @@ class _Loop:
             return t, True
         return t, t >= self.t_end - 1e-9
 
+    def _people_step(self, t: float) -> None:
+        people = self.sim.people()
+        self.rec.record_people(t, people, self.spec.simulation.record_range_m)
+        walks = []
+        for edge, tls, link in self.walk_links:
+            (sig,) = self.sim.signal(tls, (link,))
+            green = sig.state in "gG"
+            soon = sig.time_to_change_s if sig.next_state in "gG" else math.inf
+            walks.append((edge, CrosswalkSignal(green, 0.0 if green else soon)))
+        seen = tuple(walks)
+        for agent in self.agents.values():
+            if hasattr(agent, "people_camera") and agent.people_camera is not None:
+                agent.people = people  # type: ignore[attr-defined]
+                agent.walks = seen  # type: ignore[attr-defined]
+
     def result(self) -> EpisodeResult:
         """What the recording measures (at any step: an episode stopped early is measured
         as far as it went)."""
@@ -754,6 +793,14 @@ class _Loop:
         summary = _summarise(
             spec, traj, opp, self.collisions, self.completed, self.t, self.dt, agents, self.truth
         )
+        people = self.rec.people_frame()
+        summary.update(self._people_summary(traj, people))
+        if self.people_on and LEADER_ID in agents:
+            broken = pm.violations(summary, spec.pedestrians.pet_margin_s)
+            if broken:
+                summary["safety_ok"] = False
+                old = summary.get("safety_violation")
+                summary["safety_violation"] = "; ".join(([old] if old else []) + broken)
         summary.update(fleet.summary() if fleet is not None else OpposingFleet.NOBODY)
         intent = pd.DataFrame(columns=["t_s", "p_aggressive"])
         lead_agent = agents.get(LEADER_ID)
@@ -761,8 +808,26 @@ class _Loop:
             intent = pd.DataFrame(lead_agent.intent_history(), columns=["t_s", "p_aggressive"])
         times = tuple(lead_agent.decision_times_s) if isinstance(lead_agent, TimesDecisions) else ()
         return EpisodeResult(
-            summary, traj, opp, self.collisions, intent=intent, decision_times_s=times
+            summary,
+            traj,
+            opp,
+            self.collisions,
+            intent=intent,
+            decision_times_s=times,
+            pedestrians=people,
         )
+
+    def _people_summary(self, traj: pd.DataFrame, people: pd.DataFrame) -> dict[str, Any]:
+        """The pedestrian keys (every summary has them) and, with people, their share of
+        the safety verdict: a collision, a forced yield or a PET below the pedestrians'
+        margin fails the run when our controller drives the leader."""
+        spec = self.spec
+        if not self.people_on:
+            return dict(pm.NONE)
+        size = (spec.vehicle.length_m, spec.vehicle.width_m)
+        tracks = {vid: bodies.Track.of(traj[traj["vid"] == vid], *size) for vid in self.targets}
+        out = pm.summary(people, tracks, LEADER_ID, self.desired_mps, self.dt)
+        return out
 
 
 def _summarise(
@@ -881,6 +946,8 @@ def conflict_buffers_m(spec: ScenarioSpec) -> tuple[float, float]:
 def _write_outputs(result: EpisodeResult, out_dir: Path) -> None:
     result.trajectories.to_csv(out_dir / "trajectories.csv", index=False)
     result.opposing.to_csv(out_dir / "opposing.csv", index=False)
+    if not result.pedestrians.empty:
+        result.pedestrians.to_csv(out_dir / "pedestrians.csv", index=False)
     (out_dir / "summary.json").write_text(json.dumps(result.summary, indent=2, default=str))
 
 

@@ -27,13 +27,17 @@ class EpisodeRandom:
     """The approach traffic of ``[traffic]``: arrivals, movements, kinds."""
     vehicles: np.random.SeedSequence | None = None
     """Each controlled vehicle's own sensors and radio in traffic (:meth:`of_vehicle`)."""
+    pedestrians: np.random.Generator | None = None
+    """The people on the crosswalks of ``[pedestrians]``: arrivals, directions, speeds."""
+    people_sensors: np.random.Generator | None = None
+    """A front camera's errors on people (their own: the vehicles' errors are drawn as
+    without people)."""
 
     @classmethod
     def from_seed(cls, seed: int) -> EpisodeRandom:
         # spawn(n) gives the first children spawn(n - 1) gave: older streams unchanged.
-        traffic, sensors, v2i, cooperation, approach, vehicles = np.random.SeedSequence(seed).spawn(
-            6
-        )
+        children = np.random.SeedSequence(seed).spawn(8)
+        traffic, sensors, v2i, cooperation, approach, vehicles, pedestrians, seeing = children
         return cls(
             seed=seed,
             traffic=np.random.default_rng(traffic),
@@ -42,6 +46,8 @@ class EpisodeRandom:
             cooperation=cooperation,
             approach=np.random.default_rng(approach),
             vehicles=vehicles,
+            pedestrians=np.random.default_rng(pedestrians),
+            people_sensors=np.random.default_rng(seeing),
         )
 
     def of_vehicle(self, vid: str) -> EpisodeRandom:

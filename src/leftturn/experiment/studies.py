@@ -338,3 +338,58 @@ PENETRATION = NamedStudy(
     volumes_vphpl=(600.0, 900.0),
     metrics=TRAFFIC_METRICS,
 )
+
+
+PEDESTRIAN_VOLUMES_PPH = (0.0, 300.0, 600.0, 1200.0)
+"""The pedestrians study's people per hour on the turn road's crosswalk."""
+
+PEDESTRIAN_METRICS = (
+    ("leader_travel_time_s", "leader travel time (s)"),
+    ("follower_travel_time_s", "follower travel time (s)"),
+    ("follower_any_abrupt_brake", "share of episodes the follower brakes abruptly"),
+    ("pedestrian_delay_s", "time lost per person on foot (s)"),
+    ("leader_min_pet_pedestrian_s", "smallest PET between the leader and a person (s)"),
+    ("completed", "share of episodes the leader turned within the time limit"),
+)
+
+
+def _pedestrians(
+    seeds: tuple[int, ...], volumes: tuple[float, ...], base: ScenarioSpec
+) -> list[StudyPart]:
+    """One sweep: people per hour on the turn road's crosswalk over
+    :data:`PEDESTRIAN_VOLUMES_PPH`, the three strategies, the volumes."""
+    # Every cell on the network with sidewalks, none but the people differing.
+    walk = base.pedestrians.model_copy(update={"sidewalks": True})
+    sweep = SweepSpec(
+        volumes_vphpl=volumes,
+        seeds=seeds,
+        scenario=base.model_copy(update={"pedestrians": walk}),
+        strategies=("base1", "base2", "situation-aware"),
+        dimensions={"pedestrian_volumes_pph": PEDESTRIAN_VOLUMES_PPH},
+    )
+    return [
+        StudyPart(
+            "People on the turn road's crosswalk",
+            sweep,
+            "pedestrian_volume_pph",
+            "people per hour on the crosswalk",
+        )
+    ]
+
+
+PEDESTRIANS = NamedStudy(
+    "pedestrians",
+    "Pedestrians on the crosswalk the left turn drives over",
+    "A permissive left-turner crosses two conflicts: the opposing stream, and the people on "
+    "the crosswalk of the road it turns into, who walk with the same green and never yield "
+    "to it ([pedestrians]: sidewalks and crosswalks on every arm, people arriving at "
+    "random, each at a walking speed of its own). Every controller's envelope keeps "
+    "pedestrians.pet_margin_s (2 s) from every person it senses, or could not yet sense. "
+    "What does the situation-aware CAV's advantage become with people on the crosswalk, "
+    "what do the people pay for it, and is everyone safe by the recorded bodies? Every cell, "
+    "0 people per hour included, runs on the network with sidewalks and crosswalks.",
+    _pedestrians,
+    seeds=5,
+    volumes_vphpl=(600.0, 1000.0),
+    metrics=PEDESTRIAN_METRICS,
+)

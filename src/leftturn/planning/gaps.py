@@ -291,12 +291,21 @@ def occupation_offsets(
         return hi
 
     return {
-        c.opposing_lane: Interval(
-            first_time(c.leader_in_m - buffer_in_m),
-            first_time(c.leader_out_m + buffer_out_m + length),
+        key: Interval(
+            first_time(leader_in - buffer_in_m),
+            first_time(leader_out + buffer_out_m + length),
         )
-        for c in junction.conflicts
+        for key, leader_in, leader_out in own_areas(junction)
     }
+
+
+def own_areas(junction: JunctionMap) -> list[tuple[int, float, float]]:
+    """(key, leader in m, leader out m) of every area the leader's turn occupies: each
+    opposing lane's conflict area (keyed by the lane) and each crosswalk it drives over
+    (keyed by :attr:`~leftturn.scenario.geometry.CrosswalkArea.key`, negative)."""
+    out = [(c.opposing_lane, c.leader_in_m, c.leader_out_m) for c in junction.conflicts]
+    out += [(c.key, c.leader_in_m, c.leader_out_m) for c in junction.crosswalks]
+    return out
 
 
 def _forbidden(
@@ -408,8 +417,6 @@ def kinematic_offsets(
         return time_to_travel_s(target_m - past_m, v_line_mps, accel_mps2, v_top_mps)
 
     return {
-        c.opposing_lane: Interval(
-            to(c.leader_in_m - buffer_in_m), to(c.leader_out_m + buffer_out_m + length)
-        )
-        for c in junction.conflicts
+        key: Interval(to(leader_in - buffer_in_m), to(leader_out + buffer_out_m + length))
+        for key, leader_in, leader_out in own_areas(junction)
     }

@@ -25,6 +25,14 @@ from leftturn.scenario.demand import (
 )
 from leftturn.scenario.geometry import study_corridor, study_roads, waiting_setback_m
 from leftturn.scenario.network import NetworkFiles, build_network
+from leftturn.scenario.pedestrians import (
+    Crosswalk,
+    Pedestrian,
+    crosswalks,
+    pedestrian_stream,
+    person_lines,
+    walked_crosswalks,
+)
 from leftturn.scenario.roads import Corridor, Roads, load_net
 from leftturn.scenario.tools import netconvert_version
 from leftturn.scenario.traffic import (
@@ -53,6 +61,10 @@ class ScenarioFiles:
     """The approach traffic of ``[traffic]`` (empty: the paper's pair)."""
     lanes: ApproachLanes | None = None
     """The approach's lanes by movement (with ``[traffic]``)."""
+    pedestrians: tuple[Pedestrian, ...] = ()
+    """The people on the crosswalks (with ``[pedestrians]``)."""
+    crosswalks: tuple[Crosswalk, ...] = ()
+    """The crosswalks they cross."""
 
 
 def corridor_start_m(net: sumolib.net.Net, spec: ScenarioSpec, roads: Roads) -> float:
@@ -81,13 +93,15 @@ def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
     every use; a damaged entry is rebuilt. Entries are built in a private folder and renamed
     into place, so a reader never sees half an entry, and nothing is left behind."""
     cache_dir.mkdir(parents=True, exist_ok=True)
-    key = json_hash(
-        {
-            "network": spec.network.model_dump(),
-            "signal": spec.signal.model_dump(),
-            "netconvert": netconvert_version(),
-        }
-    )
+    content: dict = {
+        "network": spec.network.model_dump(),
+        "signal": spec.signal.model_dump(),
+        "netconvert": netconvert_version(),
+    }
+    if spec.pedestrians.walkable:
+        # Sidewalks and crosswalks make another network (without them: the key as before).
+        content["sidewalk_width_m"] = spec.pedestrians.sidewalk_width_m
+    key = json_hash(content)
     directory = cache_dir / f"net-{key}"
     if not _verified(directory):
         tmp = Path(tempfile.mkdtemp(prefix=".tmp-net-", dir=cache_dir))
@@ -217,9 +231,11 @@ def build_scenario(
     traffic_rng: np.random.Generator,
     network_dir: Path | None = None,
     approach_rng: np.random.Generator | None = None,
+    pedestrian_rng: np.random.Generator | None = None,
 ) -> ScenarioFiles:
     """Write network (or reuse a cached one), routes for ``seed`` and the sumocfg.
-    ``approach_rng`` draws the approach traffic of ``[traffic]`` (needed with it)."""
+    ``approach_rng`` draws the approach traffic of ``[traffic]`` (needed with it),
+    ``pedestrian_rng`` the people of ``[pedestrians]`` (needed with them)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     if spec.network.net_file is not None:
         network = external_network(spec)
@@ -242,6 +258,14 @@ def build_scenario(
             "traffic": route_parts(spec, approach, lanes, entry, roads, vehicle_attributes(spec)),
             "ignored": controlled_turners(approach),
         }
+    people: list[Pedestrian] = []
+    walked: tuple[Crosswalk, ...] = ()
+    if spec.pedestrians.enabled:
+        if pedestrian_rng is None:
+            raise ValueError("build_scenario: [pedestrians] needs the pedestrian generator")
+        walked = walked_crosswalks(spec, crosswalks(net, roads), roads)
+        people = pedestrian_stream(spec, pedestrian_rng, walked)
+        extra["persons"] = person_lines(net, roads.junction, walked, people)
     routes = write_routes(
         spec,
         vehicles,
@@ -254,5 +278,14 @@ def build_scenario(
     )
     cfg = write_sumocfg(spec, out_dir / "scenario.sumocfg", network.net, routes, seed)
     return ScenarioFiles(
-        network, routes, cfg, entry.depart_pos_m, tuple(vehicles), roads, tuple(approach), lanes
+        network,
+        routes,
+        cfg,
+        entry.depart_pos_m,
+        tuple(vehicles),
+        roads,
+        tuple(approach),
+        lanes,
+        tuple(people),
+        walked,
     )

@@ -106,6 +106,7 @@ def write_routes(
     waiting_setback_m: float = 0.0,
     traffic: tuple[list[str], list[tuple[float, str]]] | None = None,
     ignored: tuple[str, ...] = (LEADER_ID,),
+    persons: list[tuple[float, str]] | None = None,
 ) -> Path:
     """Write the route file: vehicle types, routes, and every vehicle sorted by departure.
 
@@ -200,6 +201,7 @@ def write_routes(
         )
         for o in vehicles
     ]
+    entries += persons or []
     entries.sort(key=lambda e: e[0])
     lines += [e[1] for e in entries]
     lines.append("</routes>")

@@ -8,6 +8,7 @@ lane, and how far along the path the leader is clear of the follower's through p
 from __future__ import annotations
 
 import functools
+import gzip
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -167,6 +168,40 @@ class ConflictPoint:
 
 
 @dataclass(frozen=True)
+class CrosswalkArea:
+    """A crosswalk the left turn drives over (``[pedestrians]``): where, along the turn,
+    the leader's body is on it, and where, across the road, its body passes.
+
+    ``leader_in_m`` and ``leader_out_m`` follow :class:`ConflictPoint`'s: the front past
+    the stop line at the body's first overlap, and at its last less the length. The
+    crosswalk's own frame runs from ``origin_xy`` along ``axis`` (a unit vector, the
+    direction people walk over it from its first shape point) for ``length_m``, ``width_m``
+    wide; the leader's swept body covers ``band_m`` of it, m along the axis."""
+
+    key: int
+    """Its key among the conflict areas' (negative: ``-1`` the first crosswalk): the
+    pedestrians' occupations and the leader's own share the opposing lanes' mappings."""
+    edge: str
+    """SUMO's crossing edge (``:<junction>_c<k>``)."""
+    leader_in_m: float
+    leader_out_m: float
+    origin_xy: tuple[float, float]
+    axis: tuple[float, float]
+    length_m: float
+    width_m: float
+    band_m: tuple[float, float]
+    tls: str | None = None
+    """Its walk signal: the traffic light and link index (None: unsignalled)."""
+    link_index: int = -1
+
+    def along(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """(m along the axis from its start, m across it) of a point."""
+        dx, dy = x_m - self.origin_xy[0], y_m - self.origin_xy[1]
+        ux, uy = self.axis
+        return dx * ux + dy * uy, -dx * uy + dy * ux
+
+
+@dataclass(frozen=True)
 class JunctionMap:
     """Static geometry a vehicle knows from its map (all distances in m)."""
 
@@ -245,6 +280,9 @@ class JunctionMap:
     it, inside the junction), upstream first. Empty: unknown (a hand-made map), and no
     driver is predicted to speed up for a faster road ahead (:meth:`speed_up`)."""
     opposing_accel_mps2: float = 0.0
+    crosswalks: tuple[CrosswalkArea, ...] = ()
+    """The crosswalks the leader's turn drives over (empty: none, as without
+    ``[pedestrians]``)."""
     """How hard an opposing driver speeds up where the road ahead is faster, m/s^2 (the
     vehicle type's ``accel``; 0: not predicted)."""
 
@@ -841,6 +879,16 @@ def read_junction_map(
         ),
         follower_turns=roads.follower_turns,
         opposing_limits=tuple((k, tuple(limits[k])) for k in sorted(limits)),
+        crosswalks=_crosswalk_areas(
+            net,
+            Path(net_path),
+            roads.junction,
+            turn_long,
+            turn_line,
+            polyline_length(turn),
+            length,
+            w,
+        ),  # fmt: skip
         opposing_accel_mps2=spec.vehicle.max_accel_mps2,
         opposing_signals_ahead=tuple(
             sorted(
@@ -856,6 +904,93 @@ def read_junction_map(
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)
     return junction
+
+
+def _crosswalk_areas(
+    net: sumolib.net.Net,
+    net_path: Path,
+    junction: str,
+    turn: Polyline,
+    turn_line_m: float,
+    turn_inside_m: float,
+    length_m: float,
+    width_m: float,
+) -> tuple[CrosswalkArea, ...]:
+    """The crosswalks of ``junction`` the leader's body sweeps over along ``turn`` (from
+    its approach lane over the junction onto its road; the stop line at ``turn_line_m``),
+    nearest the stop line first."""
+    crossings = [
+        edge
+        for edge in net.getEdges(withInternal=True)
+        if edge.getFunction() == "crossing" and edge.getID().startswith(f":{junction}_")
+    ]
+    if not crossings:
+        return ()
+    end = min(polyline_length(turn), turn_line_m + turn_inside_m + 2.0 * length_m)
+    grid = np.arange(turn_line_m, end + 1e-9, _GRID_M)
+    bodies = _bodies_along(turn, grid, length_m, width_m)
+    links = _crossing_links(str(net_path.resolve()), hashlib_of(net_path))
+    found = []
+    for edge in crossings:
+        lane = edge.getLanes()[0]
+        shape = np.array(lane.getShape(), dtype=float)[:, :2]
+        wide = float(lane.getWidth())
+        line = shapely.linestrings(shape)
+        area = shapely.buffer(line, 0.5 * wide, cap_style="flat")
+        span = _overlap_range(turn, grid, bodies, area, length_m, width_m)
+        if span is None:
+            continue
+        hit = bodies[shapely.area(shapely.intersection(bodies, area)) > _OVERLAP_M2]
+        covered = shapely.intersection(shapely.union_all(hit), area)
+        d = shape[-1] - shape[0]
+        total = float(np.hypot(*d))
+        ux, uy = d / max(total, 1e-9)
+        pts = shapely.get_coordinates(covered) - shape[0]
+        along = pts[:, 0] * ux + pts[:, 1] * uy
+        tls, link = links.get(edge.getID(), (None, -1))
+        found.append(
+            (
+                float(span[0] - turn_line_m),
+                edge.getID(),
+                float(span[1] - turn_line_m - length_m),
+                (float(shape[0][0]), float(shape[0][1])),
+                (float(ux), float(uy)),
+                total,
+                wide,
+                (float(along.min()), float(along.max())),
+                tls,
+                link,
+            )
+        )
+    found.sort()
+    return tuple(
+        CrosswalkArea(-1 - k, e, a, b, o, u, n, wd, band, tls, link)
+        for k, (a, e, b, o, u, n, wd, band, tls, link) in enumerate(found)
+    )
+
+
+def hashlib_of(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@functools.lru_cache(maxsize=32)
+def _crossing_links(path: str, digest: str) -> dict[str, tuple[str, int]]:
+    """Each crossing's walk signal, (traffic light, link index), read from the network
+    file's connections onto it (sumolib leaves pedestrian connections out unless asked)."""
+    import xml.etree.ElementTree as ET
+
+    out: dict[str, tuple[str, int]] = {}
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(path, "rb") as fh:
+        for _, el in ET.iterparse(fh):
+            if el.tag == "connection" and el.get("tl") and el.get("to", "").startswith(":"):
+                to = el.get("to", "")
+                if to.rsplit("_", 1)[-1].startswith("c"):
+                    out[to] = (el.get("tl", ""), int(el.get("linkIndex", "-1")))
+            el.clear()
+    return out
 
 
 def _speed(net: sumolib.net.Net, lane_id: str) -> float:

@@ -139,6 +139,16 @@ def connections(spec: ScenarioSpec) -> list[Connection]:
     return [Connection(f, t, fl, tl, i) for i, (f, t, fl, tl) in enumerate(out)]
 
 
+CROSSINGS = (("C2N", "N2C"), ("C2S", "S2C"), ("C2W", "W2C"), ("C2E", "E2C"))
+"""The crosswalks of a network with pedestrians, one per arm (its two edges), in the order
+of their signal link indices after the vehicles' (``[pedestrians]``)."""
+_MINOR_ARMS = {"C2N", "C2S"}
+
+
+def _sidewalks(spec: ScenarioSpec) -> bool:
+    return spec.pedestrians.walkable
+
+
 def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
     """The signal program as (duration_s, state) phases, one character per link index.
 
@@ -148,6 +158,8 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
     first, then as fixed.
     """
     conns = connections(spec)
+
+    walks = CROSSINGS if _sidewalks(spec) else ()
 
     def state(major_green: bool, yellow: bool) -> str:
         chars = []
@@ -159,6 +171,11 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
                 chars.append("y")
             else:
                 chars.append("g" if c.direction == "l" else "G")
+        # A crosswalk walks with the vehicle green parallel to it (across the minor
+        # road's arms with the major road's green), and stops for the yellow.
+        for arm, _ in walks:
+            parallel = (arm in _MINOR_ARMS) == major_green
+            chars.append("G" if parallel and not yellow else "r")
         return "".join(chars)
 
     s = spec.signal
@@ -170,6 +187,7 @@ def signal_phases(spec: ScenarioSpec) -> list[tuple[float, str]]:
         # The study approach alone goes, its left turn protected ("G"); the opposing
         # approach then joins it (from red straight to green: no yellow is needed).
         arrow = "".join("G" if c.from_edge == APPROACH_EDGE else "r" for c in conns)
+        arrow += "r" * len(walks)  # every crosswalk is on one of the arrow's paths
         phases.append((s.protected_left_s, arrow))
     phases.append((s.major_green_s, state(True, False)))
     if s.yellow_s > 0:
@@ -191,11 +209,15 @@ def write_plain_files(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
     files.nodes.write_text("\n".join(nodes) + "\n")
 
     w = spec.network.lane_width_m
+    # With pedestrians every road has a sidewalk, its lane 0: the vehicles' lanes move up.
+    walk = _sidewalks(spec)
+    side = f'sidewalkWidth="{spec.pedestrians.sidewalk_width_m:.2f}" ' if walk else ""
+    up = 1 if walk else 0
     edges = ["<edges>"]
     for eid, src, dst, lanes, speed in _edges(spec):
         edges.append(
             f'    <edge id="{eid}" from="{src}" to="{dst}" numLanes="{lanes}" '
-            f'speed="{speed:.2f}" width="{w:.2f}" priority="{2 if lanes > 1 else 1}"/>'
+            f'speed="{speed:.2f}" width="{w:.2f}" {side}priority="{2 if lanes > 1 else 1}"/>'
         )
     edges.append("</edges>")
     files.edges.write_text("\n".join(edges) + "\n")
@@ -205,8 +227,14 @@ def write_plain_files(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
     for c in conns:
         con.append(
             f'    <connection from="{c.from_edge}" to="{c.to_edge}" '
-            f'fromLane="{c.from_lane}" toLane="{c.to_lane}"/>'
+            f'fromLane="{c.from_lane + up}" toLane="{c.to_lane + up}"/>'
         )
+    if walk:
+        for k, (a, b) in enumerate(CROSSINGS):
+            con.append(
+                f'    <crossing node="{JUNCTION}" edges="{a} {b}" priority="true" '
+                f'linkIndex="{len(conns) + k}"/>'
+            )
     con.append("</connections>")
     files.connections.write_text("\n".join(con) + "\n")
 
@@ -217,8 +245,8 @@ def write_plain_files(spec: ScenarioSpec, directory: Path) -> NetworkFiles:
     tll.append("    </tlLogic>")
     for c in conns:
         tll.append(
-            f'    <connection from="{c.from_edge}" to="{c.to_edge}" fromLane="{c.from_lane}" '
-            f'toLane="{c.to_lane}" tl="{JUNCTION}" linkIndex="{c.link_index}"/>'
+            f'    <connection from="{c.from_edge}" to="{c.to_edge}" fromLane="{c.from_lane + up}" '
+            f'toLane="{c.to_lane + up}" tl="{JUNCTION}" linkIndex="{c.link_index}"/>'
         )
     tll.append("</tlLogics>")
     files.tllogic.write_text("\n".join(tll) + "\n")

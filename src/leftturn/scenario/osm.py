@@ -39,8 +39,18 @@ class Candidate:
     name: str
 
 
-def convert_osm(osm: Path, out_dir: Path) -> Path:
-    """Run netconvert's OSM import; return the network file."""
+PEDESTRIAN_OPTIONS = [
+    "--sidewalks.guess", "true",
+    "--crossings.guess", "true",
+    "--walkingareas", "true",
+]  # fmt: skip
+"""With people (``import-osm --pedestrians``): sidewalks on the roads, and a crosswalk
+wherever people may cross a road at a junction, walking with its parallel green."""
+
+
+def convert_osm(osm: Path, out_dir: Path, pedestrians: bool = False) -> Path:
+    """Run netconvert's OSM import; return the network file. ``pedestrians``: with
+    sidewalks and crosswalks (:data:`PEDESTRIAN_OPTIONS`)."""
     require_regular(osm, "", "an OpenStreetMap extract (.osm)")
     out_dir.mkdir(parents=True, exist_ok=True)
     net = out_dir / "net.net.xml"
@@ -49,6 +59,8 @@ def convert_osm(osm: Path, out_dir: Path) -> Path:
     if proj.is_dir():  # the projection database of SUMO's wheel, for lon/lat -> metres
         env.setdefault("PROJ_DATA", str(proj))
     cmd = [sumo_binary("netconvert"), "--osm-files", str(osm), "-o", str(net), *OSM_OPTIONS]
+    if pedestrians:
+        cmd += PEDESTRIAN_OPTIONS
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     if proc.returncode != 0 or not net.is_file():
         detail = [ln for ln in (proc.stderr or proc.stdout).splitlines() if "rror" in ln]

@@ -17,7 +17,7 @@ import numpy as np
 from leftturn.config import SensorSpec
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.v2i import Insertion, RoadBeyond, Upstream, last_in_network
-from leftturn.state import VehicleState
+from leftturn.state import CrosswalkSignal, PersonSighting, VehicleState
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,10 @@ class FrontReading:
     covered_m: float = 0.0
     """How far before the opposing stop line the frame is complete past the network's
     edge, m (0: no further than the modelled approach)."""
+    people: tuple[PersonSighting, ...] = ()
+    """The people on foot it sees (``[pedestrians]``)."""
+    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
+    """The walk signals it reads (crossing edge, state and timing)."""
 
 
 class Gps:

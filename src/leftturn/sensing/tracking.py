@@ -102,4 +102,4 @@ class DetectionTracker:
             out.append(det._replace(to_stop_line_m=float(x[0]), speed_mps=max(0.0, float(x[1]))))
         # A car the camera no longer sees has left its view: its track ends.
         self._tracks = kept
-        return FrontReading(t, tuple(out), reading.covered_m)
+        return FrontReading(t, tuple(out), reading.covered_m, reading.people, reading.walks)

@@ -11,14 +11,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
 
 from leftturn.config import V2ISpec
 from leftturn.scenario.geometry import JunctionMap
-from leftturn.state import VehicleState
+from leftturn.state import CrosswalkSignal, PersonSighting, VehicleState
 
 
 class OpposingReport(NamedTuple):
@@ -40,6 +40,10 @@ class V2IMessage:
     covered_m: float = math.inf
     """How far before the stop line the report is complete, m: a vehicle beyond may be
     coming unseen."""
+    people: tuple[PersonSighting, ...] = ()
+    """The people on foot near the junction (``[pedestrians]``)."""
+    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
+    """Each crosswalk's walk signal (crossing edge, its SPaT)."""
 
 
 class Upstream(NamedTuple):
@@ -214,12 +218,22 @@ class RoadsideUnit:
         Past the stop line it reports what it is handed: those are behind their areas."""
         return self._spec.coverage_m + self._junction.opposing_stop_line_m
 
-    def broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:
+    def broadcast(
+        self,
+        t_s: float,
+        nearby: dict[str, VehicleState],
+        people: tuple[PersonSighting, ...] = (),
+        walks: tuple[tuple[str, CrosswalkSignal], ...] = (),
+    ) -> V2IMessage:
         """This step's message (one per step: every receiver asking again at the same
-        time hears the same broadcast)."""
+        time hears the same broadcast). ``people`` and ``walks``: what its camera sees
+        on foot and the crosswalks' signals (``[pedestrians]``), sent with it."""
         if t_s == self._last_t_s and self._last_message is not None:
             return self._last_message
-        self._last_message = message = self._broadcast(t_s, nearby)
+        message = self._broadcast(t_s, nearby)
+        if people or walks:
+            message = replace(message, people=people, walks=walks)
+        self._last_message = message
         return message
 
     def _broadcast(self, t_s: float, nearby: dict[str, VehicleState]) -> V2IMessage:

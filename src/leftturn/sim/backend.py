@@ -19,7 +19,7 @@ from typing import Any, Literal, Protocol
 
 from leftturn.errors import InputError
 from leftturn.scenario.tools import sumo_binary
-from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, VehicleState
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, PersonState, VehicleState
 
 BackendName = Literal["libsumo", "traci"]
 BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
@@ -98,7 +98,13 @@ def _start(cmd: list[str], backend: BackendName) -> tuple[str | None, Any]:
 
 # Every digit and the random number generators: a run continued from the state is the run
 # that saved it, to the last bit (SUMO's default keeps 2 decimals and fresh generators).
-STATE_OPTIONS = ["--save-state.precision", "17", "--save-state.rng"]
+# The people on the crosswalks too (SUMO leaves persons out of a state unless asked).
+STATE_OPTIONS = [
+    "--save-state.precision",
+    "17",
+    "--save-state.rng",
+    "--save-state.transportables",
+]
 
 
 def warm_up(sumocfg: Path, until_s: float, state: Path, backend: BackendName = "libsumo") -> None:
@@ -295,6 +301,35 @@ class SumoBackend:
             junction.unsubscribeContext(self._junction, domain, self._radius_m)
         junction.subscribeContext(self._junction, domain, radius_m, self._nearby_vars)
         self._radius_m = radius_m
+
+    def watch_people(self) -> None:
+        """Report the people on foot from the next step on (:meth:`people`)."""
+        self._people_seen: set[str] = set()
+        self._people_on = True
+
+    def people(self) -> dict[str, PersonState]:
+        """States of every person on foot in the network (empty unless
+        :meth:`watch_people` asked). Each is subscribed to once, when first seen: one
+        read a step for each after that."""
+        if not getattr(self, "_people_on", False):
+            return {}
+        tc, person = self._tc, self._conn.person
+        seen = self._people_seen
+        out = {}
+        for pid in person.getIDList():
+            if pid not in seen:
+                person.subscribe(pid, [tc.VAR_ROAD_ID, tc.VAR_POSITION, tc.VAR_SPEED, tc.VAR_ANGLE])
+                seen.add(pid)
+                continue  # its first values come with the next step
+            r = person.getSubscriptionResults(pid)
+            if not r:
+                continue
+            x, y = r[tc.VAR_POSITION]
+            out[pid] = PersonState(
+                pid, r[tc.VAR_ROAD_ID], float(x), float(y), float(r[tc.VAR_SPEED]),
+                float(r[tc.VAR_ANGLE]),
+            )  # fmt: skip
+        return out
 
     # -- acting ---------------------------------------------------------------------
     def take_control(self, vid: str) -> None:

@@ -1,0 +1,155 @@
+"""When people occupy the part of a crosswalk the left turn drives over (``[pedestrians]``):
+the one place that predicts a person on foot, for every controller's envelope.
+
+A person is seen at a point, walking at a speed and heading (:class:`PersonSighting`). In
+the crosswalk's own frame (:class:`~leftturn.scenario.geometry.CrosswalkArea`) the leader's
+body covers ``band_m`` of it; a person occupies the band, widened by its own half size and
+the position error, from when it can first step into it until it has surely left it:
+
+- on the crosswalk, walking: over the distance to the band's near side at its speed plus
+  ``speed_change_mps`` (and the speed error), until the far side at its speed less that
+  (at least the slowest walking speed), never if it walks away from it;
+- standing, or beside the crosswalk (a walking area, a sidewalk) and not walking away:
+  from the time it takes to reach the band at the fastest walking speed (or its own plus
+  ``speed_change_mps``, if faster), on without end
+  (a person at the kerb may step off at any moment: it is in the way until seen walking);
+- at its red: as standing, but not before the walk signal turns green (people never yield
+  to a turning vehicle, and start on their green; late starters are not modelled);
+- unseen beyond ``sensing_range_m``: one may come at the fastest walking speed, from then on.
+
+Each occupation is widened on both sides by the pedestrians' margin over the vehicles'
+(``pedestrians.pet_margin_s - safety.pet_margin_s``), so the one gap test with the vehicles'
+margin keeps the pedestrians' from people.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from leftturn.config import PedestrianSpec, ScenarioSpec
+from leftturn.planning.conflicts import Interval
+from leftturn.scenario.geometry import CrosswalkArea
+from leftturn.state import WALKING, CrosswalkSignal, PersonSighting
+
+PERSON_RADIUS_M = 0.35
+"""Half a person's size, m: SUMO's pedestrian is 0.215 m long and 0.478 m wide; with the
+arms' swing, a body 0.7 m across."""
+STANDING_MPS = 0.3
+"""Slower than this a person counts as standing (it may step off at any moment), m/s."""
+
+
+@dataclass(frozen=True)
+class PersonEnvelope:
+    """How people are predicted: their speeds, the margin and the sensing reach."""
+
+    spec: PedestrianSpec
+    vehicle_margin_s: float
+    position_std_m: float = 0.0
+    speed_std_mps: float = 0.0
+    sigmas: float = 0.0
+
+    @property
+    def widen_s(self) -> float:
+        return max(self.spec.pet_margin_s - self.vehicle_margin_s, 0.0)
+
+
+def person_envelope(
+    spec: ScenarioSpec, camera_std: tuple[float, float] | None = None, camera: bool = False
+) -> PersonEnvelope | None:
+    """How a controller predicts people as a scenario configures it (None: no people):
+    from the roadside unit's exact report, or with ``camera_std`` (distance, speed error)
+    or ``camera`` from a front camera's (the raw sensor spec), times the envelope's sigmas."""
+    if not spec.pedestrians.enabled:
+        return None
+    if camera_std is None and not camera:
+        return PersonEnvelope(spec.pedestrians, spec.safety.pet_margin_s)
+    pos, speed = camera_std or (
+        spec.sensors.front_camera_distance_std_m,
+        spec.sensors.front_camera_speed_std_mps,
+    )
+    return PersonEnvelope(
+        spec.pedestrians, spec.safety.pet_margin_s, pos, speed, spec.safety.noise_sigmas
+    )
+
+
+def occupations(
+    people: Iterable[PersonSighting],
+    crosswalks: tuple[CrosswalkArea, ...],
+    t_ref_s: float,
+    env: PersonEnvelope,
+    signals: dict[str, CrosswalkSignal] | None = None,
+    unseen: bool = True,
+) -> dict[int, list[Interval]]:
+    """Absolute occupation intervals of each crosswalk's band (by its key), from people
+    seen at ``t_ref_s``. ``signals``: each crossing edge's walk signal (absent: walking);
+    ``unseen``: add the person who may come from beyond the sensing range."""
+    p = env.spec
+    out: dict[int, list[Interval]] = {c.key: [] for c in crosswalks}
+    if not crosswalks:
+        return out
+    wide = env.widen_s
+    err = env.sigmas * env.position_std_m
+    faster = p.speed_change_mps + env.sigmas * env.speed_std_mps
+    v_max = p.walk_speed_max_mps + env.sigmas * env.speed_std_mps
+    v_min = p.walk_speed_min_mps
+    people = tuple(people)
+    for c in crosswalks:
+        sig = (signals or {}).get(c.edge, WALKING)
+        # Until its green a person at the kerb waits (a person on it walks on).
+        not_before = 0.0 if sig.green else sig.green_in_s
+        lo, hi = c.band_m[0] - PERSON_RADIUS_M - err, c.band_m[1] + PERSON_RADIUS_M + err
+        half_w = 0.5 * c.width_m + PERSON_RADIUS_M + err
+        ivs = out[c.key]
+        for s in people:
+            u, w = c.along(s.x_m, s.y_m)
+            dist = _to_band_m(u, w, lo, hi, half_w)
+            if dist > p.sensing_range_m:
+                continue
+            heading = math.radians(s.angle_deg)
+            vx, vy = s.speed_mps * math.sin(heading), s.speed_mps * math.cos(heading)
+            v_u = vx * c.axis[0] + vy * c.axis[1]
+            on_it = abs(w) <= half_w and s.on_crossing == c.edge
+            walking = s.speed_mps >= STANDING_MPS
+            if on_it and walking and abs(v_u) >= STANDING_MPS:
+                # Walking over it: along the axis, at its speed give or take.
+                near, far = (lo, hi) if v_u > 0 else (hi, lo)
+                to_near = (near - u) / v_u
+                to_far = (far - u) / v_u
+                if to_far <= 0.0:
+                    continue  # past the band, walking away
+                speed = abs(v_u)
+                enter = max(to_near, 0.0) * speed / (speed + faster)
+                leave = to_far * speed / max(speed - faster, v_min)
+                ivs.append(Interval(t_ref_s + enter - wide, t_ref_s + leave + wide))
+                continue
+            if walking and not on_it and _walks_away(s, vx, vy, c, lo, hi):
+                continue
+            # At the fastest walk (or faster, one seen faster than that).
+            fastest = max(v_max, s.speed_mps + faster)
+            start = dist / fastest
+            if not on_it:
+                start = max(start, not_before + dist / fastest)
+            ivs.append(Interval(t_ref_s + start - wide, math.inf))
+        if unseen:
+            ivs.append(Interval(t_ref_s + p.sensing_range_m / v_max - wide, math.inf))
+        ivs.sort()
+    return out
+
+
+def _to_band_m(u: float, w: float, lo: float, hi: float, half_w: float) -> float:
+    """Distance from a point (crosswalk frame) to the band's rectangle, m."""
+    du = lo - u if u < lo else (u - hi if u > hi else 0.0)
+    dw = max(abs(w) - half_w, 0.0)
+    return math.hypot(du, dw)
+
+
+def _walks_away(
+    s: PersonSighting, vx: float, vy: float, c: CrosswalkArea, lo: float, hi: float
+) -> bool:
+    """Is a walking person beside the crosswalk heading away from the band's centre?"""
+    mid = 0.5 * (lo + hi)
+    cx = c.origin_xy[0] + c.axis[0] * mid
+    cy = c.origin_xy[1] + c.axis[1] * mid
+    return (cx - s.x_m) * vx + (cy - s.y_m) * vy < 0.0

@@ -1,0 +1,144 @@
+"""People on the crosswalks (``[pedestrians]``): which crosswalks the study junction has,
+and the people who cross them, drawn from the episode's own generator and written as
+explicit persons (depart time, walk, speed), as the opposing stream is written as explicit
+vehicles: one seed gives every strategy the same people."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sumolib
+
+from leftturn.config import ScenarioSpec
+from leftturn.errors import InputError
+from leftturn.scenario.demand import truncated_normal
+from leftturn.scenario.roads import Roads
+
+PEDESTRIAN_PREFIX = "ped"
+WALK_IN_M = 8.0
+"""How far from the crosswalk a person starts, and ends, on the sidewalk, m."""
+
+
+@dataclass(frozen=True)
+class Crosswalk:
+    """A crosswalk of the study junction: SUMO's crossing edge and the two roads (one per
+    direction) whose sidewalks it joins."""
+
+    edge: str
+    """The crossing edge (``:<junction>_c<k>``)."""
+    sides: tuple[str, str]
+    """The normal edges whose sidewalks its two ends reach (the crossed road's two
+    directions)."""
+    target: bool
+    """Does it cross the road the leader turns into?"""
+
+
+@dataclass(frozen=True)
+class Pedestrian:
+    pid: str
+    depart_s: float
+    crosswalk: str
+    """The crossing edge it walks over."""
+    reverse: bool
+    """Walks from ``sides[1]`` to ``sides[0]`` (else the other way)."""
+    speed_mps: float
+
+
+def _walkable(edge) -> bool:
+    return any(lane.allows("pedestrian") for lane in edge.getLanes())
+
+
+def crosswalks(net: sumolib.net.Net, roads: Roads) -> tuple[Crosswalk, ...]:
+    """The crosswalks of the study junction that join the sidewalks of a two-way road's two
+    directions, the one over the leader's turn road marked ``target``."""
+    out = []
+    node = net.getNode(roads.junction)
+    for edge in net.getEdges(withInternal=True):
+        if edge.getFunction() != "crossing" or not edge.getID().startswith(f":{node.getID()}_"):
+            continue
+        crossed = [e for e in edge.getCrossingEdges() if _walkable(e)]
+        if len(crossed) != 2:
+            continue
+        ids = tuple(sorted(e.getID() for e in crossed))
+        out.append(Crosswalk(edge.getID(), ids, roads.turn_edge in ids))  # type: ignore[arg-type]
+    return tuple(sorted(out, key=lambda c: (not c.target, c.edge)))
+
+
+def walked_crosswalks(spec: ScenarioSpec, found: tuple[Crosswalk, ...], roads: Roads):
+    """The crosswalks people cross in this scenario (``pedestrians.crosswalks``); refuses
+    a network without a crosswalk over the turn road."""
+    if not any(c.target for c in found):
+        raise InputError(
+            f"pedestrians.volume_pph: the network has no crosswalk over the turn road "
+            f"{roads.turn_edge!r} at junction {roads.junction!r} (a network with sidewalks "
+            "and crossings is needed; the generated one has them with pedestrians on)"
+        )
+    return found if spec.pedestrians.crosswalks == "all" else tuple(c for c in found if c.target)
+
+
+def pedestrian_stream(
+    spec: ScenarioSpec, rng: np.random.Generator, walked: tuple[Crosswalk, ...]
+) -> list[Pedestrian]:
+    """Random arrivals on each crosswalk of ``walked``: exponential headways at
+    ``volume_pph`` (both directions together, each person's direction a fair coin), a
+    walking speed per person from the truncated normal, from ``t = 0`` to the episode's
+    time limit. People are named ``ped<k>`` in order of departure."""
+    p = spec.pedestrians
+    mean_s = 3600.0 / p.volume_pph
+    horizon = spec.simulation.time_limit_s
+    drawn: list[tuple[float, str, bool, float]] = []
+    for cw in walked:
+        n = int(horizon / mean_s * 1.5) + 20
+        times = np.cumsum(rng.exponential(mean_s, size=n))
+        times = times[times < horizon]
+        reverse = rng.random(size=times.size) < 0.5
+        speeds = truncated_normal(
+            rng,
+            p.walk_speed_mean_mps,
+            p.walk_speed_std_mps,
+            p.walk_speed_min_mps,
+            p.walk_speed_max_mps,
+            max(times.size, 1),
+        )
+        drawn += [
+            (float(t), cw.edge, bool(r), float(v))
+            for t, r, v in zip(times, reverse, speeds, strict=False)
+        ]
+    drawn.sort()
+    return [
+        Pedestrian(f"{PEDESTRIAN_PREFIX}{k}", t, edge, r, v)
+        for k, (t, edge, r, v) in enumerate(drawn)
+    ]
+
+
+def person_lines(
+    net: sumolib.net.Net, junction: str, walked: tuple[Crosswalk, ...], people: list[Pedestrian]
+) -> list[tuple[float, str]]:
+    """(depart s, XML) of each person: from the sidewalk of one side road, ``WALK_IN_M``
+    before the junction, over its crosswalk, to the other side's sidewalk as far beyond.
+    SUMO's pedestrians have priority on a crossing with its walk signal, and keep walking."""
+    by_edge = {c.edge: c for c in walked}
+
+    def near(edge_id: str) -> float:
+        edge = net.getEdge(edge_id)
+        length = edge.getLength()
+        d = min(WALK_IN_M, 0.5 * length)
+        # Near the junction end: the end of a road into it, the start of one out of it.
+        return length - d if edge.getToNode().getID() == junction else d
+
+    lines = []
+    for p in people:
+        a, b = by_edge[p.crosswalk].sides
+        if p.reverse:
+            a, b = b, a
+        lines.append(
+            (
+                p.depart_s,
+                f'    <person id="{p.pid}" depart="{p.depart_s:.3f}" departPos="{near(a):.2f}">\n'
+                f'        <walk from="{a}" to="{b}" arrivalPos="{near(b):.2f}" '
+                f'speed="{p.speed_mps:.4f}"/>\n'
+                "    </person>",
+            )
+        )
+    return lines

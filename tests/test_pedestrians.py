@@ -1,0 +1,253 @@
+"""People on the crosswalks (``[pedestrians]``): the network's crosswalks and walk signals,
+the demand, the envelope's prediction of a person (known answers and a property), the truth
+metrics on hand-made traces, and real SUMO episodes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from leftturn.config import PedestrianSpec, load_scenario, validate_scenario
+from leftturn.metrics import bodies
+from leftturn.metrics import pedestrians as pm
+from leftturn.planning.crosswalk import PERSON_RADIUS_M, PersonEnvelope, occupations
+from leftturn.scenario.geometry import CrosswalkArea
+from leftturn.state import CrosswalkSignal, PersonSighting
+
+PEOPLE = {"pedestrians": {"volume_pph": 600.0}}
+
+# A crosswalk along +x from the origin, 8 m long and 4 m wide; the turn's body covers 2-4 m.
+CW = CrosswalkArea(-1, ":C_c0", 10.0, 14.0, (0.0, 0.0), (1.0, 0.0), 8.0, 4.0, (2.0, 4.0))
+SPEC = PedestrianSpec(volume_pph=600.0)
+ENV = PersonEnvelope(SPEC, vehicle_margin_s=1.0)
+
+
+def _person(u: float, w: float = 0.0, speed: float = 1.0, east: bool = True, on: bool = True):
+    # Heading in navigational degrees: 90 east (+x), 270 west.
+    return PersonSighting("p", u, w, speed, 90.0 if east else 270.0, ":C_c0" if on else None)
+
+
+def test_a_walking_person_occupies_the_band_from_near_to_far_side_widened() -> None:
+    """Known answer: at u = 0 walking east at 1 m/s, the band 2-4 m (plus 0.35 m of body):
+    in from 1.65 m at 1.3 m/s (its speed plus 0.3), out past 4.35 m at 0.7 m/s; each side
+    widened by the pedestrians' margin over the vehicles' (2 - 1 s)."""
+    (iv,) = occupations([_person(0.0)], (CW,), 100.0, ENV, unseen=False)[-1]
+    r = PERSON_RADIUS_M
+    assert iv.start_s == pytest.approx(100.0 + (2.0 - r) / 1.3 - 1.0)
+    assert iv.end_s == pytest.approx(100.0 + (4.0 + r) / 0.7 + 1.0)
+
+
+def test_one_walking_away_past_the_band_is_not_in_the_way() -> None:
+    assert occupations([_person(6.0)], (CW,), 0.0, ENV, unseen=False)[-1] == []
+    # Walking west from 6 m it comes back over the band.
+    assert occupations([_person(6.0, east=False)], (CW,), 0.0, ENV, unseen=False)[-1]
+
+
+def test_a_person_at_the_kerb_may_step_off_at_any_moment() -> None:
+    """Standing beside the crosswalk (at its start, 2 m from the band's body-widened side):
+    in from the fastest walk over that, and in the way until seen walking."""
+    (iv,) = occupations([_person(-0.5, speed=0.0, on=False)], (CW,), 0.0, ENV, unseen=False)[-1]
+    to_band = 2.0 - PERSON_RADIUS_M + 0.5
+    assert iv.start_s == pytest.approx(to_band / SPEC.walk_speed_max_mps - 1.0)
+    assert math.isinf(iv.end_s)
+
+
+def test_at_its_red_a_person_waits_for_the_green() -> None:
+    red = {":C_c0": CrosswalkSignal(False, 12.0)}
+    (iv,) = occupations([_person(-0.5, speed=0.0, on=False)], (CW,), 0.0, ENV, red, False)[-1]
+    assert iv.start_s == pytest.approx(12.0 + (2.0 - PERSON_RADIUS_M + 0.5) / 2.0 - 1.0)
+    # One already on the crosswalk walks on whatever the signal.
+    (iv,) = occupations([_person(0.0)], (CW,), 0.0, ENV, red, False)[-1]
+    assert iv.start_s < 12.0
+
+
+def test_someone_may_come_from_beyond_the_sensing_range() -> None:
+    (iv,) = occupations([], (CW,), 5.0, ENV, unseen=True)[-1]
+    assert iv.start_s == pytest.approx(5.0 + SPEC.sensing_range_m / SPEC.walk_speed_max_mps - 1.0)
+    assert math.isinf(iv.end_s)
+    assert occupations([], (CW,), 5.0, ENV, unseen=False)[-1] == []
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    u0=st.floats(-3.0, 1.5),
+    seen=st.floats(0.7, 2.0),
+    change=st.floats(-0.3, 0.3),
+)
+def test_the_true_crossing_lies_inside_the_prediction(u0, seen, change) -> None:
+    """A person seen walking east at ``seen`` m/s that then walks on at any speed within
+    ``speed_change_mps`` of it (at least the slowest walk) is on the band, body and all,
+    only within the predicted occupation less its widening."""
+    v = max(seen + change, SPEC.walk_speed_min_mps)
+    on = u0 >= 0.0
+    (iv,) = occupations([_person(u0, speed=seen, on=on)], (CW,), 0.0, ENV, unseen=False)[-1]
+    r = PERSON_RADIUS_M
+    enter = max((CW.band_m[0] - r - u0) / v, 0.0)
+    leave = (CW.band_m[1] + r - u0) / v
+    assert iv.start_s + ENV.widen_s <= enter + 1e-9
+    assert leave <= iv.end_s - ENV.widen_s + 1e-9
+
+
+def _walk(pid: str, t0: float, x0: float, speed: np.ndarray, edge: str = ":C_c0") -> pd.DataFrame:
+    t = t0 + 0.1 * np.arange(len(speed))
+    x = x0 + np.concatenate([[0.0], np.cumsum(speed[:-1] * 0.1)])
+    return pd.DataFrame(
+        {"time_s": t, "vid": pid, "edge": edge, "x_m": x, "y_m": 0.0,
+         "speed_mps": speed, "angle_deg": 90.0}
+    )  # fmt: skip
+
+
+def _car(t0: float, n: int, x: float = 5.0) -> bodies.Track:
+    """A car driving north over x = ``x`` at 5 m/s, its front at y = -10 at ``t0``."""
+    t = t0 + 0.1 * np.arange(n)
+    return bodies.Track(t, np.full(n, x), -10.0 + 5.0 * (t - t0), np.zeros(n), 5.0, 1.8)
+
+
+def test_a_person_who_stops_for_the_car_is_a_forced_yield() -> None:
+    """Walking east at 1.4 m/s towards the car's path; the car passes x = 5 m at about
+    2-3.4 s; the person stops at 3.5 m from 1.0 s to 4.0 s, then goes on."""
+    v = np.full(100, 1.4)
+    v[10:40] = 0.0
+    people = _walk("p", 0.0, 2.1, v)
+    car = {"leader": _car(0.0, 80)}
+    out = pm.summary(people, car, "leader", {"p": 1.4}, 0.1)
+    assert out["pedestrian_forced_yields"] == 1
+    assert out["pedestrian_collisions"] == 0
+    # Walking on at its pace it would have met the car: the same walk without the stop.
+    out = pm.summary(_walk("p", 0.0, 2.1, np.full(100, 1.4)), car, "leader", {"p": 1.4}, 0.1)
+    assert out["pedestrian_collisions"] == 1
+
+
+def test_one_who_crossed_first_and_slowed_after_did_not_yield() -> None:
+    v = np.full(100, 1.4)
+    v[60:80] = 0.5  # slowing on the far side, after the car had passed behind it
+    people = _walk("p", 0.0, 3.5, v)
+    car = {"leader": _car(3.0, 60)}
+    out = pm.summary(people, car, "leader", {"p": 1.4}, 0.1)
+    assert out["pedestrian_forced_yields"] == 0
+    assert out["leader_min_pet_pedestrian_s"] > 0.0
+
+
+def test_delay_is_the_time_lost_against_its_own_pace() -> None:
+    v = np.full(50, 1.0)
+    v[:20] = 0.0  # 2 s standing
+    people = _walk("p", 0.0, -10.0, v)
+    assert pm.delay_s(people, {"p": 1.0}, 0.1) == pytest.approx(2.0)
+
+
+def test_people_are_off_by_default_and_out_of_the_scenario_identity() -> None:
+    spec = load_scenario(None)
+    assert not spec.pedestrians.enabled
+    assert "pedestrians" not in spec.model_dump()
+    on = validate_scenario(PEOPLE)
+    assert on.model_dump()["pedestrians"]["volume_pph"] == 600.0
+
+
+def test_people_and_traffic_together_are_refused_in_one_line() -> None:
+    from leftturn.errors import InputError
+
+    with pytest.raises((InputError, ValueError), match="pedestrians.volume_pph"):
+        validate_scenario({**PEOPLE, "traffic": {"approach_volume_vphpl": 300.0}})
+
+
+@pytest.mark.sumo
+def test_the_generated_network_has_crosswalks_walking_with_the_parallel_green(tmp_path) -> None:
+    from leftturn.scenario.network import build_network, write_plain_files
+    from leftturn.scenario.roads import load_net
+
+    spec = validate_scenario(PEOPLE)
+    files = build_network(spec, tmp_path / "on")
+    net = load_net(files.net)
+    crossings = [e for e in net.getEdges(withInternal=True) if e.getFunction() == "crossing"]
+    assert len(crossings) == 4
+    # Every road has its sidewalk (lane 0), the vehicles' lanes above it.
+    assert all(e.getLanes()[0].allows("pedestrian") for e in net.getEdges() if e.getID()[0] != ":")
+    tls = net.getTLS("C")
+    (program,) = tls.getPrograms().values()
+    (phase,) = program.getPhases()
+    # The permissive program: the major road green, so the crosswalks over the minor arms
+    # (north, south) walk and those over the major arms do not.
+    assert phase.state[-4:] == "GGrr"
+    # Without people: no sidewalk anywhere, the paper's network as before.
+    plain = write_plain_files(load_scenario(None), tmp_path / "off")
+    assert "sidewalk" not in plain.edges.read_text()
+    assert "crossing" not in plain.connections.read_text()
+
+
+@pytest.mark.sumo
+def test_the_map_finds_the_crosswalks_the_turn_drives_over(tmp_path) -> None:
+    from leftturn.scenario.build import ensure_network
+    from leftturn.scenario.geometry import read_junction_map
+
+    spec = validate_scenario(PEOPLE)
+    files = ensure_network(spec, tmp_path)
+    j = read_junction_map(files.net, spec)
+    edges = [c.edge for c in j.crosswalks]
+    assert len(edges) == 2  # the approach arm's and the turn road's
+    target = j.crosswalks[-1]
+    # The turn road's crosswalk comes after every opposing lane's area along the turn.
+    assert target.leader_in_m > max(c.leader_in_m for c in j.conflicts)
+    assert target.tls == "C" and target.link_index >= 0
+    lo, hi = target.band_m
+    assert 0.0 <= lo < hi <= target.length_m
+
+
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["base2", "situation-aware"])
+def test_controllers_keep_the_pedestrians_margin(strategy, network_dir, tmp_path) -> None:
+    """600 veh/h/lane, 600 people/h on the turn road's crosswalk, seeds 2 and 5: no
+    collision, no forced yield of a person or a car, PET to people at or above 2 s, by the
+    recorded bodies; the people are in ``pedestrians.csv``."""
+    from leftturn.experiment.episode import run_episode
+
+    spec = validate_scenario(PEOPLE).with_volume(600.0)
+    for seed in (2, 5):
+        out = tmp_path / f"{strategy}-{seed}"
+        s = run_episode(
+            spec, strategy=strategy, seed=seed, out_dir=out, network_dir=network_dir
+        ).summary
+        assert s["safety_ok"], (seed, s["safety_violation"])
+        assert s["pedestrians_seen"] > 0
+        assert s["pedestrian_collisions"] == 0 and s["pedestrian_forced_yields"] == 0
+        assert not s["leader_min_pet_pedestrian_s"] < spec.pedestrians.pet_margin_s
+        people = pd.read_csv(out / "pedestrians.csv")
+        assert set(people.columns) == set(pm.PED_COLUMNS)
+        assert people["vid"].str.startswith("ped").all()
+
+
+@pytest.mark.sumo
+def test_one_seed_gives_every_strategy_the_same_people(network_dir) -> None:
+    from leftturn.experiment.episode import run_episode
+
+    spec = validate_scenario(PEOPLE).with_volume(600.0)
+    a = run_episode(spec, strategy="base1", seed=3, network_dir=network_dir)
+    b = run_episode(spec, strategy="sumo", seed=3, network_dir=network_dir)
+    first = lambda r: r.pedestrians.groupby("vid")["time_s"].min()  # noqa: E731
+    common = first(a).index.intersection(first(b).index)
+    assert len(common) > 5
+    # Who they are and when they come does not depend on the strategy.
+    early = [pid for pid in common if first(a)[pid] < 95.0]
+    assert (first(a)[early] == first(b)[early]).all()
+    again = run_episode(spec, strategy="base1", seed=3, network_dir=network_dir)
+    pd.testing.assert_frame_equal(a.pedestrians, again.pedestrians)
+    assert a.summary["leader_travel_time_s"] == again.summary["leader_travel_time_s"]
+
+
+def test_the_crosswalk_frame() -> None:
+    c = CrosswalkArea(-1, "x", 0, 0, (1.0, 1.0), (0.0, -1.0), 5.0, 4.0, (0.0, 1.0))
+    assert c.along(1.0, -2.0) == pytest.approx((3.0, 0.0))
+    assert c.along(2.0, 1.0) == pytest.approx((0.0, 1.0))  # left of the axis: positive
+
+
+def test_sighted_keeps_the_crossing_only_on_one() -> None:
+    from leftturn.sensing.pedestrians import sighted
+    from leftturn.state import PersonState
+
+    s = PersonState("p", ":C_c0", 1.0, 2.0, 1.2, 90.0)
+    assert sighted(s, frozenset({":C_c0"})).on_crossing == ":C_c0"
+    assert sighted(s._replace(edge=":C_w0"), frozenset({":C_c0"})).on_crossing is None
