@@ -318,6 +318,13 @@ def run(
             f"follower abrupt brakes {s['follower_abrupt_brakes']}, "
             f"collisions {s['collisions']}"
         )
+        if s.get("pedestrians_seen"):
+            typer.echo(
+                f"people on foot: {s['pedestrians_seen']} seen, min PET to a person "
+                f"{s['leader_min_pet_pedestrian_s']:.2f} s, hit {s['pedestrian_collisions']}, "
+                f"forced to yield {s['pedestrian_forced_yields']}, time lost per person "
+                f"{s['pedestrian_delay_s']:.1f} s"
+            )
         if out is not None:
             typer.echo(f"outputs in {out}")
     if traffic and not s["completed"]:

@@ -197,6 +197,21 @@ def safety_rows(episodes: pd.DataFrame, x: str) -> pd.DataFrame:
             "min PET (s)": float(pd.to_numeric(g[pet], errors="coerce").min()),
             "safe share": float(g["safe"].mean()),
         }
+        people = {
+            k: pd.to_numeric(g[k], errors="coerce")
+            for k in (
+                "pedestrians_seen",
+                "pedestrian_collisions",
+                "pedestrian_forced_yields",
+                "leader_min_pet_pedestrian_s",
+            )
+            if k in g
+        }
+        if len(people) == 4 and people["pedestrians_seen"].sum():
+            # People on the crosswalks, from the recorded bodies too.
+            row["people hit"] = int(people["pedestrian_collisions"].sum())
+            row["people forced to yield"] = int(people["pedestrian_forced_yields"].sum())
+            row["min PET to people (s)"] = float(people["leader_min_pet_pedestrian_s"].min())
         if "controlled_turns" in g:
             row["controlled turns"] = int(pd.to_numeric(g["controlled_turns"]).sum())
             row["controlled collisions"] = int(

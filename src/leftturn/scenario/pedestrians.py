@@ -82,11 +82,12 @@ def pedestrian_stream(
 ) -> list[Pedestrian]:
     """Random arrivals on each crosswalk of ``walked``: exponential headways at
     ``volume_pph`` (both directions together, each person's direction a fair coin), a
-    walking speed per person from the truncated normal, from ``t = 0`` to the episode's
-    time limit. People are named ``ped<k>`` in order of departure."""
+    walking speed per person from the truncated normal, from ``t = 0`` (the warm-up's
+    start) to the end of the episode's time limit. People are named ``ped<k>`` in order of
+    departure."""
     p = spec.pedestrians
     mean_s = 3600.0 / p.volume_pph
-    horizon = spec.simulation.time_limit_s
+    horizon = spec.demand.warmup_s + spec.simulation.time_limit_s
     drawn: list[tuple[float, str, bool, float]] = []
     for cw in walked:
         n = int(horizon / mean_s * 1.5) + 20
