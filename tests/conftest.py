@@ -130,6 +130,20 @@ def hand_junction():
     return hand_built_junction()
 
 
+def plain_net(directory: Path, stem: str) -> Path:
+    """``tests/data/<stem>.nod.xml`` and ``.edg.xml`` built with netconvert into
+    ``directory`` (no turnarounds, as the study's networks)."""
+    from leftturn.scenario.tools import sumo_binary
+
+    data = Path(__file__).parent / "data"
+    net = directory / f"{stem}.net.xml"
+    cmd = [sumo_binary("netconvert"), "-n", str(data / f"{stem}.nod.xml"),
+           "-e", str(data / f"{stem}.edg.xml"), "-o", str(net), "--no-turnarounds", "true",
+           "--no-warnings", "true"]  # fmt: skip
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    return net
+
+
 def scenario_on(net, approach="W2C", turn="C2N", opposing="E2C", approach_m=300.0, **sections):
     """A scenario running one movement of the network file ``net`` (the Table I edge
     names by default), with more ``sections`` of the spec."""

@@ -9,28 +9,22 @@ prediction knew the road ahead."""
 from __future__ import annotations
 
 import math
-import subprocess
 from pathlib import Path
 
 import pytest
-from tests.conftest import scenario_on
+from tests.conftest import plain_net, scenario_on
 
 from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
 from leftturn.planning.conflicts import lane_windows, occupation_window
 from leftturn.scenario.geometry import read_junction_map
-from leftturn.scenario.tools import sumo_binary
 
 DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
 def rise(tmp_path_factory) -> ScenarioSpec:
-    net = tmp_path_factory.mktemp("rise") / "rise.net.xml"
-    cmd = [sumo_binary("netconvert"), "-n", str(DATA / "rise.nod.xml"),
-           "-e", str(DATA / "rise.edg.xml"), "-o", str(net), "--no-turnarounds", "true",
-           "--no-warnings", "true"]  # fmt: skip
-    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    net = plain_net(tmp_path_factory.mktemp("rise"), "rise")
     return scenario_on(net, opposing="M2C")
 
 

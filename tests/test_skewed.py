@@ -6,26 +6,20 @@ bodies on seeds 1-4 at 800 veh/h/lane."""
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import pytest
-from tests.conftest import scenario_on
+from tests.conftest import plain_net, scenario_on
 
 from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
-from leftturn.scenario.tools import sumo_binary
 
 DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
 def skewed(tmp_path_factory) -> ScenarioSpec:
-    net = tmp_path_factory.mktemp("skew") / "skew60.net.xml"
-    cmd = [sumo_binary("netconvert"), "-n", str(DATA / "skew60.nod.xml"),
-           "-e", str(DATA / "skew60.edg.xml"), "-o", str(net), "--no-turnarounds", "true",
-           "--no-warnings", "true"]  # fmt: skip
-    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    net = plain_net(tmp_path_factory.mktemp("skew60"), "skew60")
     return scenario_on(net)
 
 
