@@ -251,3 +251,56 @@ def test_sighted_keeps_the_crossing_only_on_one() -> None:
     s = PersonState("p", ":C_c0", 1.0, 2.0, 1.2, 90.0)
     assert sighted(s, frozenset({":C_c0"})).on_crossing == ":C_c0"
     assert sighted(s._replace(edge=":C_w0"), frozenset({":C_c0"})).on_crossing is None
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
+def test_every_controller_keeps_people_safe_over_seeds(strategy, network_dir) -> None:
+    """Seeds 2301-2305 at 600 and 1000 veh/h/lane, 600 people/h, perfect sensors and the
+    realistic preset (20 episodes per strategy, none used while building): no person or
+    car hit or forced to yield, PET to people at or above 2 s, by the recorded bodies."""
+    from leftturn.config import with_noise
+    from leftturn.experiment.episode import run_episode
+
+    base = validate_scenario(PEOPLE)
+    for noisy in (False, True):
+        for volume in (600.0, 1000.0):
+            spec = base.with_volume(volume)
+            spec = with_noise(spec, "realistic") if noisy else spec
+            for seed in range(2301, 2306):
+                s = run_episode(spec, strategy=strategy, seed=seed, network_dir=network_dir).summary
+                assert s["safety_ok"], (noisy, volume, seed, s["safety_violation"])
+                assert not s["leader_min_pet_pedestrian_s"] < 2.0
+
+
+@pytest.mark.sumo
+def test_an_osm_import_keeps_its_crosswalks_and_runs_with_people(tmp_path, network_dir) -> None:
+    """``import-osm --pedestrians`` (sidewalks and crosswalks guessed by netconvert): the
+    template's movement runs with people, safe by the bodies."""
+    from pathlib import Path
+
+    from tests.conftest import cli
+
+    from leftturn.experiment.episode import run_episode
+
+    osm = Path(__file__).parent / "data" / "crossing.osm"
+    done = cli("scenario", "import-osm", str(osm), "--out", str(tmp_path), "--pedestrians")
+    assert done.returncode == 0, done.stderr
+    assert 'function="crossing"' in (tmp_path / "net.net.xml").read_text()
+    toml = tmp_path / "scenario.toml"
+    toml.write_text(toml.read_text() + "\n[pedestrians]\nvolume_pph = 600.0\n")
+    spec = load_scenario(toml).with_volume(600.0)
+    s = run_episode(spec, strategy="situation-aware", seed=3, network_dir=network_dir).summary
+    assert s["safety_ok"] and s["completed"], s["safety_violation"]
+    assert s["pedestrians_seen"] > 0
+    # Without the flag, no sidewalks: a scenario with people is refused in one line.
+    plain = tmp_path / "plain"
+    assert cli("scenario", "import-osm", str(osm), "--out", str(plain)).returncode == 0
+    (plain / "scenario.toml").write_text(
+        (plain / "scenario.toml").read_text() + "\n[pedestrians]\nvolume_pph = 600.0\n"
+    )
+    refused = cli("run", "--spec", str(plain / "scenario.toml"), "--seed", "1")
+    assert refused.returncode == 2
+    assert "no crosswalk over the turn road" in refused.stderr
+    assert "Traceback" not in refused.stderr

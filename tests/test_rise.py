@@ -19,8 +19,6 @@ from leftturn.experiment.episode import run_episode
 from leftturn.planning.conflicts import lane_windows, occupation_window
 from leftturn.scenario.geometry import read_junction_map
 
-DATA = Path(__file__).parent / "data"
-
 
 @pytest.fixture(scope="module")
 def rise(tmp_path_factory) -> ScenarioSpec:

@@ -14,8 +14,6 @@ from tests.conftest import plain_net, scenario_on
 from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
 
-DATA = Path(__file__).parent / "data"
-
 
 @pytest.fixture(scope="module")
 def skewed(tmp_path_factory) -> ScenarioSpec:
