@@ -601,7 +601,10 @@ def warm_state(
     content that determines it (network, routes, SUMO options, SUMO release); None when
     there is no warm-up."""
     until = warm_up_until_s(spec)
-    if until <= 0.0:
+    if until <= 0.0 or spec.pedestrians.enabled:
+        # With people on foot SUMO's saved state does not replay the pedestrian model to
+        # the bit (the same episode came out otherwise after another one in the process):
+        # such an episode simulates its own warm-up.
         return None
     cfg = files.sumocfg.read_text()
     key = json_hash(
