@@ -48,6 +48,20 @@ def test_one_walking_away_past_the_band_is_not_in_the_way() -> None:
     assert occupations([_person(6.0, east=False)], (CW,), 0.0, ENV, unseen=False)[-1]
 
 
+def test_one_heading_away_counts_only_off_the_band() -> None:
+    """Beside the crosswalk, heading away from the band's centre: dropped only where it is
+    off the band, body and position error included. A base AV's noisy camera placed a
+    person stepping onto the crosswalk just off its centre line, heading "away", and the
+    car went into it."""
+    noisy = PersonEnvelope(SPEC, 1.0, position_std_m=1.0, sigmas=3.0)
+    # 1 m off the crosswalk's side, walking south-west, away from the centre (3, 0):
+    off = PersonSighting("p", 4.5, -3.0, 1.3, 200.0, None)
+    assert occupations([off], (CW,), 0.0, ENV, unseen=False)[-1] == []
+    # Within the position error of the band it is in the way, whatever its heading says.
+    (iv,) = occupations([off], (CW,), 0.0, noisy, unseen=False)[-1]
+    assert math.isinf(iv.end_s)
+
+
 def test_a_person_at_the_kerb_may_step_off_at_any_moment() -> None:
     """Standing beside the crosswalk (at its start, 2 m from the band's body-widened side):
     in from the fastest walk over that, and in the way until seen walking."""

@@ -9,7 +9,8 @@ the position error, from when it can first step into it until it has surely left
 - on the crosswalk, walking: over the distance to the band's near side at its speed plus
   ``speed_change_mps`` (and the speed error), until the far side at its speed less that
   (at least the slowest walking speed), never if it walks away from it;
-- standing, or beside the crosswalk (a walking area, a sidewalk) and not walking away:
+- standing, or beside the crosswalk (a walking area, a sidewalk) and not walking away
+  from it (off the band, even by the position error):
   from the time it takes to reach the band at the fastest walking speed (or its own plus
   ``speed_change_mps``, if faster), on without end
   (a person at the kerb may step off at any moment: it is in the way until seen walking);
@@ -124,7 +125,11 @@ def occupations(
                 leave = to_far * speed / max(speed - faster, v_min)
                 ivs.append(Interval(t_ref_s + enter - wide, t_ref_s + leave + wide))
                 continue
-            if walking and not on_it and _walks_away(s, vx, vy, c, lo, hi):
+            if walking and not on_it and dist > 0.0 and _walks_away(s, vx, vy, c, lo, hi):
+                # Away from it, and off the band even by the position error: it cannot come
+                # back unseen. (On it, by the error, a heading read from a misplaced point
+                # says nothing: a base AV's camera put a person stepping onto the crosswalk
+                # 1.2 m south of where it was, "walking away", and the car went.)
                 continue
             # At the fastest walk (or faster, one seen faster than that).
             fastest = max(v_max, s.speed_mps + faster)
