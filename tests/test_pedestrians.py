@@ -62,6 +62,16 @@ def test_one_heading_away_counts_only_off_the_band() -> None:
     assert math.isinf(iv.end_s)
 
 
+def test_one_read_walking_within_the_speed_error_may_be_standing() -> None:
+    """A camera 0.5 m/s off (3 sigmas): a person read at 1.0 m/s on the crosswalk may be
+    standing on it, in the way until seen clearly walking; read at 2.0 m/s it walks."""
+    camera = PersonEnvelope(SPEC, 1.0, speed_std_mps=0.5, sigmas=3.0)
+    (iv,) = occupations([_person(3.0, speed=1.0)], (CW,), 0.0, camera, unseen=False)[-1]
+    assert math.isinf(iv.end_s)
+    (iv,) = occupations([_person(3.0, speed=2.0)], (CW,), 0.0, camera, unseen=False)[-1]
+    assert not math.isinf(iv.end_s)
+
+
 def test_a_person_at_the_kerb_may_step_off_at_any_moment() -> None:
     """Standing beside the crosswalk (at its start, 2 m from the band's body-widened side):
     in from the fastest walk over that, and in the way until seen walking."""

@@ -6,9 +6,10 @@ the crosswalk's own frame (:class:`~leftturn.scenario.geometry.CrosswalkArea`) t
 body covers ``band_m`` of it; a person occupies the band, widened by its own half size and
 the position error, from when it can first step into it until it has surely left it:
 
-- on the crosswalk, walking: over the distance to the band's near side at its speed plus
-  ``speed_change_mps`` (and the speed error), until the far side at its speed less that
-  (at least the slowest walking speed), never if it walks away from it;
+- on the crosswalk, walking (faster than ``STANDING_MPS`` even less the speed error): over
+  the distance to the band's near side at its speed plus ``speed_change_mps`` (and the
+  speed error), until the far side at its speed less that (at least the slowest walking
+  speed), never if it walks away from it;
 - standing, or beside the crosswalk (a walking area, a sidewalk) and not walking away
   from it (off the band, even by the position error):
   from the time it takes to reach the band at the fastest walking speed (or its own plus
@@ -92,7 +93,8 @@ def occupations(
         return out
     wide = env.widen_s
     err = env.sigmas * env.position_std_m
-    faster = p.speed_change_mps + env.sigmas * env.speed_std_mps
+    speed_err = env.sigmas * env.speed_std_mps
+    faster = p.speed_change_mps + speed_err
     v_max = p.walk_speed_max_mps + env.sigmas * env.speed_std_mps
     v_min = p.walk_speed_min_mps
     people = tuple(people)
@@ -112,8 +114,10 @@ def occupations(
             vx, vy = s.speed_mps * math.sin(heading), s.speed_mps * math.cos(heading)
             v_u = vx * c.axis[0] + vy * c.axis[1]
             on_it = abs(w) <= half_w and s.on_crossing == c.edge
-            walking = s.speed_mps >= STANDING_MPS
-            if on_it and walking and abs(v_u) >= STANDING_MPS:
+            # Walking, even slowed by the speed error: a person read as walking at 1 m/s
+            # by a camera 0.5 m/s off (3 sigmas) may be standing.
+            walking = s.speed_mps - speed_err >= STANDING_MPS
+            if on_it and walking and abs(v_u) - speed_err >= STANDING_MPS:
                 # Walking over it: along the axis, at its speed give or take.
                 near, far = (lo, hi) if v_u > 0 else (hi, lo)
                 to_near = (near - u) / v_u
