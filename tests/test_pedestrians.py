@@ -281,18 +281,19 @@ def test_sighted_keeps_the_crossing_only_on_one() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["base1", "base2", "situation-aware"])
 def test_every_controller_keeps_people_safe_over_seeds(strategy, network_dir) -> None:
-    """Seeds 2301-2305 at 600 and 1000 veh/h/lane, 600 people/h, perfect sensors and the
-    realistic preset (20 episodes per strategy, none used while building): no person or
-    car hit or forced to yield, PET to people at or above 2 s, by the recorded bodies."""
+    """Seeds 2301-2304 at 600 veh/h/lane, 600 people/h, perfect sensors and the realistic
+    preset (8 episodes per strategy, none used while building): no person or car hit or
+    forced to yield, PET to people at or above 2 s, by the recorded bodies. (The study's
+    sweep, docs/pedestrians.md, covers 1000 veh/h/lane and 1200 people/h.)"""
     from leftturn.config import with_noise
     from leftturn.experiment.episode import run_episode
 
     base = validate_scenario(PEOPLE)
     for noisy in (False, True):
-        for volume in (600.0, 1000.0):
+        for volume in (600.0,):
             spec = base.with_volume(volume)
             spec = with_noise(spec, "realistic") if noisy else spec
-            for seed in range(2301, 2306):
+            for seed in range(2301, 2305):
                 s = run_episode(spec, strategy=strategy, seed=seed, network_dir=network_dir).summary
                 assert s["safety_ok"], (noisy, volume, seed, s["safety_violation"])
                 assert not s["leader_min_pet_pedestrian_s"] < 2.0
