@@ -333,19 +333,27 @@ def test_an_osm_import_keeps_its_crosswalks_and_runs_with_people(tmp_path, netwo
 
 @pytest.mark.sumo
 def test_an_episode_with_people_is_the_same_whatever_ran_before_it() -> None:
-    """Seed 109 at 600 veh/h/lane, 600 people/h, the realistic preset: the same episode
-    before and after another one in the process. (Started from SUMO's saved warm-up
-    state, the people's walk came out otherwise after seed 108 had run: 249.88 s, then
-    249.98 s; and in a sweep a base AV met a person at 0.00 s of PET where, run alone, it
-    kept 9 s. With people each episode simulates its own warm-up.)"""
-    from leftturn.config import with_noise
+    """Seed 109 at 600 veh/h/lane, 600 people/h: the same episode before and after another
+    one in the process (the people's walk included, to the bit). (Started from SUMO's saved warm-up
+    state, the people's walk came out otherwise after seed 108 had run, here and under
+    the realistic preset, where the leader's 249.88 s became 249.98 s; and in a sweep a
+    base AV met a person at 0.00 s of PET where, run alone, it kept 9 s. With people each
+    episode simulates its own warm-up.)"""
     from leftturn.experiment.episode import run_episode
 
     walk = {"pedestrians": {"volume_pph": 600.0, "sidewalks": True}}
-    spec = with_noise(validate_scenario(walk).with_volume(600.0), "realistic")
+    spec = validate_scenario(walk).with_volume(600.0)
     a = run_episode(spec, strategy="base2", seed=109)
     run_episode(spec, strategy="base2", seed=108)
     b = run_episode(spec, strategy="base2", seed=109)
-    assert a.summary["leader_travel_time_s"] == b.summary["leader_travel_time_s"]
+    for key in (
+        "completed",
+        "sim_end_s",
+        "leader_travel_time_s",
+        "leader_min_pet_pedestrian_s",
+        "pedestrian_delay_s",
+    ):
+        x, y = a.summary[key], b.summary[key]
+        assert x == y or (x != x and y != y), key  # NaN: both timed out alike
     pd.testing.assert_frame_equal(a.pedestrians, b.pedestrians)
     pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
