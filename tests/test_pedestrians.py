@@ -219,6 +219,15 @@ def test_the_map_finds_the_crosswalks_the_turn_drives_over(tmp_path) -> None:
     assert target.tls == "C" and target.link_index >= 0
     lo, hi = target.band_m
     assert 0.0 <= lo < hi <= target.length_m
+    # Nobody waits inside the junction on a crosswalk: the approach arm's begins at the
+    # stop line, so there is no room to enter to wait (with crosswalks = "all" under a
+    # fixed program, a CAV waiting on it into the next phase met 83 people).
+    from leftturn.planning.gaps import hold_point_m
+
+    assert j.crosswalks[0].leader_in_m < 0.5
+    assert hold_point_m(j, 0.5, 1.0) == 0.0
+    bare = read_junction_map(ensure_network(load_scenario(None), tmp_path).net, load_scenario(None))
+    assert hold_point_m(bare, 0.5, 1.0) > 0.5
 
 
 @pytest.mark.sumo

@@ -390,9 +390,12 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
 
 def hold_point_m(junction: JunctionMap, buffer_in_m: float, stop_margin_m: float) -> float:
     """Where a turner waiting inside the junction stops, its front this far past its stop
-    line: short of the first conflict area by ``buffer_in_m`` (its own position error
-    included) and ``stop_margin_m``; 0 where there is no room, m."""
-    first = min(c.leader_in_m for c in junction.conflicts)
+    line: short of the first conflict area, and of the first crosswalk it drives over, by
+    ``buffer_in_m`` (its own position error included) and ``stop_margin_m``; 0 where there
+    is no room, m. (Never on a crosswalk: one that waited on the approach arm's crosswalk
+    into the next phase stood in the way of everyone walking on its green; with
+    ``crosswalks = "all"`` under a fixed program the CAV met 83 people so.)"""
+    first = min(leader_in for _, leader_in, _ in own_areas(junction))
     return max(first - buffer_in_m - stop_margin_m, 0.0)
 
 
