@@ -117,6 +117,71 @@ def test_the_true_crossing_lies_inside_the_prediction(u0, seen, change) -> None:
     assert leave <= iv.end_s - ENV.widen_s + 1e-9
 
 
+def test_a_tracked_person_is_widened_by_its_own_error() -> None:
+    """A camera 0.5 m/s off, 3 sigmas: read off one frame at 1.0 m/s a person may be
+    standing; the same reading from a settled track 0.1 m/s off walks (its own error)."""
+    camera = PersonEnvelope(SPEC, 1.0, position_std_m=1.0, speed_std_mps=0.5, sigmas=3.0)
+    raw = _person(3.0, speed=1.0)
+    (iv,) = occupations([raw], (CW,), 0.0, camera, unseen=False)[-1]
+    assert math.isinf(iv.end_s)
+    tracked = raw._replace(position_std_m=0.2, speed_std_mps=0.1)
+    (iv,) = occupations([tracked], (CW,), 0.0, camera, unseen=False)[-1]
+    # Out past the band's far side (4 m + body + 3 x 0.2 m) at 1.0 - 0.3 - 3 x 0.1 m/s.
+    far = 4.0 + PERSON_RADIUS_M + 0.6
+    assert iv.end_s == pytest.approx((far - 3.0) / max(1.0 - 0.6, SPEC.walk_speed_min_mps) + 1.0)
+
+
+def test_a_tracked_walkers_entry_is_reckoned_at_the_fastest_walk() -> None:
+    """A track lags a person who has just started: its entry is at the fastest walk (the
+    spec's fastest plus the camera's error), not at its tracked speed."""
+    camera = PersonEnvelope(SPEC, 1.0, position_std_m=1.0, speed_std_mps=0.5, sigmas=3.0)
+    tracked = _person(0.0, speed=1.0)._replace(position_std_m=0.2, speed_std_mps=0.1)
+    (iv,) = occupations([tracked], (CW,), 0.0, camera, unseen=False)[-1]
+    near = 2.0 - PERSON_RADIUS_M - 0.6
+    fastest = SPEC.walk_speed_max_mps + 3.0 * 0.5
+    assert iv.start_s == pytest.approx(near / fastest - 1.0)
+
+
+def test_the_people_tracker_narrows_the_cameras_error() -> None:
+    """A person walking east at 1.3 m/s, seen every 0.1 s by a camera 1 m and 0.5 m/s off
+    (seed 11): the first sighting carries the camera's error; over frames 50-300 the
+    tracked speed is off by about the track's settled error (RMS), far below the
+    camera's, and each sighting says that error."""
+    from leftturn.sensing.tracking import PeopleTracker
+
+    rng = np.random.default_rng(11)
+    tracker = PeopleTracker(1.0, 0.5)
+    pos_std, speed_std = tracker.steady_std(0.1)
+    assert speed_std < 0.25 and pos_std < 0.3
+    speed_errors, pos_errors = [], []
+    for k in range(300):
+        t = 0.1 * k
+        x = 1.3 * t
+        seen = PersonSighting("p", x + rng.normal(0, 1.0), rng.normal(0, 1.0),
+                              max(1.3 + rng.normal(0, 0.5), 0.0), 90.0)  # fmt: skip
+        (tr,) = tracker.update(t, (seen,))
+        if k == 0:
+            assert tr.position_std_m == pytest.approx(1.0)
+            assert tr.speed_std_mps == pytest.approx(0.5)
+        if k >= 50:
+            speed_errors.append(tr.speed_mps - 1.3)
+            pos_errors.append(tr.x_m - x)
+            assert tr.speed_std_mps == pytest.approx(speed_std, rel=1e-3)
+    assert 0.5 * speed_std < np.sqrt(np.mean(np.square(speed_errors))) < 1.5 * speed_std
+    assert 0.5 * pos_std < np.sqrt(np.mean(np.square(pos_errors))) < 1.5 * pos_std
+    # A person out of view ends its track: back in view, it starts from the raw error.
+    assert tracker.update(31.0, ()) == ()
+    (tr,) = tracker.update(31.1, (seen,))
+    assert tr.speed_std_mps == pytest.approx(0.5)
+
+
+def test_an_exact_camera_passes_people_through_its_tracker() -> None:
+    from leftturn.sensing.tracking import PeopleTracker
+
+    seen = (_person(1.0),)
+    assert PeopleTracker(0.0, 0.0).update(0.0, seen) is seen
+
+
 def _walk(pid: str, t0: float, x0: float, speed: np.ndarray, edge: str = ":C_c0") -> pd.DataFrame:
     t = t0 + 0.1 * np.arange(len(speed))
     x = x0 + np.concatenate([[0.0], np.cumsum(speed[:-1] * 0.1)])

@@ -67,6 +67,10 @@ class PersonSighting(NamedTuple):
     """Heading, SUMO's navigational degrees (0 north, clockwise)."""
     on_crossing: str | None = None
     """The crossing edge it walks on (None: a sidewalk or a walking area)."""
+    position_std_m: float | None = None
+    """Its tracker's position error, m, in each axis (None: the sensor's own)."""
+    speed_std_mps: float | None = None
+    """Its tracker's speed error, m/s (None: the sensor's own)."""
 
 
 class CrosswalkSignal(NamedTuple):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol, runtime_checkable
 
@@ -38,13 +38,13 @@ from leftturn.registry import Strategy, followers, strategies
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.localisation import Localiser
-from leftturn.sensing.pedestrians import PeopleCamera, roadside_people
+from leftturn.sensing.pedestrians import PeopleCamera, PeopleEyes, roadside_people
 from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
-from leftturn.sensing.tracking import DetectionTracker
+from leftturn.sensing.tracking import DetectionTracker, PeopleTracker
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
 from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
-from leftturn.state import CrosswalkSignal, LinkSignal, PersonState, VehicleState
+from leftturn.state import LinkSignal, VehicleState
 
 
 class Agent(Protocol):
@@ -101,6 +101,14 @@ class HearsWhoIsBehind(Protocol):
     """An agent told over V2V whether the vehicle behind it is automated (traffic)."""
 
     rear_automated: bool
+
+
+@runtime_checkable
+class SeesPeople(Protocol):
+    """An agent that sees people on foot (``[pedestrians]``): the episode loop gives its
+    eyes the people and the walk signals of each step."""
+
+    eyes: PeopleEyes | None
 
 
 @runtime_checkable
@@ -165,12 +173,8 @@ class BaseAVAgent:
     center_xy: tuple[float, float]
     """The junction's centre (what :meth:`reach_m` measures from), m."""
     decision_times_s: list[float] = field(default_factory=list)
-    people_camera: PeopleCamera | None = None
+    eyes: PeopleEyes | None = None
     """Its front camera for people (``[pedestrians]``; None: there are none)."""
-    people: Mapping[str, PersonState] = field(default_factory=dict)
-    """The people on foot at this step (set by the episode loop)."""
-    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
-    """The crosswalks' walk signals at this step (set by the episode loop)."""
     _last_cmd: float | None = field(default=None, init=False)
 
     def act(self, t_s, states, nearby, signal) -> float | None:
@@ -178,10 +182,8 @@ class BaseAVAgent:
         # The sensors draw from one generator: in this order, always (GPS, then camera).
         ego = self.localiser.update(self.gps.measure(t_s, own), self._last_cmd)
         front = self.tracker.update(self.front.measure(t_s, own, nearby))
-        if self.people_camera is not None:
-            front = replace(
-                front, people=self.people_camera.measure(own, self.people), walks=self.walks
-            )
+        if self.eyes is not None:
+            front = replace(front, people=self.eyes.see(t_s, own), walks=self.eyes.walks)
         obs = AVObservation(
             ego=ego,
             front=front,
@@ -223,14 +225,9 @@ class SituationAwareAgent:
     """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
     rear_automated: bool = False
     """The vehicle behind is a CAV that says so over V2V (set by the traffic loop)."""
-    people_camera: PeopleCamera | None = None
-    """Its front camera for people (``[pedestrians]``; None: there are none)."""
-    people: Mapping[str, PersonState] = field(default_factory=dict)
-    """The people on foot at this step (set by the episode loop)."""
-    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
-    """The crosswalks' walk signals at this step (set by the episode loop)."""
-    people_range_m: float = 0.0
-    """How far from the junction the roadside unit's camera reports people, m."""
+    eyes: PeopleEyes | None = None
+    """Its front camera for people, and the roadside unit's reach for them
+    (``[pedestrians]``; None: there are none)."""
     _last_cmd: float | None = field(default=None, init=False)
     _needs_windows: bool = field(default=False, init=False)
     """Does its controller say when it needs the areas (asked once, not every step)?"""
@@ -247,11 +244,11 @@ class SituationAwareAgent:
         ego = self.localiser.update(self.gps.measure(t_s, own), self._last_cmd)
         rear = self.rear.measure(t_s, own, others)
         front = self.tracker.update(self.front.measure(t_s, own, nearby))
-        if self.people_camera is not None:
-            cam = self.people_camera
-            front = replace(front, people=cam.measure(own, self.people), walks=self.walks)
-            seen = roadside_people(self.people, self.center_xy, self.people_range_m, cam.crossings)
-            message = self.rsu.broadcast(t_s, nearby, seen, self.walks)
+        if self.eyes is not None:
+            eyes = self.eyes
+            front = replace(front, people=eyes.see(t_s, own), walks=eyes.walks)
+            seen = roadside_people(eyes.people, self.center_xy, eyes.range_m, eyes.camera.crossings)
+            message = self.rsu.broadcast(t_s, nearby, seen, eyes.walks)
         else:
             message = self.rsu.broadcast(t_s, nearby)
         obs = CAVObservation(
@@ -622,7 +619,6 @@ def see_people(agent: Agent, spec: ScenarioSpec, junction: JunctionMap, rnd: Epi
         rnd.people_sensors,
         crossings,
     )
-    if hasattr(agent, "people_camera"):
-        agent.people_camera = camera  # type: ignore[attr-defined]
-    if hasattr(agent, "people_range_m"):
-        agent.people_range_m = reach + spec.pedestrians.sensing_range_m  # type: ignore[attr-defined]
+    if isinstance(agent, SeesPeople):
+        tracker = PeopleTracker(sens.front_camera_distance_std_m, sens.front_camera_speed_std_mps)
+        agent.eyes = PeopleEyes(camera, tracker, reach + spec.pedestrians.sensing_range_m)

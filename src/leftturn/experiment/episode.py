@@ -26,6 +26,7 @@ from leftturn.experiment.agents import (
     AsksForGaps,
     Commandable,
     ReportsIntent,
+    SeesPeople,
     TimesDecisions,
     check_names,
     make_agents,
@@ -784,9 +785,9 @@ class _Loop:
             walks.append((edge, CrosswalkSignal(green, 0.0 if green else soon)))
         seen = tuple(walks)
         for agent in self.agents.values():
-            if hasattr(agent, "people_camera") and agent.people_camera is not None:
-                agent.people = people  # type: ignore[attr-defined]
-                agent.walks = seen  # type: ignore[attr-defined]
+            if isinstance(agent, SeesPeople) and agent.eyes is not None:
+                agent.eyes.people = people
+                agent.eyes.walks = seen
 
     def result(self) -> EpisodeResult:
         """What the recording measures (at any step: an episode stopped early is measured

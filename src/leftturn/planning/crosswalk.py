@@ -92,20 +92,26 @@ def occupations(
     if not crosswalks:
         return out
     wide = env.widen_s
-    err = env.sigmas * env.position_std_m
-    speed_err = env.sigmas * env.speed_std_mps
-    faster = p.speed_change_mps + speed_err
     v_max = p.walk_speed_max_mps + env.sigmas * env.speed_std_mps
     v_min = p.walk_speed_min_mps
-    people = tuple(people)
+    # Each person's error: its tracker's, or the sensor's own.
+    people = tuple(
+        (
+            s,
+            env.sigmas * (env.position_std_m if s.position_std_m is None else s.position_std_m),
+            env.sigmas * (env.speed_std_mps if s.speed_std_mps is None else s.speed_std_mps),
+        )
+        for s in people
+    )
     for c in crosswalks:
         sig = (signals or {}).get(c.edge, WALKING)
         # Until its green a person at the kerb waits (a person on it walks on).
         not_before = 0.0 if sig.green else sig.green_in_s
-        lo, hi = c.band_m[0] - PERSON_RADIUS_M - err, c.band_m[1] + PERSON_RADIUS_M + err
-        half_w = 0.5 * c.width_m + PERSON_RADIUS_M + err
         ivs = out[c.key]
-        for s in people:
+        for s, err, speed_err in people:
+            lo, hi = c.band_m[0] - PERSON_RADIUS_M - err, c.band_m[1] + PERSON_RADIUS_M + err
+            half_w = 0.5 * c.width_m + PERSON_RADIUS_M + err
+            faster = p.speed_change_mps + speed_err
             u, w = c.along(s.x_m, s.y_m)
             dist = _to_band_m(u, w, lo, hi, half_w)
             if dist > p.sensing_range_m:
@@ -126,6 +132,10 @@ def occupations(
                     continue  # past the band, walking away
                 speed = abs(v_u)
                 enter = max(to_near, 0.0) * speed / (speed + faster)
+                if s.speed_std_mps is not None:
+                    # A track lags a person who has just started or sped up (SUMO's
+                    # people change speed at once): its entry at the fastest walk.
+                    enter = min(enter, max(to_near, 0.0) * speed / max(v_max, speed + faster))
                 leave = to_far * speed / max(speed - faster, v_min)
                 ivs.append(Interval(t_ref_s + enter - wide, t_ref_s + leave + wide))
                 continue

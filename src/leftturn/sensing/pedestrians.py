@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from leftturn.state import PersonSighting, PersonState, VehicleState
+from leftturn.sensing.tracking import PeopleTracker
+from leftturn.state import CrosswalkSignal, PersonSighting, PersonState, VehicleState
 
 
 def sighted(s: PersonState, crossings: frozenset[str], dx: float = 0.0, dy: float = 0.0,
@@ -75,3 +77,20 @@ class PeopleCamera:
             else:
                 out.append(sighted(s, self.crossings))
         return tuple(out)
+
+
+@dataclass
+class PeopleEyes:
+    """A leader's sight of people: its front camera and the tracker behind it, and what
+    the episode loop sets at each step (the people, the crosswalks' walk signals)."""
+
+    camera: PeopleCamera
+    tracker: PeopleTracker
+    range_m: float = 0.0
+    """How far from the junction the roadside unit's camera reports people, m."""
+    people: Mapping[str, PersonState] = field(default_factory=dict)
+    walks: tuple[tuple[str, CrosswalkSignal], ...] = ()
+
+    def see(self, t_s: float, own: VehicleState) -> tuple[PersonSighting, ...]:
+        """What the front camera sees of people at ``t_s``, tracked."""
+        return self.tracker.update(t_s, self.camera.measure(own, self.people))

@@ -1,4 +1,5 @@
-"""Tracking the front camera's opposing detections: noise filtered before it is used.
+"""Tracking the front camera's detections, of opposing cars and of people on foot: noise
+filtered before it is used.
 
 Each frame's detections are noisy independently, so the speed of a car read off one frame
 is off by the camera's full speed error, and an arrival time predicted from it by that
@@ -15,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from leftturn.sensing.sensors import Detection, FrontReading
+from leftturn.state import PersonSighting
 
 
 @dataclass
@@ -103,3 +105,108 @@ class DetectionTracker:
         # A car the camera no longer sees has left its view: its track ends.
         self._tracks = kept
         return FrontReading(t, tuple(out), reading.covered_m, reading.people, reading.walks)
+
+
+def _cv_matrices(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """A constant-velocity model's transition and process noise for [position, speed]."""
+    f = np.array([[1.0, dt], [0.0, 1.0]])
+    q = accel_std**2 * np.array([[dt**4 / 4.0, dt**3 / 2.0], [dt**3 / 2.0, dt**2]])
+    return f, q
+
+
+@dataclass
+class _PersonTrack:
+    x: np.ndarray
+    """[[x m, vx m/s], [y m, vy m/s]]: both axes share the one covariance."""
+    p: np.ndarray
+    t_s: float
+
+
+@dataclass
+class PeopleTracker:
+    """Constant-velocity tracks of the people a front camera sees (``[pedestrians]``).
+
+    Per frame the camera puts a person ``position_std_m`` off in each axis and its speed
+    ``speed_std_mps`` off (its heading is exact): taken 3 sigmas, a person walking at
+    1.3 m/s read off one frame may be standing, and so in the way. Each person's track
+    (the camera re-identifies a person from frame to frame: tracks are kept by the
+    person's id, association errors are not modelled) filters position and velocity in
+    both axes; every sighting it returns carries its own track's error
+    (:attr:`~leftturn.state.PersonSighting.position_std_m`, ``speed_std_mps``), the raw
+    one on a person's first frame, so an envelope widens each person by what is known of
+    it. SUMO's people change speed at once (they start from the kerb at their speed): the
+    lag of a track is not in its error, and :mod:`~leftturn.planning.crosswalk` reckons a
+    tracked walker's entry at the fastest walk. With a perfect camera the sightings pass
+    unchanged.
+
+    Parameters
+    ----------
+    position_std_m, speed_std_mps
+        The camera's error per sighting (each axis; speed).
+    accel_std_mps2
+        How much a person's velocity may wander between frames (process noise).
+    """
+
+    position_std_m: float
+    speed_std_mps: float
+    accel_std_mps2: float = 1.0
+    _tracks: dict[str, _PersonTrack] = field(default_factory=dict, init=False)
+
+    @property
+    def exact(self) -> bool:
+        return self.position_std_m == 0.0 and self.speed_std_mps == 0.0
+
+    def _r(self) -> np.ndarray:
+        return np.diag([max(self.position_std_m, 1e-3) ** 2, max(self.speed_std_mps, 1e-3) ** 2])
+
+    def steady_std(self, dt_s: float) -> tuple[float, float]:
+        """(position per axis, speed) error of a settled track, m and m/s."""
+        if self.exact:
+            return 0.0, 0.0
+        f, q = _cv_matrices(dt_s, self.accel_std_mps2)
+        r = self._r()
+        p = r
+        for _ in range(1000):
+            p = f @ p @ f.T + q
+            p = (np.eye(2) - p @ np.linalg.inv(p + r)) @ p
+        return math.sqrt(p[0, 0]), math.sqrt(p[1, 1])
+
+    def update(self, t_s: float, people: tuple[PersonSighting, ...]) -> tuple[PersonSighting, ...]:
+        """Fuse one frame's sightings at ``t_s``; return them tracked (as they are if the
+        camera is exact). A person the camera no longer sees has left its view: its track
+        ends."""
+        if self.exact:
+            return people
+        r = self._r()
+        kept: dict[str, _PersonTrack] = {}
+        out = []
+        for s in people:
+            heading = math.radians(s.angle_deg)
+            z = np.array(
+                [
+                    [s.x_m, s.speed_mps * math.sin(heading)],
+                    [s.y_m, s.speed_mps * math.cos(heading)],
+                ]
+            )
+            tr = self._tracks.get(s.pid)
+            if tr is None or t_s <= tr.t_s:
+                x, p = z, r
+            else:
+                f, q = _cv_matrices(t_s - tr.t_s, self.accel_std_mps2)
+                p = f @ tr.p @ f.T + q
+                gain = p @ np.linalg.inv(p + r)
+                x = tr.x @ f.T
+                x = x + (z - x) @ gain.T
+                p = (np.eye(2) - gain) @ p
+            kept[s.pid] = _PersonTrack(x, p, t_s)
+            out.append(
+                s._replace(
+                    x_m=float(x[0, 0]),
+                    y_m=float(x[1, 0]),
+                    speed_mps=float(math.hypot(x[0, 1], x[1, 1])),
+                    position_std_m=math.sqrt(p[0, 0]),
+                    speed_std_mps=math.sqrt(p[1, 1]),
+                )
+            )
+        self._tracks = kept
+        return tuple(out)
