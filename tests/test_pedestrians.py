@@ -5,6 +5,7 @@ metrics on hand-made traces, and real SUMO episodes."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -88,6 +89,66 @@ def test_at_its_red_a_person_waits_for_the_green() -> None:
     # One already on the crosswalk walks on whatever the signal.
     (iv,) = occupations([_person(0.0)], (CW,), 0.0, ENV, red, False)[-1]
     assert iv.start_s < 12.0
+
+
+def test_late_starters_may_step_off_on_a_walk_just_ended() -> None:
+    """With late starters (``late_share``), a person at the kerb whose walk ended less than
+    ``late_window_s`` ago may step off at once; after the window it waits for the green;
+    without late starters it always does."""
+    late = PersonEnvelope(PedestrianSpec(volume_pph=600.0, late_share=0.1), 1.0)
+    kerb = [_person(-0.5, speed=0.0, on=False)]
+    to_band = (2.0 - PERSON_RADIUS_M + 0.5) / SPEC.walk_speed_max_mps
+    just = {":C_c0": CrosswalkSignal(False, 30.0, 2.0)}
+    (iv,) = occupations(kerb, (CW,), 0.0, late, just, False)[-1]
+    assert iv.start_s == pytest.approx(to_band - 1.0)
+    (iv,) = occupations(kerb, (CW,), 0.0, ENV, just, False)[-1]
+    assert iv.start_s == pytest.approx(30.0 + to_band - 1.0)
+    long_ago = {":C_c0": CrosswalkSignal(False, 30.0, 6.0)}
+    (iv,) = occupations(kerb, (CW,), 0.0, late, long_ago, False)[-1]
+    assert iv.start_s == pytest.approx(30.0 + to_band - 1.0)
+
+
+def test_late_starters_are_drawn_after_everybody_else() -> None:
+    """The late coins come last from the people's generator: a seed's people (times,
+    directions, speeds) are the same whatever ``late_share``; about that share of them
+    starts late (seed 3, 1200 people/h over the warm-up and time limit: 289 people)."""
+    from leftturn.scenario.pedestrians import LATE_TYPE, Crosswalk, pedestrian_stream, person_lines
+
+    walked = (Crosswalk(":C_c0", ("C2N", "N2C"), True),)
+    spec = validate_scenario({"pedestrians": {"volume_pph": 1200.0}})
+    late_spec = validate_scenario({"pedestrians": {"volume_pph": 1200.0, "late_share": 0.3}})
+    on_time = pedestrian_stream(spec, np.random.default_rng(3), walked)
+    late = pedestrian_stream(late_spec, np.random.default_rng(3), walked)
+    assert len(on_time) > 250
+    assert [replace(p, late=False) for p in late] == on_time
+    share = np.mean([p.late for p in late])
+    assert 0.2 < share < 0.4  # 3 sigmas of a share of 0.3 over 289 people: 0.08
+    assert not any(p.late for p in on_time)
+    # Without late starters the scenario's identity is the one it had before they existed.
+    assert "late_share" not in spec.model_dump()["pedestrians"]
+    assert late_spec.model_dump()["pedestrians"]["late_share"] == 0.3
+
+    class _Net:  # the two side roads' sidewalk ends, as sumolib gives them
+        def getEdge(self, _):
+            class _E:
+                def getLength(self):
+                    return 50.0
+
+                def getToNode(self):
+                    class _N:
+                        def getID(self):
+                            return "C"
+
+                    return _N()
+
+            return _E()
+
+    lines = person_lines(_Net(), "C", walked, late[:20], 5.0)  # type: ignore[arg-type]
+    assert lines[0][1].strip() == (
+        f'<vType id="{LATE_TYPE}" vClass="pedestrian" jmDriveAfterRedTime="5.00"/>'
+    )
+    typed = [xml for _, xml in lines[1:] if f'type="{LATE_TYPE}"' in xml]
+    assert len(typed) == sum(p.late for p in late[:20])
 
 
 def test_someone_may_come_from_beyond_the_sensing_range() -> None:
@@ -371,6 +432,38 @@ def test_every_controller_keeps_people_safe_over_seeds(strategy, network_dir) ->
                 s = run_episode(spec, strategy=strategy, seed=seed, network_dir=network_dir).summary
                 assert s["safety_ok"], (noisy, volume, seed, s["safety_violation"])
                 assert not s["leader_min_pet_pedestrian_s"] < 2.0
+
+
+@pytest.mark.sumo
+@pytest.mark.slow
+def test_late_starters_step_off_on_red_only_within_the_window(network_dir) -> None:
+    """Under the fixed program (major green 40 s, walk with it, cycle 66 s) at 1200
+    people/h, seed 2401, 200 s: with every person a late starter some step onto the turn
+    road's crosswalk in the 5 s after its walk ended and none later in the red; with none,
+    nobody steps off on red. The CAV and base #2 keep people safe among them (bodies)."""
+    from leftturn.experiment.episode import run_episode
+
+    def red_entries(share: float, strategy: str) -> tuple[int, int]:
+        spec = validate_scenario(
+            {
+                "pedestrians": {"volume_pph": 1200.0, "late_share": share},
+                "signal": {"mode": "fixed"},
+                "simulation": {"time_limit_s": 200.0},
+            }
+        ).with_volume(600.0)
+        r = run_episode(spec, strategy=strategy, seed=2401, network_dir=network_dir)
+        assert r.summary["safety_ok"], r.summary["safety_violation"]
+        assert not r.summary["leader_min_pet_pedestrian_s"] < 2.0
+        ped = r.pedestrians
+        first = ped[ped.edge.map(pm.on_crossing)].groupby("vid").time_s.min() % 66.0
+        # Stepping off is decided on the walking area: on the crossing a step or so later.
+        return int(((first > 40.0) & (first <= 46.0)).sum()), int((first > 46.0).sum())
+
+    in_window, after = red_entries(1.0, "situation-aware")
+    assert in_window > 0 and after == 0
+    assert red_entries(0.0, "base2") == (0, 0)
+    in_window, after = red_entries(1.0, "base2")
+    assert in_window > 0 and after == 0
 
 
 @pytest.mark.sumo

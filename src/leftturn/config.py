@@ -507,6 +507,12 @@ class PedestrianSpec(_Spec):
     sensing_range_m: float = Field(40.0, gt=0.0, le=200.0)
     """How far from a crosswalk the roadside unit's camera reports people, m; one unseen
     beyond it may come walking at ``walk_speed_max_mps``."""
+    late_share: float = Field(0.0, ge=0.0, le=1.0)
+    """Share of people who are late starters: one reaching the kerb less than
+    ``late_window_s`` after its walk signal ended steps off anyway (the flashing "don't
+    walk"; SUMO's ``jmDriveAfterRedTime`` for people). 0: everybody waits for the green."""
+    late_window_s: float = Field(5.0, gt=0.0, le=30.0)
+    """How long after the walk signal ends a late starter still steps off, s."""
 
     @model_validator(mode="after")
     def _speeds(self) -> PedestrianSpec:
@@ -517,6 +523,16 @@ class PedestrianSpec(_Spec):
                 f"(got {lo:g}, {mean:g}, {hi:g})"
             )
         return self
+
+    @model_serializer(mode="wrap")
+    def _without_default_late(self, handler: Any) -> Any:
+        # Without late starters their window changes nothing: both stay out of the dump,
+        # so a scenario with people keeps the identity it had before they existed.
+        data = handler(self)
+        if isinstance(data, dict) and self.late_share == 0.0 and self.late_window_s == 5.0:
+            data.pop("late_share", None)
+            data.pop("late_window_s", None)
+        return data
 
     @property
     def enabled(self) -> bool:

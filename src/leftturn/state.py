@@ -75,10 +75,12 @@ class PersonSighting(NamedTuple):
 
 class CrosswalkSignal(NamedTuple):
     """A crosswalk's walk signal as the SPaT carries it: green now, or red until
-    ``green_in_s`` from now (inf: not known to turn green)."""
+    ``green_in_s`` from now (inf: not known to turn green), and red for ``red_for_s``
+    (inf: long ago)."""
 
     green: bool
     green_in_s: float = math.inf
+    red_for_s: float = math.inf
 
 
 WALKING = CrosswalkSignal(True)

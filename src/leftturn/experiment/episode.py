@@ -684,6 +684,8 @@ class _Loop:
         # with the walk signals of the crosswalks it drives over.
         self.people_on = spec.pedestrians.enabled
         self.walk_links = [(c.edge, c.tls, c.link_index) for c in truth.crosswalks if c.tls]
+        self._red_since: dict[str, float] = {}
+        """When each crosswalk's walk signal was first seen red, s (late starters)."""
         self.desired_mps: dict[str, float] = {}
         if self.people_on:
             sim.watch_people()
@@ -782,7 +784,14 @@ class _Loop:
             (sig,) = self.sim.signal(tls, (link,))
             green = sig.state in "gG"
             soon = sig.time_to_change_s if sig.next_state in "gG" else math.inf
-            walks.append((edge, CrosswalkSignal(green, 0.0 if green else soon)))
+            if green:
+                self._red_since.pop(edge, None)
+                walks.append((edge, CrosswalkSignal(True, 0.0)))
+                continue
+            # Red since it was first seen red (at the loop's start: as if just now, which
+            # late starters make the cautious reading).
+            since = self._red_since.setdefault(edge, t)
+            walks.append((edge, CrosswalkSignal(False, soon, t - since)))
         seen = tuple(walks)
         for agent in self.agents.values():
             if isinstance(agent, SeesPeople) and agent.eyes is not None:

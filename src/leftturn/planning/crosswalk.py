@@ -16,7 +16,8 @@ the position error, from when it can first step into it until it has surely left
   ``speed_change_mps``, if faster), on without end
   (a person at the kerb may step off at any moment: it is in the way until seen walking);
 - at its red: as standing, but not before the walk signal turns green (people never yield
-  to a turning vehicle, and start on their green; late starters are not modelled);
+  to a turning vehicle, and start on their green), unless the scenario has late starters
+  (``late_share``) and the walk ended less than ``late_window_s`` ago: then at once;
 - unseen beyond ``sensing_range_m``: one may come at the fastest walking speed, from then on.
 
 Each occupation is widened on both sides by the pedestrians' margin over the vehicles'
@@ -105,8 +106,10 @@ def occupations(
     )
     for c in crosswalks:
         sig = (signals or {}).get(c.edge, WALKING)
-        # Until its green a person at the kerb waits (a person on it walks on).
-        not_before = 0.0 if sig.green else sig.green_in_s
+        # Until its green a person at the kerb waits (a person on it walks on), unless
+        # a late starter may still step off on the walk signal's end.
+        late = p.late_share > 0.0 and sig.red_for_s < p.late_window_s
+        not_before = 0.0 if sig.green or late else sig.green_in_s
         ivs = out[c.key]
         for s, err, speed_err in people:
             lo, hi = c.band_m[0] - PERSON_RADIUS_M - err, c.band_m[1] + PERSON_RADIUS_M + err

@@ -265,7 +265,9 @@ def build_scenario(
             raise ValueError("build_scenario: [pedestrians] needs the pedestrian generator")
         walked = walked_crosswalks(spec, crosswalks(net, roads), roads)
         people = pedestrian_stream(spec, pedestrian_rng, walked)
-        extra["persons"] = person_lines(net, roads.junction, walked, people)
+        extra["persons"] = person_lines(
+            net, roads.junction, walked, people, spec.pedestrians.late_window_s
+        )
     routes = write_routes(
         spec,
         vehicles,

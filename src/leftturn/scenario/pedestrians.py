@@ -5,6 +5,7 @@ vehicles: one seed gives every strategy the same people."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,13 @@ class Pedestrian:
     reverse: bool
     """Walks from ``sides[1]`` to ``sides[0]`` (else the other way)."""
     speed_mps: float
+    late: bool = False
+    """A late starter (``late_share``): steps off on a walk signal ended less than
+    ``late_window_s`` ago."""
+
+
+LATE_TYPE = "ped_late"
+"""SUMO's type of the late starters (the rest walk as SUMO's default pedestrian)."""
 
 
 def _walkable(edge) -> bool:
@@ -107,19 +115,36 @@ def pedestrian_stream(
             for t, r, v in zip(times, reverse, speeds, strict=False)
         ]
     drawn.sort()
+    # Drawn after everything else: the same seed gives the same people whatever the share.
+    late = rng.random(len(drawn)) < p.late_share if p.late_share > 0.0 else [False] * len(drawn)
     return [
-        Pedestrian(f"{PEDESTRIAN_PREFIX}{k}", t, edge, r, v)
-        for k, (t, edge, r, v) in enumerate(drawn)
+        Pedestrian(f"{PEDESTRIAN_PREFIX}{k}", t, edge, r, v, bool(lt))
+        for k, ((t, edge, r, v), lt) in enumerate(zip(drawn, late, strict=True))
     ]
 
 
 def person_lines(
-    net: sumolib.net.Net, junction: str, walked: tuple[Crosswalk, ...], people: list[Pedestrian]
+    net: sumolib.net.Net,
+    junction: str,
+    walked: tuple[Crosswalk, ...],
+    people: list[Pedestrian],
+    late_window_s: float = 0.0,
 ) -> list[tuple[float, str]]:
     """(depart s, XML) of each person: from the sidewalk of one side road, ``WALK_IN_M``
     before the junction, over its crosswalk, to the other side's sidewalk as far beyond.
-    SUMO's pedestrians have priority on a crossing with its walk signal, and keep walking."""
+    SUMO's pedestrians have priority on a crossing with its walk signal, and keep walking.
+    Late starters walk as :data:`LATE_TYPE`, which steps onto a crossing whose walk signal
+    ended less than ``late_window_s`` ago (its type first, at ``-inf``)."""
     by_edge = {c.edge: c for c in walked}
+    lines: list[tuple[float, str]] = []
+    if any(p.late for p in people):
+        lines.append(
+            (
+                -math.inf,
+                f'    <vType id="{LATE_TYPE}" vClass="pedestrian" '
+                f'jmDriveAfterRedTime="{late_window_s:.2f}"/>',
+            )
+        )
 
     def near(edge_id: str) -> float:
         edge = net.getEdge(edge_id)
@@ -128,7 +153,6 @@ def person_lines(
         # Near the junction end: the end of a road into it, the start of one out of it.
         return length - d if edge.getToNode().getID() == junction else d
 
-    lines = []
     for p in people:
         a, b = by_edge[p.crosswalk].sides
         if p.reverse:
@@ -136,7 +160,9 @@ def person_lines(
         lines.append(
             (
                 p.depart_s,
-                f'    <person id="{p.pid}" depart="{p.depart_s:.3f}" departPos="{near(a):.2f}">\n'
+                f'    <person id="{p.pid}" depart="{p.depart_s:.3f}" departPos="{near(a):.2f}"'
+                + (f' type="{LATE_TYPE}"' if p.late else "")
+                + ">\n"
                 f'        <walk from="{a}" to="{b}" arrivalPos="{near(b):.2f}" '
                 f'speed="{p.speed_mps:.4f}"/>\n'
                 "    </person>",
