@@ -7,7 +7,6 @@ Specs are values: a sweep swaps instances, nothing reads class constants.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import tomllib
 from collections import Counter
@@ -26,6 +25,7 @@ from pydantic import (
 )
 
 from leftturn.errors import InputError, require_regular
+from leftturn.provenance import file_sha256
 
 # A through lane cannot carry more than about 1800-1900 veh/h (HCM base saturation flow).
 SATURATION_VPHPL = 1800.0
@@ -969,7 +969,7 @@ def resolve_net_file(data: dict[str, Any], base: Path, source: str) -> dict[str,
     path = Path(net["net_file"])
     path = path if path.is_absolute() else (base / path)
     require_regular(path, f"{source}: network.net_file:", "a SUMO network")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = file_sha256(path)
     return {**data, "network": {**net, "net_file": str(path.resolve()), "net_file_sha256": digest}}
 
 

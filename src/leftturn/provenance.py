@@ -42,6 +42,12 @@ def leftturn_version() -> str:
     return f"{__version__}+src.{source_hash()}" if _in_checkout() else __version__
 
 
+def file_sha256(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes: the one content identity of networks, route files
+    and cache entries."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def json_hash(data: Any, n: int = 16) -> str:
     """SHA-256 (``n`` hex digits) of a JSON-able value, independent of key order."""
     blob = json.dumps(data, sort_keys=True, separators=(",", ":"))

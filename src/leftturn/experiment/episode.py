@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -39,7 +38,7 @@ from leftturn.metrics import episode as m
 from leftturn.metrics import pedestrians as pm
 from leftturn.metrics import traffic as tm
 from leftturn.metrics.ssm import collision_typed, ssm_pair
-from leftturn.provenance import json_hash, leftturn_version, scenario_hash
+from leftturn.provenance import file_sha256, json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics, sweep_dimensions
 from leftturn.scenario.build import ScenarioFiles, build_scenario
 from leftturn.scenario.demand import FOLLOWER_ID, LEADER_ID, OPPOSING_PREFIX
@@ -610,8 +609,8 @@ def warm_state(
     cfg = files.sumocfg.read_text()
     key = json_hash(
         {
-            "net": hashlib.sha256(files.network.net.read_bytes()).hexdigest(),
-            "routes": hashlib.sha256(files.routes.read_bytes()).hexdigest(),
+            "net": file_sha256(files.network.net),
+            "routes": file_sha256(files.routes),
             # The options, without the paths that name where the files happen to lie.
             "config": re.sub(r"<input>.*?</input>", "", cfg, flags=re.S),
             "until_s": until,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import shutil
@@ -16,7 +15,7 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError, require_regular
-from leftturn.provenance import json_hash
+from leftturn.provenance import file_sha256, json_hash
 from leftturn.scenario.demand import (
     OpposingVehicle,
     opposing_stream,
@@ -77,7 +76,7 @@ def external_network(spec: ScenarioSpec) -> NetworkFiles:
     """The user's network file, checked against the content the spec was loaded with."""
     path = Path(spec.network.net_file or "")
     require_regular(path, "network.net_file:", "a SUMO network")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = file_sha256(path)
     if spec.network.net_file_sha256 not in (None, digest):
         raise InputError(
             f"network.net_file: {path} changed since the scenario was loaded; load it again"
@@ -130,13 +129,9 @@ def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
 _MANIFEST = "manifest.json"
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _write_manifest(directory: Path) -> None:
     files = sorted(p for p in directory.iterdir() if p.is_file() and p.name != _MANIFEST)
-    manifest = {p.name: _digest(p) for p in files}
+    manifest = {p.name: file_sha256(p) for p in files}
     (directory / _MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True))
 
 
@@ -149,7 +144,7 @@ def _verified(directory: Path) -> bool:
             isinstance(manifest, dict)
             and "net.net.xml" in manifest
             and names == set(manifest)
-            and all(_digest(directory / n) == h for n, h in manifest.items())
+            and all(file_sha256(directory / n) == h for n, h in manifest.items())
         )
     except (OSError, ValueError):
         return False

@@ -22,12 +22,14 @@ import sumolib
 
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
+from leftturn.provenance import file_sha256
 from leftturn.scenario.roads import (
     Chain,
     Corridor,
     Roads,
     corridor,
     find_roads,
+    junction_crossings,
     load_net,
     via_lanes,
 )
@@ -919,17 +921,13 @@ def _crosswalk_areas(
     """The crosswalks of ``junction`` the leader's body sweeps over along ``turn`` (from
     its approach lane over the junction onto its road; the stop line at ``turn_line_m``),
     nearest the stop line first."""
-    crossings = [
-        edge
-        for edge in net.getEdges(withInternal=True)
-        if edge.getFunction() == "crossing" and edge.getID().startswith(f":{junction}_")
-    ]
+    crossings = junction_crossings(net, junction)
     if not crossings:
         return ()
     end = min(polyline_length(turn), turn_line_m + turn_inside_m + 2.0 * length_m)
     grid = np.arange(turn_line_m, end + 1e-9, _GRID_M)
     bodies = _bodies_along(turn, grid, length_m, width_m)
-    links = _crossing_links(str(net_path.resolve()), hashlib_of(net_path))
+    links = _crossing_links(str(net_path.resolve()), file_sha256(net_path))
     found = []
     for edge in crossings:
         lane = edge.getLanes()[0]
@@ -967,12 +965,6 @@ def _crosswalk_areas(
         CrosswalkArea(-1 - k, e, a, b, o, u, n, wd, band, tls, link)
         for k, (a, e, b, o, u, n, wd, band, tls, link) in enumerate(found)
     )
-
-
-def hashlib_of(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @functools.lru_cache(maxsize=32)

@@ -14,7 +14,7 @@ import sumolib
 from leftturn.config import ScenarioSpec
 from leftturn.errors import InputError
 from leftturn.scenario.demand import truncated_normal
-from leftturn.scenario.roads import Roads
+from leftturn.scenario.roads import Roads, junction_crossings
 
 PEDESTRIAN_PREFIX = "ped"
 WALK_IN_M = 8.0
@@ -61,10 +61,7 @@ def crosswalks(net: sumolib.net.Net, roads: Roads) -> tuple[Crosswalk, ...]:
     """The crosswalks of the study junction that join the sidewalks of a two-way road's two
     directions, the one over the leader's turn road marked ``target``."""
     out = []
-    node = net.getNode(roads.junction)
-    for edge in net.getEdges(withInternal=True):
-        if edge.getFunction() != "crossing" or not edge.getID().startswith(f":{node.getID()}_"):
-            continue
+    for edge in junction_crossings(net, roads.junction):
         crossed = [e for e in edge.getCrossingEdges() if _walkable(e)]
         if len(crossed) != 2:
             continue

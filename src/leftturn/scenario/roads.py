@@ -160,6 +160,21 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
     return out
 
 
+def junction_crossings(net: sumolib.net.Net, junction: str) -> list:
+    """The crossing edges (crosswalks) of ``junction``: those of its internal lanes (a
+    junction's own list, not a search of every edge of a city's network)."""
+    out, seen = [], set()
+    for lane_id in net.getNode(junction).getInternal():
+        eid = lane_id.rsplit("_", 1)[0]
+        if eid in seen or not net.hasEdge(eid):
+            continue
+        seen.add(eid)
+        edge = net.getEdge(eid)
+        if edge.getFunction() == "crossing":
+            out.append(edge)
+    return out
+
+
 def load_net(path: Path) -> sumolib.net.Net:
     """The network file at ``path``, read with its internal lanes and signal programs,
     once per content: the episodes of a sweep read one network again and again (an
