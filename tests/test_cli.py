@@ -229,6 +229,7 @@ def test_bench_refuses_bad_input_at_once(tmp_path: Path) -> None:
 
 
 @pytest.mark.sumo
+@pytest.mark.slow  # 13 s: the default suite keeps under 5 minutes on 2 cores
 def test_bench_measures_every_row(tmp_path: Path) -> None:
     """One episode per strategy: every row is there, with a value (what they are worth is
     the bench's to say, not a test's)."""

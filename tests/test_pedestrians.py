@@ -151,6 +151,23 @@ def test_late_starters_are_drawn_after_everybody_else() -> None:
     assert len(typed) == sum(p.late for p in late[:20])
 
 
+def test_a_person_standing_on_a_swept_walking_area_is_in_the_way() -> None:
+    """A walking area the turn sweeps (a corner, a refuge island): a person standing on it
+    is in the way at once, until it leaves, and one walking over it is not read as
+    walking along the area's axis (it is no crosswalk). On a Bad Hersfeld import a person
+    waited at its red on the island between two crossings, in the turn's path: the
+    envelope had them waiting out of the way, and the CAV hit them. (A walking area has
+    no walk signal of its own: nobody waits for one there.)"""
+    island = CrosswalkArea(-3, ":J_w6", 25.0, 28.0, (0.0, 0.0), (1.0, 0.0), 3.0, 1.0,
+                           (0.0, 3.0), walking_area=True)  # fmt: skip
+    standing = PersonSighting("p", 1.5, 0.0, 0.0, 0.0, ":J_w6")
+    (iv,) = occupations([standing], (island,), 10.0, ENV, None, False)[-3]
+    assert iv.start_s == pytest.approx(10.0 - 1.0) and math.isinf(iv.end_s)
+    walking = standing._replace(speed_mps=1.3, angle_deg=90.0)
+    (iv,) = occupations([walking], (island,), 10.0, ENV, None, False)[-3]
+    assert math.isinf(iv.end_s)
+
+
 def test_someone_may_come_from_beyond_the_sensing_range() -> None:
     (iv,) = occupations([], (CW,), 5.0, ENV, unseen=True)[-1]
     assert iv.start_s == pytest.approx(5.0 + SPEC.sensing_range_m / SPEC.walk_speed_max_mps - 1.0)
@@ -337,9 +354,9 @@ def test_the_map_finds_the_crosswalks_the_turn_drives_over(tmp_path) -> None:
     spec = validate_scenario(PEOPLE)
     files = ensure_network(spec, tmp_path)
     j = read_junction_map(files.net, spec)
-    edges = [c.edge for c in j.crosswalks]
-    assert len(edges) == 2  # the approach arm's and the turn road's
-    target = j.crosswalks[-1]
+    crossings = [c for c in j.crosswalks if not c.walking_area]
+    assert len(crossings) == 2  # the approach arm's and the turn road's
+    target = crossings[-1]
     # The turn road's crosswalk comes after every opposing lane's area along the turn.
     assert target.leader_in_m > max(c.leader_in_m for c in j.conflicts)
     assert target.tls == "C" and target.link_index >= 0
@@ -354,6 +371,21 @@ def test_the_map_finds_the_crosswalks_the_turn_drives_over(tmp_path) -> None:
     assert hold_point_m(j, 0.5, 1.0) == 0.0
     bare = read_junction_map(ensure_network(load_scenario(None), tmp_path).net, load_scenario(None))
     assert hold_point_m(bare, 0.5, 1.0) > 0.5
+    # The turn's body sweeps over the corner beyond the turn road's crosswalk too, where
+    # people stand: a walking area in the map, unsignalled, its covered part inside it.
+    import shapely
+
+    from leftturn.scenario.roads import load_net
+
+    (corner,) = [c for c in j.crosswalks if c.walking_area]
+    assert corner.edge == ":C_w1" and corner.tls is None
+    assert corner.leader_in_m > target.leader_in_m
+    shape = load_net(files.net).getEdge(corner.edge).getLanes()[0].getShape()
+    ox, oy = corner.origin_xy
+    ux, uy = corner.axis
+    mid = 0.5 * (corner.band_m[0] + corner.band_m[1])
+    centre = shapely.Point(ox + ux * mid, oy + uy * mid)
+    assert shapely.polygons([p[:2] for p in shape]).buffer(0.5).contains(centre)
 
 
 @pytest.mark.sumo

@@ -172,6 +172,7 @@ SMALL = ("--volumes", "800", "--seeds", "1-6", "--strategies", "base1,situation-
 
 
 @pytest.mark.sumo
+@pytest.mark.slow  # 20 s: the default suite keeps under 5 minutes on 2 cores
 def test_resume_after_sigkill(tmp_path: Path) -> None:
     killed = tmp_path / "killed.sqlite"
     proc = subprocess.Popen(

@@ -606,7 +606,7 @@ def see_people(agent: Agent, spec: ScenarioSpec, junction: JunctionMap, rnd: Epi
     for them: the sensing range around every crosswalk it drives over."""
     sens = spec.sensors
     assert rnd.people_sensors is not None  # from_seed makes it
-    crossings = frozenset(c.edge for c in junction.crosswalks)
+    crossings = frozenset(c.edge for c in junction.crosswalks if not c.walking_area)
     cx, cy = junction.center_xy
     reach = max(
         math.hypot(c.origin_xy[0] - cx, c.origin_xy[1] - cy) + c.length_m

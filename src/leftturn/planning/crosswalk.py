@@ -31,6 +31,8 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import shapely
+
 from leftturn.config import PedestrianSpec, ScenarioSpec
 from leftturn.planning.conflicts import Interval
 from leftturn.scenario.geometry import CrosswalkArea
@@ -116,13 +118,17 @@ def occupations(
             half_w = 0.5 * c.width_m + PERSON_RADIUS_M + err
             faster = p.speed_change_mps + speed_err
             u, w = c.along(s.x_m, s.y_m)
-            dist = _to_band_m(u, w, lo, hi, half_w)
+            dist = (
+                _to_area_m(s.x_m, s.y_m, c.covered_xy, PERSON_RADIUS_M + err)
+                if c.covered_xy
+                else _to_band_m(u, w, lo, hi, half_w)
+            )
             if dist > p.sensing_range_m:
                 continue
             heading = math.radians(s.angle_deg)
             vx, vy = s.speed_mps * math.sin(heading), s.speed_mps * math.cos(heading)
             v_u = vx * c.axis[0] + vy * c.axis[1]
-            on_it = abs(w) <= half_w and s.on_crossing == c.edge
+            on_it = abs(w) <= half_w and s.on_crossing == c.edge and not c.walking_area
             # Walking, even slowed by the speed error: a person read as walking at 1 m/s
             # by a camera 0.5 m/s off (3 sigmas) may be standing.
             walking = s.speed_mps - speed_err >= STANDING_MPS
@@ -158,6 +164,11 @@ def occupations(
             ivs.append(Interval(t_ref_s + p.sensing_range_m / v_max - wide, math.inf))
         ivs.sort()
     return out
+
+
+def _to_area_m(x: float, y: float, polygon, reach_m: float) -> float:
+    """Distance from a point to a (convex) polygon, less ``reach_m`` (at least 0), m."""
+    return max(shapely.distance(shapely.Point(x, y), shapely.Polygon(polygon)) - reach_m, 0.0)
 
 
 def _to_band_m(u: float, w: float, lo: float, hi: float, half_w: float) -> float:

@@ -195,6 +195,12 @@ class CrosswalkArea:
     tls: str | None = None
     """Its walk signal: the traffic light and link index (None: unsignalled)."""
     link_index: int = -1
+    walking_area: bool = False
+    """A walking area the turn sweeps (a corner, a refuge island), not a crossing: people
+    stand and turn on it, they do not walk over it along its axis."""
+    covered_xy: tuple[tuple[float, float], ...] = ()
+    """A walking area's part the body covers (polygon vertices, m; its frame's box is
+    larger): a person is in the way by its distance to this."""
 
     def along(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(m along the axis from its start, m across it) of a point."""
@@ -960,11 +966,80 @@ def _crosswalk_areas(
                 link,
             )
         )
+    areas = _walking_areas_swept(net, junction, turn, turn_line_m, grid, bodies, length_m, width_m)
+    covered = {row[1]: row[-1] for row in areas}
+    found += [row[:-1] for row in areas]
     found.sort()
     return tuple(
-        CrosswalkArea(-1 - k, e, a, b, o, u, n, wd, band, tls, link)
+        CrosswalkArea(
+            -1 - k, e, a, b, o, u, n, wd, band, tls, link, e in covered, covered.get(e, ())
+        )
         for k, (a, e, b, o, u, n, wd, band, tls, link) in enumerate(found)
     )
+
+
+_WALKING_AREA_M2 = 0.05
+"""A walking area the turn's body covers more of than this is one people may stand in its
+way on, m² (a refuge island a city import's turn path cuts over)."""
+
+
+def _walking_areas_swept(net, junction, turn, turn_line_m, grid, bodies, length_m, width_m):
+    """The walking areas of ``junction`` (a corner, a refuge island) the leader's body
+    sweeps over, as crosswalk areas (their rows for :func:`_crosswalk_areas`): a frame
+    along the turn's heading there, around the part the body covers, unsignalled. On a
+    city import netconvert's island between two crossings of a divided road may lie in a
+    turn's path: a CAV met a person waiting there (Bad Hersfeld, seed 3001). A person on
+    it is beside every crosswalk, so the envelope keeps it in the way until seen walking
+    away."""
+    rows = []
+    node = net.getNode(junction)
+    # SUMO lists a junction's walking areas among its incoming lanes, not its internal ones.
+    areas = {e.getID(): e for e in (*node.getIncoming(), *node.getOutgoing())}
+    for eid, edge in sorted(areas.items()):
+        if edge.getFunction() != "walkingarea":
+            continue
+        shape = np.array(edge.getLanes()[0].getShape(), dtype=float)[:, :2]
+        if len(shape) < 3:
+            continue
+        area = shapely.make_valid(shapely.polygons(shape))
+        covered_m2 = shapely.area(shapely.intersection(bodies, area))
+        if covered_m2.max() <= _WALKING_AREA_M2:
+            continue
+        span = _overlap_range(turn, grid, bodies, area, length_m, width_m)
+        if span is None:
+            continue
+        hit = bodies[covered_m2 > _OVERLAP_M2]
+        covered = shapely.intersection(shapely.union_all(hit), area)
+        # The frame: along the turn's heading where the body first covers the area.
+        first = float(grid[int(np.flatnonzero(covered_m2 > _OVERLAP_M2)[0])])
+        d = point_at(turn, first + 0.5) - point_at(turn, first)
+        ux, uy = d / max(float(np.hypot(*d)), 1e-9)
+        pts = shapely.get_coordinates(covered)
+        u = pts[:, 0] * ux + pts[:, 1] * uy
+        w = -pts[:, 0] * uy + pts[:, 1] * ux
+        u0, u1, w0, w1 = float(u.min()), float(u.max()), float(w.min()), float(w.max())
+        wm = 0.5 * (w0 + w1)
+        # origin = u0 along the axis, wm across it (left normal (-uy, ux)).
+        ox, oy = u0 * ux - wm * uy, u0 * uy + wm * ux
+        rows.append(
+            (
+                float(span[0] - turn_line_m),
+                eid,
+                float(span[1] - turn_line_m - length_m),
+                (float(ox), float(oy)),
+                (float(ux), float(uy)),
+                u1 - u0,
+                w1 - w0,
+                (0.0, u1 - u0),
+                None,
+                -1,
+                tuple(
+                    (float(x), float(y))
+                    for x, y in shapely.get_coordinates(shapely.convex_hull(covered))
+                ),
+            )
+        )
+    return rows
 
 
 @functools.lru_cache(maxsize=32)

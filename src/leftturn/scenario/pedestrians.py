@@ -58,16 +58,63 @@ def _walkable(edge) -> bool:
 
 
 def crosswalks(net: sumolib.net.Net, roads: Roads) -> tuple[Crosswalk, ...]:
-    """The crosswalks of the study junction that join the sidewalks of a two-way road's two
-    directions, the one over the leader's turn road marked ``target``."""
+    """The crosswalks of the study junction, the one over the leader's turn road marked
+    ``target``: one over a two-way road joins the sidewalks of its two directions; one over
+    a single carriageway (a divided road, a one-way street: most of a city import's) joins
+    the sidewalks its two ends reach, over a refuge island and the next crossing if
+    there is one."""
     out = []
     for edge in junction_crossings(net, roads.junction):
         crossed = [e for e in edge.getCrossingEdges() if _walkable(e)]
-        if len(crossed) != 2:
+        if len(crossed) == 2:
+            ids = tuple(sorted(e.getID() for e in crossed))
+            out.append(Crosswalk(edge.getID(), ids, roads.turn_edge in ids))  # type: ignore[arg-type]
             continue
-        ids = tuple(sorted(e.getID() for e in crossed))
-        out.append(Crosswalk(edge.getID(), ids, roads.turn_edge in ids))  # type: ignore[arg-type]
+        sides = _end_sidewalks(edge)
+        if sides is not None:
+            over = {e.getID() for e in edge.getCrossingEdges()}
+            out.append(Crosswalk(edge.getID(), sides, roads.turn_edge in over))
     return tuple(sorted(out, key=lambda c: (not c.target, c.edge)))
+
+
+_ISLANDS = 3
+"""How many crossings beyond a refuge island a crosswalk's far side is looked for."""
+
+
+def _end_sidewalks(crossing) -> tuple[str, str] | None:
+    """A sidewalk at each end of ``crossing`` (a normal edge's walkable lane on the walking
+    area there, or past a refuge island and its next crossing), the crossed road's own
+    first; None where an end leads to no sidewalk."""
+    lane = crossing.getLanes()[0]
+    crossed = {e.getID() for e in crossing.getCrossingEdges()}
+
+    def sidewalks(area) -> list[str]:
+        found = {
+            x.getEdge().getID()
+            for x in (*area.getIncoming(), *area.getOutgoingLanes())
+            if x.getEdge().getFunction() == "" and x.allows("pedestrian")
+        }
+        return sorted(found, key=lambda e: (e not in crossed, e))
+
+    def reach(areas) -> str | None:
+        seen = {crossing.getID()}
+        frontier = list(areas)
+        for _ in range(_ISLANDS + 1):
+            nxt = []
+            for area in frontier:
+                found = sidewalks(area)
+                if found:
+                    return found[0]
+                for out in area.getOutgoingLanes():
+                    e = out.getEdge()
+                    if e.getFunction() == "crossing" and e.getID() not in seen:
+                        seen.add(e.getID())
+                        nxt += out.getOutgoingLanes()
+            frontier = nxt
+        return None
+
+    a, b = reach(lane.getIncoming()), reach(lane.getOutgoingLanes())
+    return None if a is None or b is None or a == b else (a, b)
 
 
 def walked_crosswalks(spec: ScenarioSpec, found: tuple[Crosswalk, ...], roads: Roads):
