@@ -300,6 +300,17 @@ def test_one_who_crossed_first_and_slowed_after_did_not_yield() -> None:
     assert out["leader_min_pet_pedestrian_s"] > 0.0
 
 
+def test_one_slowed_in_a_crowd_long_after_the_car_did_not_yield() -> None:
+    """The person who stopped for the car (above), had the car passed 10 s earlier: the
+    same slowing is no forced yield (it came to the path long after the car had gone)."""
+    v = np.full(100, 1.4)
+    v[10:40] = 0.0
+    people = _walk("p", 0.0, 2.1, v)
+    out = pm.summary(people, {"leader": _car(-10.0, 80)}, "leader", {"p": 1.4}, 0.1)
+    assert out["pedestrian_forced_yields"] == 0
+    assert out["leader_min_pet_pedestrian_s"] > 3.0
+
+
 def test_delay_is_the_time_lost_against_its_own_pace() -> None:
     v = np.full(50, 1.0)
     v[:20] = 0.0  # 2 s standing

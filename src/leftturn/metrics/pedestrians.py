@@ -112,18 +112,21 @@ def collisions(people: Mapping[str, bodies.Track], vehicles: Mapping[str, bodies
 def forced_yields(
     people: pd.DataFrame, encounters: list[bodies.Encounter], desired_mps: Mapping[str, float]
 ) -> int:
-    """People who came to the area they shared with the leader after it had entered, and
-    on the crosswalk in the ``FORCED_WINDOW_S`` before their own entry (from no earlier
-    than that before the leader's) went slower than their own pace by more than
-    ``FORCED_SLOWDOWN_MPS``: stopped or slowed for it. (One who crossed first and slowed
-    afterwards, stepping aside on the far kerb, did not yield.)"""
+    """People who came to the area they shared with the leader after it had entered, at
+    most ``FORCED_WINDOW_S`` after it had left, and on the crosswalk in the
+    ``FORCED_WINDOW_S`` before their own entry (from no earlier than that before the
+    leader's) went slower than their own pace by more than ``FORCED_SLOWDOWN_MPS``:
+    stopped or slowed for it. (One who crossed first and slowed afterwards, stepping aside
+    on the far kerb, did not yield; nor did one who slowed in a crowd on the crosswalk
+    long after the car had gone: on a Bad Hersfeld import a person jostled to 0.8 m/s
+    came to the car's path 43 s after it.)"""
     if not encounters:
         return 0
     count = 0
     by_pid = {pid: g for pid, g in people.groupby("vid", sort=False)}
     for e in encounters:
         rows = by_pid.get(e.other)
-        if rows is None or e.foe[0] < e.subject[0]:
+        if rows is None or e.foe[0] < e.subject[0] or e.foe[0] > e.subject[1] + FORCED_WINDOW_S:
             continue
         t = rows["time_s"]
         lo = max(e.foe[0], e.subject[0]) - FORCED_WINDOW_S
