@@ -300,6 +300,61 @@ def test_one_who_crossed_first_and_slowed_after_did_not_yield() -> None:
     assert out["leader_min_pet_pedestrian_s"] > 0.0
 
 
+class _Edge:
+    """A sumolib edge's and its one lane's few methods (``_end_sidewalks``'s graph)."""
+
+    def __init__(self, eid: str, function: str = "", walkable: bool = True) -> None:
+        self.eid, self.function, self.walkable = eid, function, walkable
+        self.incoming: list[_Edge] = []
+        self.outgoing: list[_Edge] = []
+        self.crossing: list[_Edge] = []
+
+    def getID(self):  # noqa: N802 (sumolib's names)
+        return self.eid
+
+    def getFunction(self):  # noqa: N802
+        return self.function
+
+    def getLanes(self):  # noqa: N802
+        return [self]
+
+    def getEdge(self):  # noqa: N802
+        return self
+
+    def getIncoming(self):  # noqa: N802
+        return self.incoming
+
+    def getOutgoingLanes(self):  # noqa: N802
+        return self.outgoing
+
+    def getCrossingEdges(self):  # noqa: N802
+        return self.crossing
+
+    def allows(self, _vclass):
+        return self.walkable
+
+
+def test_a_crosswalk_over_one_carriageway_joins_the_sidewalks_past_its_island() -> None:
+    """A divided road's carriageway X crossed by c5, from the corner w2 (X's sidewalk and
+    another road's A) to the island w6, whence c4 over the other carriageway reaches the
+    corner w7 (road B's sidewalk): a person walks from X's sidewalk to B's."""
+    from leftturn.scenario.pedestrians import _end_sidewalks
+
+    x, a, b = _Edge("X"), _Edge("A"), _Edge("B")
+    w2, w6, w7 = (_Edge(f":J_w{k}", "walkingarea") for k in (2, 6, 7))
+    c5, c4 = _Edge(":J_c5", "crossing"), _Edge(":J_c4", "crossing")
+    c5.crossing, c4.crossing = [x], [_Edge("Y", walkable=False)]
+    w2.incoming, w2.outgoing = [a], [c5, x]
+    c5.incoming, c5.outgoing = [w2], [w6]
+    w6.incoming, w6.outgoing = [c5], [c4]
+    c4.incoming, c4.outgoing = [w6], [w7]
+    w7.incoming, w7.outgoing = [c4], [b]
+    assert _end_sidewalks(c5) == ("X", "B")
+    # An end that reaches no sidewalk (an island with nothing beyond): no crosswalk.
+    w6.outgoing = []
+    assert _end_sidewalks(c5) is None
+
+
 def test_one_slowed_in_a_crowd_long_after_the_car_did_not_yield() -> None:
     """The person who stopped for the car (above), had the car passed 10 s earlier: the
     same slowing is no forced yield (it came to the path long after the car had gone)."""
