@@ -27,6 +27,7 @@ margin keeps the pedestrians' from people.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -168,7 +169,13 @@ def occupations(
 
 def _to_area_m(x: float, y: float, polygon, reach_m: float) -> float:
     """Distance from a point to a (convex) polygon, less ``reach_m`` (at least 0), m."""
-    return max(shapely.distance(shapely.Point(x, y), shapely.Polygon(polygon)) - reach_m, 0.0)
+    return max(shapely.distance(shapely.Point(x, y), _polygon(polygon)) - reach_m, 0.0)
+
+
+@functools.lru_cache(maxsize=64)
+def _polygon(vertices: tuple[tuple[float, float], ...]) -> shapely.Polygon:
+    # Built once per walking area, not for every person at every step.
+    return shapely.Polygon(vertices)
 
 
 def _to_band_m(u: float, w: float, lo: float, hi: float, half_w: float) -> float:
