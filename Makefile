@@ -23,7 +23,7 @@ install-rl: $(STAMP)
 # The default suite (a few minutes on 2 cores, one pytest worker per core); the many-seed
 # statistical checks are marked slow and run by `make test-slow` (CI runs both).
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow" -n auto
+	$(PY) -m pytest -m "not slow" -n auto --durations=12
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow -n auto

@@ -78,6 +78,7 @@ def test_in_snow_nobody_brakes_harder_than_friction_allows(network_dir: Path) ->
     assert -dv.min() <= cap + 1e-6
 
 
+@pytest.mark.slow  # 18 s: the default suite keeps under 5 minutes on 2 cores
 def test_a_named_study_runs_and_writes_its_page(tmp_path: Path) -> None:
     proc = run("study", "spectrum", "--seeds", "1", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr

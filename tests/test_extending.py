@@ -196,6 +196,7 @@ def toy_plugin(tmp_path: Path) -> dict[str, str]:
 
 
 @pytest.mark.sumo
+@pytest.mark.slow  # 21 s: the default suite keeps under 5 minutes on 2 cores
 def test_a_plug_in_strategy_with_its_parameters_and_dimension_runs_end_to_end(
     toy_plugin, tmp_path: Path
 ) -> None:
