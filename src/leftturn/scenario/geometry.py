@@ -30,6 +30,7 @@ from leftturn.scenario.roads import (
     corridor,
     find_roads,
     junction_crossings,
+    junction_edges,
     load_net,
     via_lanes,
 )
@@ -992,12 +993,8 @@ def _walking_areas_swept(net, junction, turn, turn_line_m, grid, bodies, length_
     it is beside every crosswalk, so the envelope keeps it in the way until seen walking
     away."""
     rows = []
-    node = net.getNode(junction)
-    # SUMO lists a junction's walking areas among its incoming lanes, not its internal ones.
-    areas = {e.getID(): e for e in (*node.getIncoming(), *node.getOutgoing())}
-    for eid, edge in sorted(areas.items()):
-        if edge.getFunction() != "walkingarea":
-            continue
+    for edge in junction_edges(net, junction, "walkingarea"):
+        eid = edge.getID()
         shape = np.array(edge.getLanes()[0].getShape(), dtype=float)[:, :2]
         if len(shape) < 3:
             continue

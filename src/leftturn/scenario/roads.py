@@ -160,19 +160,18 @@ def _lane_connections(edge, to_edge_id: str, directions: tuple[str, ...]):
     return out
 
 
+def junction_edges(net: sumolib.net.Net, junction: str, function: str) -> list:
+    """The edges of ``junction`` of one SUMO ``function`` (``crossing``, ``walkingarea``),
+    by id: from the junction's own edges, not a search of every edge of a city's network
+    (SUMO lists its crossings and walking areas among its incoming lanes)."""
+    node = net.getNode(junction)
+    edges = {e.getID(): e for e in (*node.getIncoming(), *node.getOutgoing())}
+    return [e for _, e in sorted(edges.items()) if e.getFunction() == function]
+
+
 def junction_crossings(net: sumolib.net.Net, junction: str) -> list:
-    """The crossing edges (crosswalks) of ``junction``: those of its internal lanes (a
-    junction's own list, not a search of every edge of a city's network)."""
-    out, seen = [], set()
-    for lane_id in net.getNode(junction).getInternal():
-        eid = lane_id.rsplit("_", 1)[0]
-        if eid in seen or not net.hasEdge(eid):
-            continue
-        seen.add(eid)
-        edge = net.getEdge(eid)
-        if edge.getFunction() == "crossing":
-            out.append(edge)
-    return out
+    """The crossing edges (crosswalks) of ``junction``."""
+    return junction_edges(net, junction, "crossing")
 
 
 def load_net(path: Path) -> sumolib.net.Net:
