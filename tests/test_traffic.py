@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 
 from leftturn.config import ScenarioSpec, validate_scenario
 from leftturn.errors import InputError
-from leftturn.experiment.traffic import safe_following_mps
 from leftturn.metrics import traffic as tm
+from leftturn.planning.following import safe_following_mps
 from leftturn.provenance import scenario_hash
 from leftturn.scenario.traffic import ApproachLanes, approach_traffic
 
@@ -203,21 +203,18 @@ def test_a_traffic_episode_drives_every_left_turning_cav_and_keeps_the_envelope(
     assert s["mean_delay_s"] > 0.0 and s["p95_delay_s"] >= s["mean_delay_s"]
 
 
-@pytest.mark.sumo
-def test_a_controlled_turner_enters_only_once_the_vehicle_ahead_is_off_its_path(
-    short_run, junction
-) -> None:
-    """The closed stop line: at the step a controlled turner crosses its stop line, every
-    study-lane vehicle ahead of it is a left-turner already on the turn road or a through
-    vehicle whose rear is clear of the turn path."""
-    spec, res = short_run
+def _entries_with_the_path_taken(spec, res, junction):
+    """(turner, vehicle ahead on its path, time) at each controlled turner's stop-line
+    crossing, for every study-lane vehicle ahead still on the turn path then (a
+    left-turner not yet on the turn road or a through vehicle whose rear is not clear of
+    it), and how many crossings were looked at."""
     traj = res.trajectories
     line = junction.stop_line_route_m
     left_ids = set(traj[traj["edge"] == "C2N"]["vid"])
     # The study lane's vehicles: those that depart on it (W2C_1; lane changes are off).
     first = traj.groupby("vid").first()
     study = first[(first["edge"] == "W2C") & (first["lane"] == 1)].index
-    checked = 0
+    taken, checked = [], 0
     for vid in sorted(v for v in left_ids if v.startswith("cav")):
         own = traj[traj["vid"] == vid]
         over = own[own["route_pos_m"] >= line]
@@ -229,11 +226,55 @@ def test_a_controlled_turner_enters_only_once_the_vehicle_ahead_is_off_its_path(
         for _, o in at.iterrows():
             rear = o["route_pos_m"] - spec.vehicle.length_m - line
             if o["vid"] in left_ids:
-                assert o["edge"] == "C2N" or rear >= junction.turn_length_m, (vid, o["vid"], t)
-            elif o["edge"] in ("W2C",) or o["edge"].startswith(":"):
-                assert rear >= junction.clear_s_m - 1e-6, (vid, o["vid"], t)
+                on_path = not (o["edge"] == "C2N" or rear >= junction.turn_length_m)
+            else:
+                on_path = (o["edge"] == "W2C" or o["edge"].startswith(":")) and (
+                    rear < junction.clear_s_m - 1e-6
+                )
+            if on_path:
+                taken.append((vid, o["vid"], t))
         checked += 1
+    return taken, checked
+
+
+@pytest.mark.sumo
+def test_a_controlled_turner_enters_only_once_the_vehicle_ahead_is_off_its_path(
+    network_dir, junction
+) -> None:
+    """The closed stop line (``follow_through = false``): at the step a controlled turner
+    crosses its stop line, every study-lane vehicle ahead of it is a left-turner already
+    on the turn road or a through vehicle whose rear is clear of the turn path."""
+    from leftturn.experiment.episode import run_episode
+
+    spec = traffic_spec(600.0, **SHORT, follow_through=False)
+    res = run_episode(spec, strategy="situation-aware", seed=5, network_dir=network_dir)
+    taken, checked = _entries_with_the_path_taken(spec, res, junction)
     assert checked >= 2
+    assert taken == []
+    assert res.summary["turners_following_steps"] == 0
+
+
+@pytest.mark.sumo
+def test_a_cav_follows_only_a_committed_cav_through_its_gap_and_never_touches_it(
+    short_run, junction
+) -> None:
+    """Following through (the default): a controlled turner enters while the vehicle
+    ahead is on its path only behind a CAV turning left (one that told its course), and
+    the recorded bodies along the shared path never overlap; every controlled turn keeps
+    the margin by the truth (the envelope test above)."""
+    spec, res = short_run
+    taken, checked = _entries_with_the_path_taken(spec, res, junction)
+    assert checked >= 2
+    assert taken, "no turner followed another through its gap on this seed"
+    assert res.summary["turns_followed_through"] >= 1
+    traj = res.trajectories
+    for vid, ahead, _ in taken:
+        assert ahead.startswith("cav"), (vid, ahead)
+        a = traj[traj["vid"] == ahead].set_index("time_s")["route_pos_m"]
+        b = traj[traj["vid"] == vid].set_index("time_s")["route_pos_m"]
+        both = pd.concat([a, b], axis=1, join="inner").dropna()
+        gap = both.iloc[:, 0] - spec.vehicle.length_m - both.iloc[:, 1]
+        assert (gap > 0.0).all(), (vid, ahead, float(gap.min()))
 
 
 @pytest.mark.sumo

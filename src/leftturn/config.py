@@ -440,6 +440,11 @@ class TrafficSpec(_Spec):
     """``models``: humans on the study lane drive the follower models above (the rest
     SUMO's driver with their class's headway); ``sumo``: every human is SUMO's own driver
     (the realism anchor's setting)."""
+    follow_through: bool = True
+    """Two situation-aware CAVs in a row: the second may follow the first through its gap,
+    once the first is committed, if its own plan keeps the margin to the first at every
+    conflict area, to every opposing vehicle, and never needs more than the safe following
+    speed behind it (false: its stop line stays closed until the first is off its path)."""
     duration_s: float = Field(600.0, gt=0.0, le=7200.0)
     """How long approach vehicles arrive after the warm-up, s: the traffic period the
     summary measures."""

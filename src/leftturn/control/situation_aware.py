@@ -50,10 +50,12 @@ from leftturn.planning.approach import (
 from leftturn.planning.conflicts import EXACT, Interval, QueueStart, Uncertainty, sightings
 from leftturn.planning.crosswalk import PersonEnvelope, person_envelope
 from leftturn.planning.crosswalk import occupations as person_occupations
+from leftturn.planning.following import CAV_REACTION_S, keeps_behind
 from leftturn.planning.gaps import (
     camera_uncertainty,
     earliest_gap_s,
     first_outside_s,
+    first_time_at_s,
     following_step_s,
     hold_point_m,
     is_gap,
@@ -70,7 +72,7 @@ from leftturn.planning.profiles import ProfileResult
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
-from leftturn.sensing.v2v import LaneWindow, YieldPromise
+from leftturn.sensing.v2v import CourseAhead, LaneWindow, YieldPromise
 from leftturn.state import (
     ALWAYS_PERMISSIVE,
     CrosswalkSignal,
@@ -82,6 +84,9 @@ from leftturn.state import (
 _NEAR_CRUISE_MPS = 0.2
 """Each re-plan also solves the fine grid's cruise speeds this close to the last plan's."""
 _FINE_CRUISE_STEP_MPS = 0.01
+_FOLLOW_SLACK_M = 0.5
+"""Following a CAV ahead through a gap, its plan keeps this much more room than the safe
+following speed needs (SUMO integrates the commanded speed a step at a time), m."""
 
 
 def within_limits(wish_mps: float, now_mps: float, vehicle: VehicleSpec, dt_s: float) -> float:
@@ -120,6 +125,11 @@ class CAVObservation:
     rear_automated: bool = False
     """The vehicle behind told it over V2V that it is automated (traffic with CAVs): no
     human to classify, it plans as for a careful follower."""
+    ahead: CourseAhead | None = None
+    """The committed course of a CAV ahead on its path (V2V, traffic): it may follow it
+    through the same gap, behind it at every conflict area by the margin and never faster
+    than the safe following speed (None: nothing ahead it may follow; a vehicle ahead it
+    may not follow closes its stop line instead)."""
 
 
 class Mode(enum.Enum):
@@ -251,6 +261,11 @@ class Tally:
     """Times it entered the junction from its stop line to wait for the end of the
     opposing green (``cav.enter_to_wait``)."""
     hurried: bool = False
+    followed_through: int = 0
+    """Times it pulled away behind the CAV ahead, through the same gap (traffic)."""
+    plans_too_close: int = 0
+    """Plans into a gap dropped because they would have closed on the CAV ahead it follows
+    faster than its safe following speed allows (traffic)."""
     solve_times_s: list[float] = field(default_factory=list)
     aggressive_at_entry: bool | None = None
     posterior_at_entry: float | None = None
@@ -287,6 +302,10 @@ class _Moment:
     queue: QueueStart | None = None
     """The queue prediction under this step's signal."""
     promises: tuple[YieldPromise, ...] = ()
+    ahead: CourseAhead | None = None
+    """The committed course of the CAV ahead it follows."""
+    ahead_occ: dict[int, list[Interval]] | None = None
+    """That CAV's occupations of the conflict areas: its own need the margin to them."""
 
 
 class SituationAwareCAV:
@@ -364,6 +383,11 @@ class SituationAwareCAV:
         self.tally = Tally()
         self.windows: tuple[LaneWindow, ...] = ()
         """What it asks for after its latest decision."""
+        self._dt_s = math.nan
+        """The step, s (from each observation)."""
+        self._samples_key: tuple | None = None
+        self._samples: tuple[tuple[float, ...], ...] = ((), (), ())
+        """Its committed course sampled for a CAV behind it, and what it was sampled for."""
         self._now = _Moment(queue=queue)
 
         # Eq. (16): the outflow goes up to the minor road's speed (the turn path's own
@@ -651,8 +675,9 @@ class SituationAwareCAV:
         offsets = self._offsets(grid.plan(first).outflow)
         # Its fastest crossing: what it asks connected opposing vehicles for, with no gap.
         course.wanted = (t, float(grid.arrival_s[first]), grid.plan(first).outflow)
+        ahead = self._now.ahead_occ
         target = earliest_gap_s(
-            occ,
+            _merged(occ, ahead) if ahead else occ,
             offsets,
             float(grid.arrival_s[first]),
             float(grid.arrival_s[fits].max()),
@@ -666,6 +691,9 @@ class SituationAwareCAV:
             return None
         course.aim_cruise_mps = chosen.cruise_mps
         if not self._gap(chosen.arrival_s, self._offsets(chosen.outflow), occ):
+            return None
+        if not self._follows(chosen.position, chosen.speed, t, chosen.arrival_s, chosen.outflow):
+            self.tally.plans_too_close += 1
             return None
         self.tally.plans_made += 1
         self.tally.hurried |= chosen.cruise_mps > self.junction.major_speed_mps + 1e-6
@@ -681,9 +709,88 @@ class SituationAwareCAV:
 
         return self._grid_memo.get(bounds, make)
 
-    def _plan_still_good(self, occ) -> bool:
+    def _plan_still_good(self, occ, t: float) -> bool:
         p = self.course.plan
-        return p is not None and self._gap(p.arrival_s, self._offsets(p.outflow), occ)
+        return (
+            p is not None
+            and self._gap(p.arrival_s, self._offsets(p.outflow), occ)
+            and self._follows(p.position, p.speed, t, p.arrival_s, p.outflow)
+        )
+
+    def _follows(
+        self,
+        position: Callable[[float], float],
+        speed: Callable[[float], float],
+        t_s: float,
+        start_s: float,
+        outflow: ProfileResult,
+        lead_m: float = 0.0,
+    ) -> bool:
+        """Does a course (front position from the stop line, m, and speed, m/s, at absolute
+        times) from now until its rear leaves the last area keep it behind the CAV ahead it
+        follows, never needing more than the safe following speed? ``start_s``: when the
+        outflow starts (its stop-line crossing, or now pulling away ``lead_m`` short of
+        it). True with nothing ahead to follow."""
+        ahead = self._now.ahead
+        if ahead is None:
+            return True
+        offsets = self._offsets(outflow, lead_m)
+        end = start_s + max((iv.end_s for iv in offsets.values()), default=0.0)
+        return keeps_behind(
+            position,
+            speed,
+            t_s,
+            end,
+            ahead,
+            self.junction.vehicle_length_m,
+            self.vehicle.min_gap_m,
+            self.vehicle.comfort_decel_mps2,
+            CAV_REACTION_S,
+            self._dt_s,
+            _FOLLOW_SLACK_M + 2.0 * self._own_err_m,
+        )
+
+    def course_for_behind(self, t_s: float) -> CourseAhead | None:
+        """Its committed course for a CAV behind it on its path (V2V): its occupations of
+        the areas it has still to leave (none once clear of them) and where it will be,
+        from its outflow (None: not committed)."""
+        c = self.course
+        if c.outflow is None:
+            return None
+        if c.mode is Mode.TURN and c.crossed_s is not None:
+            start, lead = c.crossed_s, (c.pull_lead_m if c.pull_s is not None else 0.0)
+        elif c.mode is Mode.PULLING and c.pull_s is not None:
+            start, lead = c.pull_s, c.pull_lead_m
+        else:
+            return None
+        windows = _lane_windows(start, self._offsets(c.outflow, lead), after_s=t_s)
+        ts, pos, spd = self._course_samples(start, c.outflow, lead)
+        return CourseAhead(t_s, windows, ts, pos, spd)
+
+    def _course_samples(
+        self, start_s: float, outflow: ProfileResult, lead_m: float
+    ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """Its course on an outflow, sampled every step from its start until past the
+        areas (once per committed outflow): the speed capped by the road's limit as it
+        drives it, the position its integral."""
+        key = (start_s, outflow, lead_m)
+        if self._samples_key != key:
+            ends = self._offsets(outflow, lead_m).values()
+            horizon = max((iv.end_s for iv in ends), default=0.0) + 2.0
+            n = int(math.ceil(max(horizon, self._dt_s) / self._dt_s)) + 1
+            tau = self._dt_s * np.arange(n)
+            limit = self.junction.minor_speed_mps
+            speed = np.array([min(outflow.speed(x), limit) for x in tau])
+            pos = -lead_m + np.concatenate(
+                [[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * self._dt_s)]
+            )
+            self._samples_key = key
+            self._samples = (
+                tuple((start_s + tau).tolist()),
+                tuple(pos.tolist()),
+                tuple(speed.tolist()),
+            )
+        return self._samples
 
     def _gap(
         self, arrival_s: float, offsets: dict[int, Interval], *occupations, signal: bool = True
@@ -692,6 +799,9 @@ class SituationAwareCAV:
         occupation (of each source: V2I, camera) and falls where the signal allows
         (``signal`` False: past the stop line already, the signal has no say)."""
         blocked = self._now.blocked if signal else ()
+        ahead = self._now.ahead_occ
+        if ahead and not is_gap(ahead, offsets, arrival_s, self._margin):
+            return False  # the CAV ahead on its path is there then
         return all(is_gap(occ, offsets, arrival_s, self._margin, blocked) for occ in occupations)
 
     # -- the step -------------------------------------------------------------------------
@@ -754,6 +864,7 @@ class SituationAwareCAV:
         ego, dt = obs.ego, obs.dt_s
         t, v = ego.t_s, ego.speed_mps
         d = self.junction.stop_line_route_m - ego.route_pos_m
+        self._dt_s = dt
         self._now = self._moment(obs)
         self.belief.update(ego.t_s, ego.route_pos_m, obs.rear)
         if c.mode is not Mode.TURN and d <= 0.0 and (c.plan is not None or c.mode is Mode.PULLING):
@@ -785,7 +896,7 @@ class SituationAwareCAV:
         if obs.rear_automated:
             # A CAV behind keeps its own distance: nothing to hurry for.
             cls = False if self.spec.hurry_by == "class" else 0.0
-        good = self._plan_still_good(occ)
+        good = self._plan_still_good(occ, t)
         replan = not good or cls != c.planned_class or t - c.last_plan_s >= self.spec.replan_s
         if replan and d > self.spec.stop_margin_m + 1.0:
             t_solve = time.perf_counter()
@@ -815,10 +926,17 @@ class SituationAwareCAV:
 
     def _moment(self, obs: CAVObservation) -> _Moment:
         sig = obs.signal
+        ahead_occ = None
+        if obs.ahead is not None:
+            ahead_occ = {}
+            for w in obs.ahead.windows:
+                ahead_occ.setdefault(w.lane, []).append(Interval(w.start_s, w.end_s))
         return _Moment(
             signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, obs.ego.t_s),
             queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
             obs.promises,
+            obs.ahead,
+            ahead_occ,
         )
 
     # -- the envelope, for a caller that drives the vehicle itself (leftturn.env's shield) --
@@ -892,7 +1010,12 @@ class SituationAwareCAV:
         # Rolling in to wait, it may go on the moment a gap opens (stopping first at its
         # hold point would only lose the gap).
         rolling_in = c.waiting_inside and v <= self.spec.inflow_speed_max_mps
-        if standing or rolling_in:
+        # Queued behind a committed CAV it may follow, it may pull away from where it is,
+        # through the same gap (it would lose it stopping at the line first).
+        following = (
+            self._now.ahead is not None and room > 0.5 and v <= self.spec.inflow_speed_max_mps
+        )
+        if standing or rolling_in or following:
             pull = outflow_for(round(v, 6), self._bounds)
             if pull.success:
                 offsets = self._offsets(pull, lead_m=d)
@@ -902,7 +1025,25 @@ class SituationAwareCAV:
                 # Past its stop line the signal is behind it: it clears the junction.
                 # Past it for sure, that is: in the junction to wait, or further than its
                 # own position error (a noisy estimate creeps over the line at a red).
-                if self._gap(t, offsets, occ, cam, signal=not self.surely_past(d)):
+                at_line = not self.surely_past(d)
+                signal_ok = True
+                if following:
+                    # It crosses its line later than now: the signal must allow it then.
+                    cross = t + first_time_at_s(pull.position, d)
+                    signal_ok, at_line = self._signal_allows(cross) == cross, False
+                if (
+                    signal_ok
+                    and self._gap(t, offsets, occ, cam, signal=at_line)
+                    and self._follows(
+                        lambda x: pull.position(x - t) - d,
+                        lambda x: pull.speed(x - t),
+                        t,
+                        t,
+                        pull,
+                        lead_m=d,
+                    )
+                ):
+                    self.tally.followed_through += following
                     c.mode = Mode.PULLING
                     c.outflow = pull
                     c.pull_s = t
@@ -950,3 +1091,13 @@ class SituationAwareCAV:
 
     def summary(self) -> dict[str, Any]:
         return self.tally.summary(self.belief)
+
+
+def _merged(
+    occ: dict[int, list[Interval]], more: dict[int, list[Interval]]
+) -> dict[int, list[Interval]]:
+    """Two sources' occupations of the areas as one."""
+    out = {k: list(v) for k, v in occ.items()}
+    for k, v in more.items():
+        out.setdefault(k, []).extend(v)
+    return out

@@ -43,7 +43,7 @@ from leftturn.sensing.perception import nearest, perceive_lead, perceive_signal
 from leftturn.sensing.sensors import FrontCamera, Gps, RearCamera
 from leftturn.sensing.tracking import DetectionTracker, PeopleTracker
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream, V2IReceiver
-from leftturn.sensing.v2v import GapRequest, LaneWindow, YieldPromise
+from leftturn.sensing.v2v import CourseAhead, GapRequest, LaneWindow, YieldPromise
 from leftturn.state import LinkSignal, VehicleState
 
 
@@ -101,6 +101,21 @@ class HearsWhoIsBehind(Protocol):
     """An agent told over V2V whether the vehicle behind it is automated (traffic)."""
 
     rear_automated: bool
+
+
+@runtime_checkable
+class FollowsThrough(Protocol):
+    """An agent the traffic loop tells the committed course of the CAV ahead on its path
+    (V2V), which it may follow through the same gap."""
+
+    course_ahead: CourseAhead | None
+
+
+@runtime_checkable
+class SharesCourse(Protocol):
+    """A controller that tells a CAV behind it its committed course (V2V)."""
+
+    def course_for_behind(self, t_s: float) -> CourseAhead | None: ...
 
 
 @runtime_checkable
@@ -225,6 +240,8 @@ class SituationAwareAgent:
     """The connected opposing vehicles' latest V2V replies (set by the episode loop)."""
     rear_automated: bool = False
     """The vehicle behind is a CAV that says so over V2V (set by the traffic loop)."""
+    course_ahead: CourseAhead | None = None
+    """The committed course of the CAV ahead it may follow (set by the traffic loop)."""
     eyes: PeopleEyes | None = None
     """Its front camera for people, and the roadside unit's reach for them
     (``[pedestrians]``; None: there are none)."""
@@ -260,6 +277,7 @@ class SituationAwareAgent:
             signal=signal,
             promises=self.promises,
             rear_automated=self.rear_automated,
+            ahead=self.course_ahead,
         )
         self._last_cmd = _timed(self.controller.act, obs, self.decision_times_s)
         return self._last_cmd

@@ -38,7 +38,9 @@ from leftturn.control.situation_aware import SituationAwareCAV
 from leftturn.experiment.agents import (
     Agent,
     Commandable,
+    FollowsThrough,
     HearsWhoIsBehind,
+    SharesCourse,
     SituationAwareAgent,
     TimesDecisions,
     make_leader_agent,
@@ -47,11 +49,13 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
 from leftturn.metrics import traffic as tm
+from leftturn.planning.following import CAV_REACTION_S, safe_following_mps
 from leftturn.registry import sweep_dimensions
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.scenario.traffic import ApproachVehicle
 from leftturn.sensing.perception import LeadPerception, nearest, perceive_signal
 from leftturn.sensing.v2i import Insertion, RoadsideUnit, Upstream
+from leftturn.sensing.v2v import CourseAhead
 from leftturn.sim.backend import Collision, SumoBackend
 from leftturn.state import LinkSignal, VehicleState
 
@@ -64,8 +68,6 @@ LEADER_RANGE_M = 150.0
 """How far ahead SUMO's leader search looks for a driver on the study lane, m."""
 TURN_CLEAR_M = 10.0
 """A left-turner ahead is off a CAV's path once its rear is this far onto the turn road, m."""
-CAV_REACTION_S = 1.0
-"""The reaction time of a CAV's safe following speed, s (its SUMO type's ``tau``)."""
 TTC_THRESHOLD_S = 1.5
 """A rear-end conflict: time to collision with the vehicle ahead below this, s."""
 PET_WINDOW_S = 30.0
@@ -89,22 +91,6 @@ class LaneDriver:
         ahead = nearest(lead, perceive_signal(own, signal, self.junction, self.yellow_decel_mps2))
         obs = DriverObservation(t_s, own.speed_mps, self.limit_mps, ahead, self.dt_s)
         return next_speed(own.speed_mps, self.driver.accel(obs), self.dt_s)
-
-
-def safe_following_mps(
-    v_mps: float,
-    lead_speed_mps: float,
-    gap_m: float,
-    decel_mps2: float,
-    tau_s: float,
-    min_gap_m: float,
-) -> float:
-    """Krauss's safe speed behind a vehicle ahead: the speed from which, reacting after
-    ``tau_s`` and braking at ``decel_mps2``, it stops behind where the vehicle ahead stops
-    braking as hard, ``min_gap_m`` short of it, m/s (>= 0)."""
-    g = gap_m - min_gap_m
-    mean = 0.5 * (v_mps + lead_speed_mps)
-    return max(0.0, lead_speed_mps + (g - lead_speed_mps * tau_s) / (mean / decel_mps2 + tau_s))
 
 
 class TrafficLoop:
@@ -152,6 +138,10 @@ class TrafficLoop:
         """Steps each turner was held by the vehicle ahead (its stop line closed)."""
         self.capped_steps: dict[str, int] = {}
         """Steps each turner's command was cut by its safe following speed."""
+        self.following_steps: dict[str, int] = {}
+        """Steps each turner had the committed course of a CAV ahead to follow."""
+        self.off_course: set[str] = set()
+        """Turners whose command was cut while they told a CAV behind their course."""
         self._first_cav: SituationAwareCAV | None = None
         self.greens = 0
         """Onsets of the study lane's through green within the traffic period."""
@@ -248,6 +238,15 @@ class TrafficLoop:
             best = oid, LeadPerception(gap, o.speed_mps, accel)
         return best
 
+    def _course_to_follow(self, lid: str, t_s: float) -> CourseAhead | None:
+        """The committed course of the vehicle ahead, if it is a CAV a turner may follow
+        through its gap (``[traffic] follow_through``): turning left under the
+        situation-aware strategy, and never slowed below its course since it committed."""
+        if not self.spec.traffic.follow_through or lid in self.off_course:
+            return None
+        a = self.turners.get(lid)
+        return _course_of(a, t_s) if a is not None else None
+
     def _blocks(self, lid: str) -> bool:
         """Does the vehicle ahead still stand on a turner's path into the junction?"""
         lead = self.states.get(lid)
@@ -316,9 +315,16 @@ class TrafficLoop:
                 continue
             ahead = self._lead(vid, nearby)
             sig = left_sig
+            course = None
             if ahead is not None and self._blocks(ahead[0]):
-                sig = CLOSED._replace(foes=left_sig.foes)
-                self.closed_steps[vid] = self.closed_steps.get(vid, 0) + 1
+                course = self._course_to_follow(ahead[0], t)
+                if course is None:
+                    sig = CLOSED._replace(foes=left_sig.foes)
+                    self.closed_steps[vid] = self.closed_steps.get(vid, 0) + 1
+                else:
+                    self.following_steps[vid] = self.following_steps.get(vid, 0) + 1
+            if isinstance(agent, FollowsThrough):
+                agent.course_ahead = course
             if isinstance(agent, HearsWhoIsBehind):
                 behind = _behind(own, states, self.vehicles)
                 agent.rear_automated = behind is not None and self.vehicles[behind].kind == "cav"
@@ -340,6 +346,9 @@ class TrafficLoop:
                 if cap < cmd:
                     cmd = cap
                     self.capped_steps[vid] = self.capped_steps.get(vid, 0) + 1
+                    if _course_of(agent, t) is not None:
+                        # Off the course it tells a CAV behind it: told no more.
+                        self.off_course.add(vid)
                     if isinstance(agent, Commandable):
                         agent.commanded(cmd)
             self.sim.set_speed(vid, cmd)
@@ -489,6 +498,15 @@ class TrafficLoop:
             c = self.collisions[0]
             out["collision_detail"] = f"{c.collider} hit {c.victim} on {c.lane}"
         out["turners_held_steps"] = sum(self.closed_steps.values())
+        out["turners_following_steps"] = sum(self.following_steps.values())
+        out["turners_off_course"] = len(self.off_course)
+        tallies = [
+            a.controller.tally
+            for a in self.turners.values()
+            if isinstance(a, SituationAwareAgent) and isinstance(a.controller, SituationAwareCAV)
+        ]
+        out["turns_followed_through"] = sum(x.followed_through for x in tallies)
+        out["plans_too_close"] = sum(x.plans_too_close for x in tallies)
         out["turners_capped_steps"] = sum(self.capped_steps.values())
         out["completed"] = self.completed
         out["sim_end_s"] = self.t
@@ -532,3 +550,10 @@ def _behind(
         if 0.0 < d < best_d and s.edge == own.edge and s.lane_index == own.lane_index:
             best, best_d = vid, d
     return best
+
+
+def _course_of(agent: Agent, t_s: float) -> CourseAhead | None:
+    """The committed course a turner tells a CAV behind it (None: not committed, or not a
+    controller that tells one)."""
+    controller = agent.controller if isinstance(agent, SituationAwareAgent) else None
+    return controller.course_for_behind(t_s) if isinstance(controller, SharesCourse) else None

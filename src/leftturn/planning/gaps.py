@@ -260,6 +260,27 @@ def keep_promises(
     return out
 
 
+def first_time_at_s(
+    position_m: Callable[[float], float], target_m: float, t_end_s: float = 60.0
+) -> float:
+    """The first time in [0, ``t_end_s``] at which a non-decreasing ``position_m(t)``
+    reaches ``target_m``, s (infinite if it does not)."""
+    if position_m(0.0) >= target_m:
+        return 0.0
+    if position_m(t_end_s) < target_m:
+        return math.inf
+    # Bisection: the position never decreases, and 48 halvings of the horizon leave
+    # well under a microsecond.
+    lo, hi = 0.0, t_end_s
+    for _ in range(48):
+        mid = 0.5 * (lo + hi)
+        if position_m(mid) >= target_m:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def occupation_offsets(
     position_m: Callable[[float], float],
     junction: JunctionMap,
@@ -275,20 +296,7 @@ def occupation_offsets(
     length = junction.vehicle_length_m
 
     def first_time(target_m: float) -> float:
-        if position_m(0.0) >= target_m:
-            return 0.0
-        if position_m(t_end_s) < target_m:
-            return math.inf
-        # Bisection: the position never decreases, and 48 halvings of the horizon leave
-        # well under a microsecond.
-        lo, hi = 0.0, t_end_s
-        for _ in range(48):
-            mid = 0.5 * (lo + hi)
-            if position_m(mid) >= target_m:
-                hi = mid
-            else:
-                lo = mid
-        return hi
+        return first_time_at_s(position_m, target_m, t_end_s)
 
     return {
         key: Interval(

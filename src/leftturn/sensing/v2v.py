@@ -35,3 +35,18 @@ class YieldPromise(NamedTuple):
     speed_mps: float
     sent_s: float
     not_before_s: float
+
+
+class CourseAhead(NamedTuple):
+    """A committed CAV's course, sent over V2V to a CAV behind it on the same path
+    (traffic, beyond the paper): when it occupies each conflict area (``windows``, absolute
+    s, its own position error included) and where it is over time, sampled: at ``t_s``
+    (absolute, s) its front is ``pos_m`` from the stop line they share (negative before
+    it) at ``speed_mps``. Past the last sample it goes on at least at the last speed (it
+    speeds up to the road's limit once clear of the areas)."""
+
+    sent_s: float
+    windows: tuple[LaneWindow, ...]
+    t_s: tuple[float, ...]
+    pos_m: tuple[float, ...]
+    speed_mps: tuple[float, ...]
