@@ -411,3 +411,17 @@ def test_a_report_is_written_whole_or_not_at_all(tmp_path: Path) -> None:
         (d / "index.html").write_text("new page")
     assert (out / "notes.txt").read_text() == "mine"
     assert (out / "index.html").read_text() == "new page"
+
+
+def test_study_help_names_every_built_in_study() -> None:
+    """The built-in studies are the package's entry points; ``leftturn study --help`` names
+    each (it once listed five of seven)."""
+    import tomllib
+
+    pyproject = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    names = pyproject["project"]["entry-points"]["leftturn.studies"]
+    proc = run("study", "--help")
+    assert proc.returncode == 0
+    text = " ".join(proc.stdout.split())
+    for name in names:
+        assert name in text, name

@@ -420,8 +420,8 @@ def study(
     name: Annotated[
         str,
         typer.Argument(
-            help="spectrum, impairments, cooperative, weather or junctions (and any a "
-            "package adds)."
+            help="spectrum, impairments, cooperative, weather, junctions, penetration or "
+            "pedestrians (and any a package adds)."
         ),
     ],
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("studies"),
