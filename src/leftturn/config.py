@@ -226,6 +226,11 @@ class SafetySpec(_Spec):
     opposing_speed_change_mps2: float = Field(0.0, ge=0.0, le=5.0)
     """Speed drift allowed for an opposing driver over the prediction horizon (constant
     speed is assumed; this widens the windows by 1/2 a t^2 of position)."""
+    opposing_follows: bool = True
+    """An opposing driver closing on a slower one ahead in its lane slows to Krauss's safe
+    speed behind it (SUMO's driver: the vehicle's comfort deceleration, 1 s reaction):
+    its occupation of the area is predicted to end as late as that makes it (false:
+    each at its own speed, as if alone on its road)."""
     queue_speed_mps: float = Field(5.0, ge=0.0, le=20.0)
     """An opposing vehicle slower than this (a queue at a light, a driver pulling away) is
     predicted to reach its conflict area as early as accelerating at the vehicle's

@@ -16,6 +16,7 @@ from typing import Any
 from leftturn.config import BaseAVSpec, SafetySpec, ScenarioSpec, VehicleSpec
 from leftturn.planning.conflicts import (
     EXACT,
+    CarFollowing,
     QueueStart,
     Uncertainty,
     first_occupation_s,
@@ -30,6 +31,7 @@ from leftturn.planning.gaps import (
     hold_point_m,
     is_gap,
     kinematic_offsets,
+    opposing_following,
     opposing_top_speed_mps,
     predicted_occupations,
     queue_start,
@@ -98,6 +100,8 @@ class StopLineRule:
     follow_step_s: float | None = None
     """The least time between two opposing vehicles of a lane leaving its conflict area
     (planning.gaps.following_step_s); None: each predicted as if alone."""
+    follow: CarFollowing | None = None
+    """How opposing drivers follow the one ahead (None: each at its own speed)."""
     people: PersonEnvelope | None = None
     """How it predicts the people on the crosswalks it drives over from its front camera
     (``[pedestrians]``; None: there are none)."""
@@ -179,6 +183,7 @@ class StopLineRule:
             uncertainty=self.camera_uncertainty,
             queue=self._queue_now,
             follow_step_s=self.follow_step_s,
+            follow=self.follow,
         )
         if self.people is not None and self.junction.crosswalks:
             occ = {
@@ -329,6 +334,7 @@ def stop_line_rule(
         queue=queue_start(spec, junction),
         appear_speed_mps=opposing_top_speed_mps(spec, junction),
         follow_step_s=following_step_s(spec, junction),
+        follow=opposing_following(spec),
         people=person_envelope(spec, camera=True),
     )
 

@@ -47,7 +47,14 @@ from leftturn.planning.approach import (
     plan_grid,
     warm_plan_grid,
 )
-from leftturn.planning.conflicts import EXACT, Interval, QueueStart, Uncertainty, sightings
+from leftturn.planning.conflicts import (
+    EXACT,
+    CarFollowing,
+    Interval,
+    QueueStart,
+    Uncertainty,
+    sightings,
+)
 from leftturn.planning.crosswalk import PersonEnvelope, person_envelope
 from leftturn.planning.crosswalk import occupations as person_occupations
 from leftturn.planning.following import CAV_REACTION_S, keeps_behind
@@ -61,6 +68,7 @@ from leftturn.planning.gaps import (
     is_gap,
     keep_promises,
     occupation_offsets,
+    opposing_following,
     opposing_top_speed_mps,
     own_areas,
     predicted_occupations,
@@ -333,6 +341,7 @@ class SituationAwareCAV:
         own_position_std_m: float = 0.0,
         queue: QueueStart | None = None,
         follow_step_s: float | None = None,
+        follow: CarFollowing | None = None,
         request_gaps: bool = False,
         cooperator_min_speed_mps: float | None = None,
         people: PersonEnvelope | None = None,
@@ -346,7 +355,9 @@ class SituationAwareCAV:
         m. ``queue``: how it predicts standing opposing vehicles (a queue pulling away).
         ``follow_step_s``: the least time between two opposing vehicles of a lane leaving
         its conflict area (``planning.gaps.following_step_s``; None: each predicted as if
-        alone). ``request_gaps``: ask connected opposing vehicles (V2V) to keep out of the
+        alone). ``follow``: how opposing drivers follow the one ahead
+        (``planning.gaps.opposing_following``; None: each at its own speed).
+        ``request_gaps``: ask connected opposing vehicles (V2V) to keep out of the
         conflict areas while it needs them (``[cooperation]``, beyond the paper).
         ``cooperator_min_speed_mps``: the slowest a connected opposing vehicle drives
         while it keeps a promise (``cooperation.min_speed_mps``; None: its default), m/s.
@@ -369,6 +380,7 @@ class SituationAwareCAV:
         self.own_position_std_m = own_position_std_m
         self.queue = queue
         self.follow_step_s = follow_step_s
+        self.follow = follow
         self.request_gaps = request_gaps
         self.people = people
         self.camera_people = camera_people if camera_people is not None else people
@@ -483,6 +495,7 @@ class SituationAwareCAV:
             own_position_std_m=own_position_std_m,
             queue=queue_start(spec, junction),
             follow_step_s=following_step_s(spec, junction),
+            follow=opposing_following(spec),
             request_gaps=spec.cooperation.cav_share > 0.0,
             cooperator_min_speed_mps=spec.cooperation.min_speed_mps,
             people=person_envelope(spec),
@@ -571,6 +584,7 @@ class SituationAwareCAV:
                     uncertainty=self.rsu_uncertainty if commit else self._rsu_plan_uncertainty,
                     queue=self._now.queue,
                     follow_step_s=self.follow_step_s,
+                    follow=self.follow,
                 ),
             ),
             self._v2i_memo,
@@ -600,6 +614,7 @@ class SituationAwareCAV:
                     else self._camera_plan_uncertainty,
                     queue=self._now.queue,
                     follow_step_s=self.follow_step_s,
+                    follow=self.follow,
                 ),
             ),
         )

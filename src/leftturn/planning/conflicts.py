@@ -390,3 +390,109 @@ def lane_windows(
         )
         if w is not None:
             yield lane, to_stop_line_m, w
+
+
+@dataclass(frozen=True, slots=True)
+class CarFollowing:
+    """How an opposing driver follows the one ahead in its lane: Krauss's safe speed
+    (SUMO's default model, ``-tau b + sqrt((tau b)^2 + v_l^2 + 2 b (gap - min_gap))``)
+    at deceleration ``decel_mps2`` and reaction ``tau_s``. A vehicle ahead slower than
+    ``moving_mps`` (a queue, one pulling away) is left to the queue rule."""
+
+    decel_mps2: float
+    tau_s: float
+    min_gap_m: float
+    length_m: float
+    moving_mps: float = 2.0
+
+    def safe_mps(self, gap_m: float, lead_mps: float) -> float:
+        tb = self.tau_s * self.decel_mps2
+        room = max(gap_m - self.min_gap_m, 0.0)
+        v2 = tb * tb + lead_mps * lead_mps + 2.0 * self.decel_mps2 * room
+        return max(-tb + math.sqrt(v2), 0.0)
+
+    def binding_gap_m(self, speed_mps: float, lead_mps: float) -> float:
+        """The gap at which the safe speed behind one at ``lead_mps`` is ``speed_mps``, m."""
+        tb, b = self.tau_s * self.decel_mps2, self.decel_mps2
+        return self.min_gap_m + ((speed_mps + tb) ** 2 - tb * tb - lead_mps**2) / (2.0 * b)
+
+    def closing_exit_s(
+        self, gap_m: float, speed_mps: float, lead_mps: float, to_go_m: float
+    ) -> float:
+        """When a driver ``gap_m`` behind one at a steady ``lead_mps`` has driven
+        ``to_go_m``, starting at ``speed_mps`` and never speeding up: at its speed until
+        the safe speed binds, then at the safe speed as the gap closes (continuous time:
+        with ``w = v + tau b`` and ``K = v_l + tau b``, ``dw/dt = b (K - w) / w``, so
+        ``b t = w0 - w + K ln((w0 - K) / (w - K))``), s."""
+        b, tb = self.decel_mps2, self.tau_s * self.decel_mps2
+        k = lead_mps + tb
+        bind = self.binding_gap_m(speed_mps, lead_mps)
+        t0 = 0.0
+        if gap_m > bind:  # free until the gap has closed to where it binds
+            t0 = (gap_m - bind) / (speed_mps - lead_mps)
+            if speed_mps * t0 >= to_go_m:
+                return to_go_m / speed_mps
+            to_go_m -= speed_mps * t0
+            gap_m = bind
+        w0 = self.safe_mps(gap_m, lead_mps) + tb
+        if w0 <= k + 1e-9:
+            # At or inside the steady gap already: no faster than the leader from now.
+            return t0 + to_go_m / max(min(w0 - tb, lead_mps), 1e-3)
+
+        # In u = ln((w0 - K) / (w - K)) >= 0, a time-like parameter: w = K + (w0 - K) e^-u.
+        def t_of(u: float) -> float:
+            return (w0 - (k + (w0 - k) * math.exp(-u)) + k * u) / b
+
+        def driven(u: float) -> float:
+            # Its travel is the leader's less the gap closed.
+            w = k + (w0 - k) * math.exp(-u)
+            return lead_mps * t_of(u) + (w0 * w0 - w * w) / (2.0 * b)
+
+        hi = 1.0
+        while driven(hi) < to_go_m:
+            hi *= 2.0
+            if hi > 1e6:  # a leader all but standing: it never gets there
+                return math.inf
+        lo = 0.0
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if driven(mid) >= to_go_m:
+                hi = mid
+            else:
+                lo = mid
+        return t0 + t_of(hi)
+
+
+def slowed_exits_s(
+    lane_vehicles: list[tuple[float, float]], leave_m: float, follow: CarFollowing
+) -> dict[int, float]:
+    """One lane's vehicles (distance of the front to the stop line m, speed m/s): for each
+    one that closing on the one ahead must slow before its rear is ``leave_m`` past the
+    stop line, the time that takes it (s from the observation), by index. Each never
+    speeds up (the latest it may come) and follows the one ahead as if that one drove on
+    at the slowest speed it is bound to by the ones ahead of it (a slower one ahead bounds
+    it more, :meth:`CarFollowing.closing_exit_s`); one behind a vehicle slower than
+    ``moving_mps`` is left to the queue rule. The others are missing: their own
+    prediction stands."""
+    order = sorted(range(len(lane_vehicles)), key=lambda k: lane_vehicles[k][0])
+    length, moving = follow.length_m, follow.moving_mps
+    out: dict[int, float] = {}
+    # The one ahead: where it is, its speed as seen, the slowest it may drive from now.
+    ahead: tuple[float, float, float] | None = None
+    for k in order:
+        to_stop, v = lane_vehicles[k]
+        x = -to_stop
+        lead, ahead = ahead, (x, v, v)
+        if lead is None or v < moving or lead[1] < moving:
+            continue
+        gap = lead[0] - length - x
+        pace = lead[2]
+        # The slowest it may drive from now: the one ahead's pace, or less if too close.
+        ahead = (x, v, min(v, pace, follow.safe_mps(gap, pace)))
+        to_go = leave_m + length - x
+        if v <= pace or to_go <= 0.0:
+            continue
+        t = follow.closing_exit_s(gap, v, pace, to_go) if pace > 0.05 else math.inf
+        if t > to_go / v + 1e-9:
+            out[k] = t
+    return out

@@ -16,11 +16,13 @@ from collections.abc import Callable, Iterable, Iterator
 from leftturn.config import SafetySpec, ScenarioSpec, SensorSpec
 from leftturn.planning.conflicts import (
     EXACT,
+    CarFollowing,
     Interval,
     QueueStart,
     Uncertainty,
     lane_windows,
     occupation_window,
+    slowed_exits_s,
     stops_for_red,
     time_to_travel_s,
 )
@@ -91,6 +93,16 @@ def following_step_s(spec: ScenarioSpec, junction: JunctionMap) -> float | None:
     )
 
 
+def opposing_following(spec: ScenarioSpec) -> CarFollowing | None:
+    """How the scenario's opposing drivers follow the one ahead (None: not predicted,
+    ``safety.opposing_follows`` off): SUMO's Krauss driver of their type, at the vehicle's
+    comfort deceleration and SUMO's 1 s reaction."""
+    if not spec.safety.opposing_follows:
+        return None
+    v = spec.vehicle
+    return CarFollowing(v.comfort_decel_mps2, 1.0, v.min_gap_m, v.length_m)
+
+
 def queue_start(spec: ScenarioSpec, junction: JunctionMap) -> QueueStart | None:
     """How the scenario predicts standing opposing vehicles (None: at constant speed)."""
     if spec.safety.queue_speed_mps <= 0.0:
@@ -134,6 +146,7 @@ def predicted_occupations(
     uncertainty: Uncertainty = EXACT,
     queue: QueueStart | None = None,
     follow_step_s: float | None = None,
+    follow: CarFollowing | None = None,
 ) -> dict[int, list[Interval]]:
     """Absolute occupation intervals of each opposing lane's conflict area.
 
@@ -153,8 +166,16 @@ def predicted_occupations(
     With ``follow_step_s`` (s), no vehicle passes the one ahead of it in its lane: its
     rear leaves the area no sooner than that after that one's (:func:`no_overtaking`,
     :func:`following_step_s`).
+
+    With ``follow``, a driver closing on a slower one ahead in its lane slows to the safe
+    following speed behind it: its occupation ends as late as that makes it, if later
+    (:func:`~leftturn.planning.conflicts.slowed_exits_s`; it may still come as early as
+    it alone would).
     """
     out: dict[int, list[Interval]] = {c.opposing_lane: [] for c in junction.conflicts}
+    if follow is not None:
+        vehicles = list(vehicles)
+        late = _slowed_ends(vehicles, junction, buffer_out_m, follow)
     # Where each prediction starts from, by lane (for no_overtaking; kept only for it).
     track = follow_step_s is not None
     where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
@@ -165,6 +186,10 @@ def predicted_occupations(
         vehicles, junction, buffer_in_m, buffer_out_m, queue, top, uncertainty, t_ref_s
     )
     for lane, to_stop_line_m, w in seen:
+        if follow is not None:
+            end = late.get((lane, to_stop_line_m))
+            if end is not None and t_ref_s + end > w.end_s:
+                w = Interval(w.start_s, t_ref_s + end)
         out[lane].append(w)
         if track:
             where[lane].append(to_stop_line_m)
@@ -184,6 +209,28 @@ def predicted_occupations(
             out[lane] = no_overtaking(where[lane], ivs, follow_step_s)  # type: ignore[arg-type]
     for ivs in out.values():
         ivs.sort()  # by start (then end): tuples
+    return out
+
+
+def _slowed_ends(
+    vehicles: list[tuple[int, float, float, float]],
+    junction: JunctionMap,
+    buffer_out_m: float,
+    follow: CarFollowing,
+) -> dict[tuple[int, float], float]:
+    """When each opposing vehicle that must slow behind the one ahead leaves its lane's
+    area, s from the observation, by (lane, distance to its stop line)."""
+    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    by_lane: dict[int, list[tuple[float, float]]] = {}
+    for lane, to_stop, speed, _ in vehicles:
+        if lane in exit_:
+            by_lane.setdefault(lane, []).append((to_stop, speed))
+    out: dict[tuple[int, float], float] = {}
+    for lane, these in by_lane.items():
+        if len(these) < 2:
+            continue
+        for k, t in slowed_exits_s(these, exit_[lane] + buffer_out_m, follow).items():
+            out[(lane, these[k][0])] = t
     return out
 
 
