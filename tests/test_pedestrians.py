@@ -437,6 +437,9 @@ def test_the_map_finds_the_crosswalks_the_turn_drives_over(tmp_path) -> None:
     assert hold_point_m(j, 0.5, 1.0) == 0.0
     bare = read_junction_map(ensure_network(load_scenario(None), tmp_path).net, load_scenario(None))
     assert hold_point_m(bare, 0.5, 1.0) > 0.5
+    # Without people it would stand on that crosswalk short of the first area: no room
+    # here either.
+    assert hold_point_m(j, 0.5, 1.0, people=False) == 0.0
     # The turn's body sweeps over the corner beyond the turn road's crosswalk too, where
     # people stand: a walking area in the map, unsignalled, its covered part inside it.
     import shapely
@@ -622,3 +625,29 @@ def test_an_episode_with_people_is_the_same_whatever_ran_before_it() -> None:
         assert x == y or (x != x and y != y), key  # NaN: both timed out alike
     pd.testing.assert_frame_equal(a.pedestrians, b.pedestrians)
     pd.testing.assert_frame_equal(a.trajectories, b.trajectories)
+
+
+@pytest.mark.sumo
+def test_without_people_a_turner_waits_beyond_the_crosswalk_at_its_line() -> None:
+    """SUMO's Berlin-Rudow network (``game/DRT``), the bay 318210363#0: its approach arm's
+    crosswalk begins at the stop line and the first conflict area 24 m on. With people on
+    foot a turner waits short of the crosswalk (at its line: no entering to wait); without
+    them it drives over it to wait short of the first area, its front on no crosswalk.
+    (Waiting at its line, the CAV timed out on the saturated bay where SUMO's driver
+    turns.)"""
+    from tests.conftest import scenario_on
+
+    from leftturn.planning.gaps import hold_point_m
+    from leftturn.scenario.geometry import read_junction_map
+    from leftturn.scenario.tools import sumo_home
+
+    net = sumo_home() / "tools/game/DRT/osm.net.xml"
+    spec = scenario_on(net, "318210363#0", "-190083618#2", "320741895#0", approach_m=337.0)
+    j = read_junction_map(net, spec)
+    assert j.crosswalks and min(c.leader_in_m for c in j.crosswalks) < 0.5
+    first = min(c.leader_in_m for c in j.conflicts)
+    assert first > 20.0
+    assert hold_point_m(j, 0.5, 1.0, people=True) == 0.0
+    alone = hold_point_m(j, 0.5, 1.0, people=False)
+    assert alone == pytest.approx(first - 1.5)
+    assert not any(c.leader_in_m - 0.5 <= alone <= c.leader_out_m + 0.5 for c in j.crosswalks)

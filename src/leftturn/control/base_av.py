@@ -132,7 +132,10 @@ class StopLineRule:
         """Waiting inside the junction, its front stops this far past its stop line:
         short of the first conflict area by its buffer, its own error and its margin, m."""
         return hold_point_m(
-            self.junction, self.buffers_m[0] + self.own_error_m, self.spec.stop_margin_m
+            self.junction,
+            self.buffers_m[0] + self.own_error_m,
+            self.spec.stop_margin_m,
+            people=self.people is not None,
         )
 
     @property

@@ -428,7 +428,9 @@ class SituationAwareCAV:
             + self._own_buffers[1]
         )
         # Past the stop line unconfirmed, it stops this far on: short of the first area.
-        self._hold_m = hold_point_m(junction, self._own_buffers[0], spec.stop_margin_m)
+        self._hold_m = hold_point_m(
+            junction, self._own_buffers[0], spec.stop_margin_m, people=people is not None
+        )
         # A plan must survive the camera's confirmation later, so it keeps the camera's
         # error as slack even on the roadside unit's exact report.
         self._camera_plan_uncertainty = replace(camera_uncertainty, drift_mps2=0.0)

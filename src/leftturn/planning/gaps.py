@@ -443,15 +443,29 @@ def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: flo
     return (Interval(-math.inf, math.inf),)
 
 
-def hold_point_m(junction: JunctionMap, buffer_in_m: float, stop_margin_m: float) -> float:
+def hold_point_m(
+    junction: JunctionMap, buffer_in_m: float, stop_margin_m: float, people: bool = True
+) -> float:
     """Where a turner waiting inside the junction stops, its front this far past its stop
-    line: short of the first conflict area, and of the first crosswalk it drives over, by
-    ``buffer_in_m`` (its own position error included) and ``stop_margin_m``; 0 where there
-    is no room, m. (Never on a crosswalk: one that waited on the approach arm's crosswalk
-    into the next phase stood in the way of everyone walking on its green; with
-    ``crosswalks = "all"`` under a fixed program the CAV met 83 people so.)"""
-    first = min(leader_in for _, leader_in, _ in own_areas(junction))
-    return max(first - buffer_in_m - stop_margin_m, 0.0)
+    line: short of the first conflict area by ``buffer_in_m`` (its own position error
+    included) and ``stop_margin_m``, and never on a crosswalk; 0 where there is no room,
+    m. With ``people`` (a scenario with people on foot) it stops short of the first
+    crosswalk it drives over too: the way in to wait is not checked for people, and one
+    that waited on the approach arm's crosswalk into the next phase stood in the way of
+    everyone walking on its green (with ``crosswalks = "all"`` under a fixed program the
+    CAV met 83 people so). Without people a crosswalk at its stop line (an OSM junction's)
+    is driven over to wait beyond it."""
+    areas = (
+        own_areas(junction)
+        if people
+        else [(c.opposing_lane, c.leader_in_m, c.leader_out_m) for c in junction.conflicts]
+    )
+    hold = min(leader_in for _, leader_in, _ in areas) - buffer_in_m - stop_margin_m
+    # Its front off every crosswalk its body would stand on, moving back past each.
+    for c in sorted(junction.crosswalks, key=lambda c: -c.leader_in_m):
+        if c.leader_in_m - buffer_in_m <= hold <= c.leader_out_m + buffer_in_m:
+            hold = c.leader_in_m - buffer_in_m - stop_margin_m
+    return max(hold, 0.0)
 
 
 def kinematic_offsets(
