@@ -4,7 +4,7 @@ place that says when an observed opposing vehicle is on a conflict area."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
@@ -392,6 +392,19 @@ def lane_windows(
             yield lane, to_stop_line_m, w
 
 
+def bisect_up(f: Callable[[float], float], target: float, hi: float, halvings: int = 48) -> float:
+    """The least ``x`` in (0, ``hi``] with ``f(x) >= target`` for a non-decreasing ``f``
+    with ``f(hi) >= target``, to ``hi / 2**halvings``."""
+    lo = 0.0
+    for _ in range(halvings):
+        mid = 0.5 * (lo + hi)
+        if f(mid) >= target:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 @dataclass(frozen=True, slots=True)
 class CarFollowing:
     """How an opposing driver follows the one ahead in its lane: Krauss's safe speed
@@ -453,14 +466,7 @@ class CarFollowing:
             hi *= 2.0
             if hi > 1e6:  # a leader all but standing: it never gets there
                 return math.inf
-        lo = 0.0
-        for _ in range(50):
-            mid = 0.5 * (lo + hi)
-            if driven(mid) >= to_go_m:
-                hi = mid
-            else:
-                lo = mid
-        return t0 + t_of(hi)
+        return t0 + t_of(bisect_up(driven, to_go_m, hi, halvings=50))
 
 
 def slowed_exits_s(

@@ -20,6 +20,7 @@ from leftturn.planning.conflicts import (
     Interval,
     QueueStart,
     Uncertainty,
+    bisect_up,
     lane_windows,
     occupation_window,
     slowed_exits_s,
@@ -316,16 +317,9 @@ def first_time_at_s(
         return 0.0
     if position_m(t_end_s) < target_m:
         return math.inf
-    # Bisection: the position never decreases, and 48 halvings of the horizon leave
-    # well under a microsecond.
-    lo, hi = 0.0, t_end_s
-    for _ in range(48):
-        mid = 0.5 * (lo + hi)
-        if position_m(mid) >= target_m:
-            hi = mid
-        else:
-            lo = mid
-    return hi
+    # The position never decreases, and 48 halvings of the horizon leave well under a
+    # microsecond.
+    return bisect_up(position_m, target_m, t_end_s)
 
 
 def occupation_offsets(
