@@ -140,6 +140,8 @@ class TrafficLoop:
         """Steps each turner's command was cut by its safe following speed."""
         self.following_steps: dict[str, int] = {}
         """Steps each turner had the committed course of a CAV ahead to follow."""
+        self.turner_can: dict[str, _Can] = {}
+        """What each turner hears from the loop and tells it."""
         self.off_course: set[str] = set()
         """Turners whose command was cut while they told a CAV behind their course."""
         self._first_cav: SituationAwareCAV | None = None
@@ -176,6 +178,13 @@ class TrafficLoop:
                     else:
                         controller.share_predictions(self._first_cav)
                 self.turners[vid] = agent
+                # What it can hear and tell, asked once (a protocol's isinstance is slow).
+                self.turner_can[vid] = _Can(
+                    isinstance(agent, FollowsThrough),
+                    isinstance(agent, HearsWhoIsBehind),
+                    isinstance(agent, Commandable),
+                    controller if isinstance(controller, SharesCourse) else None,
+                )
                 sim.take_control(vid)
             return
         if not v.lane_is_study or v.movement == "right":
@@ -244,8 +253,8 @@ class TrafficLoop:
         situation-aware strategy, and never slowed below its course since it committed."""
         if not self.spec.traffic.follow_through or lid in self.off_course:
             return None
-        a = self.turners.get(lid)
-        return _course_of(a, t_s) if a is not None else None
+        can = self.turner_can.get(lid)
+        return can.tells.course_for_behind(t_s) if can is not None and can.tells else None
 
     def _blocks(self, lid: str) -> bool:
         """Does the vehicle ahead still stand on a turner's path into the junction?"""
@@ -323,11 +332,14 @@ class TrafficLoop:
                     self.closed_steps[vid] = self.closed_steps.get(vid, 0) + 1
                 else:
                     self.following_steps[vid] = self.following_steps.get(vid, 0) + 1
-            if isinstance(agent, FollowsThrough):
-                agent.course_ahead = course
-            if isinstance(agent, HearsWhoIsBehind):
+            can = self.turner_can[vid]
+            if can.follows:
+                agent.course_ahead = course  # type: ignore[attr-defined]
+            if can.hears_behind:
                 behind = _behind(own, states, self.vehicles)
-                agent.rear_automated = behind is not None and self.vehicles[behind].kind == "cav"
+                agent.rear_automated = (  # type: ignore[attr-defined]
+                    behind is not None and self.vehicles[behind].kind == "cav"
+                )
             cmd = agent.act(t, states, nearby, sig)
             if cmd is None:
                 continue
@@ -346,11 +358,11 @@ class TrafficLoop:
                 if cap < cmd:
                     cmd = cap
                     self.capped_steps[vid] = self.capped_steps.get(vid, 0) + 1
-                    if _course_of(agent, t) is not None:
+                    if can.tells is not None and can.tells.course_for_behind(t) is not None:
                         # Off the course it tells a CAV behind it: told no more.
                         self.off_course.add(vid)
-                    if isinstance(agent, Commandable):
-                        agent.commanded(cmd)
+                    if can.commandable:
+                        agent.commanded(cmd)  # type: ignore[attr-defined]
             self.sim.set_speed(vid, cmd)
 
     def _drive_lane(self, t, states, nearby, signals) -> None:
@@ -552,8 +564,15 @@ def _behind(
     return best
 
 
-def _course_of(agent: Agent, t_s: float) -> CourseAhead | None:
-    """The committed course a turner tells a CAV behind it (None: not committed, or not a
-    controller that tells one)."""
-    controller = agent.controller if isinstance(agent, SituationAwareAgent) else None
-    return controller.course_for_behind(t_s) if isinstance(controller, SharesCourse) else None
+@dataclass(frozen=True, slots=True)
+class _Can:
+    """What a controlled turner hears from the traffic loop and tells it."""
+
+    follows: bool
+    """It is told the course of a CAV ahead (:class:`FollowsThrough`)."""
+    hears_behind: bool
+    """It is told whether the vehicle behind is automated (:class:`HearsWhoIsBehind`)."""
+    commandable: bool
+    """It hears a command cut by the safe following speed (:class:`Commandable`)."""
+    tells: SharesCourse | None
+    """Its controller, if it tells a CAV behind its committed course."""

@@ -457,9 +457,10 @@ class CarFollowing:
             return (w0 - (k + (w0 - k) * math.exp(-u)) + k * u) / b
 
         def driven(u: float) -> float:
-            # Its travel is the leader's less the gap closed.
+            # Its travel is the leader's less the gap closed (t_of's arithmetic, its w
+            # reckoned once).
             w = k + (w0 - k) * math.exp(-u)
-            return lead_mps * t_of(u) + (w0 * w0 - w * w) / (2.0 * b)
+            return lead_mps * ((w0 - w + k * u) / b) + (w0 * w0 - w * w) / (2.0 * b)
 
         hi = 1.0
         while driven(hi) < to_go_m:
