@@ -141,6 +141,5 @@ def test_sumo_s_drivers_leave_no_later_than_the_prediction_says(junction, networ
                 assert left_at[vid] <= t + exit_s + 0.2, (t, vid, left_at[vid], t + exit_s)
                 if left_at[vid] > t + alone_s(here[k][3], here[k][4], leave[lane]) + 0.2:
                     missed_by_constant_speed += 1
-    print(f"checked {checked}, missed by constant speed {missed_by_constant_speed}")
     assert checked >= 20
     assert missed_by_constant_speed >= 5

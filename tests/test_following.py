@@ -76,7 +76,9 @@ def test_closing_in_on_a_slower_course_fails_before_it_touches() -> None:
 
 
 def test_nothing_to_check_over_an_empty_horizon() -> None:
+    # 0.1 m behind a standing car at 5 m/s: fails over any horizon, holds over none.
     assert check(steady(0.0, 0.0, 0.0), -LENGTH - 0.1, 5.0, 0.0)
+    assert not check(steady(0.0, 0.0, 0.0), -LENGTH - 0.1, 5.0, 0.5)
 
 
 # -- the controller -----------------------------------------------------------------------

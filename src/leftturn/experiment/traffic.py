@@ -180,9 +180,9 @@ class TrafficLoop:
                 self.turners[vid] = agent
                 # What it can hear and tell, asked once (a protocol's isinstance is slow).
                 self.turner_can[vid] = _Can(
-                    isinstance(agent, FollowsThrough),
-                    isinstance(agent, HearsWhoIsBehind),
-                    isinstance(agent, Commandable),
+                    agent if isinstance(agent, FollowsThrough) else None,
+                    agent if isinstance(agent, HearsWhoIsBehind) else None,
+                    agent if isinstance(agent, Commandable) else None,
                     controller if isinstance(controller, SharesCourse) else None,
                 )
                 sim.take_control(vid)
@@ -333,11 +333,11 @@ class TrafficLoop:
                 else:
                     self.following_steps[vid] = self.following_steps.get(vid, 0) + 1
             can = self.turner_can[vid]
-            if can.follows:
-                agent.course_ahead = course  # type: ignore[attr-defined]
-            if can.hears_behind:
+            if can.follows is not None:
+                can.follows.course_ahead = course
+            if can.hears_behind is not None:
                 behind = _behind(own, states, self.vehicles)
-                agent.rear_automated = (  # type: ignore[attr-defined]
+                can.hears_behind.rear_automated = (
                     behind is not None and self.vehicles[behind].kind == "cav"
                 )
             cmd = agent.act(t, states, nearby, sig)
@@ -361,8 +361,8 @@ class TrafficLoop:
                     if can.tells is not None and can.tells.course_for_behind(t) is not None:
                         # Off the course it tells a CAV behind it: told no more.
                         self.off_course.add(vid)
-                    if can.commandable:
-                        agent.commanded(cmd)  # type: ignore[attr-defined]
+                    if can.commandable is not None:
+                        can.commandable.commanded(cmd)
             self.sim.set_speed(vid, cmd)
 
     def _drive_lane(self, t, states, nearby, signals) -> None:
@@ -568,11 +568,11 @@ def _behind(
 class _Can:
     """What a controlled turner hears from the traffic loop and tells it."""
 
-    follows: bool
-    """It is told the course of a CAV ahead (:class:`FollowsThrough`)."""
-    hears_behind: bool
-    """It is told whether the vehicle behind is automated (:class:`HearsWhoIsBehind`)."""
-    commandable: bool
-    """It hears a command cut by the safe following speed (:class:`Commandable`)."""
+    follows: FollowsThrough | None
+    """The turner, if it is told the course of a CAV ahead."""
+    hears_behind: HearsWhoIsBehind | None
+    """The turner, if it is told whether the vehicle behind is automated."""
+    commandable: Commandable | None
+    """The turner, if it hears a command cut by the safe following speed."""
     tells: SharesCourse | None
     """Its controller, if it tells a CAV behind its committed course."""
