@@ -144,3 +144,29 @@ def test_the_outflow_reaches_the_networks_minor_road_speed_with_the_printed_widt
     for v0 in (0.0, spec.inflow_speed_max_mps):
         out = outflow_for(v0, fast)
         assert out.success and 10.0 - 1e-9 <= out.speed(out.duration_s) <= 11.0 + 1e-9
+
+
+@pytest.mark.sumo
+def test_the_cav_turns_at_the_speed_of_the_roads_it_turns_between(network_dir):
+    """Eq. (16)'s bounds come from the minor road (the default, ``network``): on a junction
+    whose minor road runs at 13.4 m/s the CAV crosses the junction faster (up to the turn
+    path's own limit) than read as printed (``spec``: 6-7 m/s on any junction). Safe either
+    way (the bodies' PET), on seeds 3 and 5 at a light opposing flow."""
+    from leftturn.config import ScenarioSpec
+    from leftturn.experiment.episode import run_episode
+
+    top: dict[str, list[float]] = {}
+    for reading in ("network", "spec"):
+        spec = ScenarioSpec.model_validate(
+            {"network": {"minor_speed_mps": 13.4}, "cav": {"outflow_speed_from": reading}}
+        ).with_volume(300)
+        for seed in (3, 5):
+            r = run_episode(spec, "situation-aware", "aggressive", seed, network_dir=network_dir)
+            assert r.summary["completed"] and r.summary["safety_ok"], r.summary
+            tr = r.trajectories
+            inside = tr[(tr.vid == "leader") & tr.edge.str.startswith(":")]
+            assert len(inside) > 0
+            top.setdefault(reading, []).append(float(inside.speed_mps.max()))
+    assert ScenarioSpec().cav.outflow_speed_from == "network"
+    assert all(v <= 7.0 + 1e-6 for v in top["spec"]), top
+    assert all(n > s + 0.5 for n, s in zip(top["network"], top["spec"])), top

@@ -593,14 +593,15 @@ class CAVSpec(_Spec):
     outflow_jerk_slope_max_mps4: float = Field(-0.2, ge=-5.0, lt=0.0)
     outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
     outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
-    outflow_speed_from: Literal["network", "spec"] = "spec"
-    """Where the outflow's final speed bounds come from. ``spec`` (default):
-    ``outflow_speed_min_mps`` and ``outflow_speed_max_mps`` as printed, on any junction.
-    ``network``: up to the minor road's speed, as eq. (16) says, capped by the turn path's
-    own speed (the network's), the bounds' width kept below it, never below the printed
-    bounds (the paper's junction: 7.0 m/s, so [6, 7] as printed). Not the default: on
-    real junctions its tighter gaps broke the PET margin where opposing drivers slowed
-    inside joined junctions (docs/interpretation.md, issue 21)."""
+    outflow_speed_from: Literal["network", "spec"] = "network"
+    """Where the outflow's final speed bounds come from. ``network`` (default): up to the
+    minor road's speed, as eq. (16) and Sec. IV say ("based on the minor street speed
+    limit"), capped by the turn path's own speed (the network's), the bounds' width kept
+    below it, never below the printed bounds (the paper's junction: 7.0 m/s, so [6, 7] as
+    printed, its episodes the same to the bit). ``spec``: ``outflow_speed_min_mps`` and
+    ``outflow_speed_max_mps`` as printed, on any junction (a 6-7 m/s turn across a
+    junction whose roads run at 13.9 m/s; the default before issue 21's car-following
+    prediction, docs/interpretation.md)."""
     enter_to_wait: bool = True
     """Waiting at its stop line on a permissive green whose end the SPaT gives, with the
     opposing greens ending no later, it enters the junction and waits short of the first
