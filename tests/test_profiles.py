@@ -169,4 +169,4 @@ def test_the_cav_turns_at_the_speed_of_the_roads_it_turns_between(network_dir):
             top.setdefault(reading, []).append(float(inside.speed_mps.max()))
     assert ScenarioSpec().cav.outflow_speed_from == "network"
     assert all(v <= 7.0 + 1e-6 for v in top["spec"]), top
-    assert all(n > s + 0.5 for n, s in zip(top["network"], top["spec"])), top
+    assert all(n > s + 0.5 for n, s in zip(top["network"], top["spec"], strict=True)), top
