@@ -143,6 +143,37 @@ def test_the_opposing_red_lasts_through_the_arrow_on_real_sumo(bay_net) -> None:
 
 
 @pytest.mark.sumo
+def test_the_spat_says_when_the_state_the_vehicles_move_by_changes(bay_net) -> None:
+    """A fixed program read every step on real SUMO: each reading's time to change is how
+    long until the state read (the one the vehicles move by) is the next one, to the step.
+    (SUMO's next switch is one step earlier: a red read 0.0 s from its switch still held
+    the following move.)"""
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.sim.backend import SumoBackend
+
+    spec = scenario_on(bay_net, "W1C", "C2N", "E1C")
+    files = build_scenario(spec, bay_net.parent / "spat", 1, EpisodeRandom.from_seed(1).traffic)
+    r = files.roads
+    readings = []
+    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
+        while sim.time_s() < 150.0:
+            sim.step()
+            (sig,) = sim.signal(r.tls, (r.leader_link,))
+            readings.append((sim.time_s(), sig.state, sig.time_to_change_s, sig.next_state))
+    changes = [k for k in range(1, len(readings)) if readings[k][1] != readings[k - 1][1]]
+    assert len(changes) >= 3
+    dt = spec.simulation.step_length_s
+    for k in changes:
+        t_change = readings[k][0]
+        assert readings[k][1] == readings[k - 1][3]  # the next state, as said
+        for j in range(k - 5, k):
+            t, _, left, _ = readings[j]
+            assert t + left == pytest.approx(t_change, abs=1e-6), (t, left, t_change)
+        assert readings[k - 1][2] == pytest.approx(dt)
+
+
+@pytest.mark.sumo
 @pytest.mark.parametrize("strategy", ["base2", "situation-aware", "sumo"])
 def test_a_left_turn_from_a_bay_on_split_approaches_runs_safe(bay_net, strategy) -> None:
     """Seeds 2 and 3 at 600 veh/h/lane: the corridor starts 300 m before the line, on the

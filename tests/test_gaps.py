@@ -386,6 +386,16 @@ def test_a_red_without_an_end_ahead_blocks_every_arrival() -> None:
     assert signal_blocks("r", 0.0, "g", 100.0) == (Interval(-math.inf, math.inf),)
     assert signal_blocks("r", 4.0, "r", 100.0) == (Interval(-math.inf, math.inf),)
     assert signal_blocks("g", 4.0, "y", 100.0) == (Interval(104.0, math.inf),)
+    # An actuated red's earliest end is no promise: the arrival leaves room to stop.
+    assert signal_blocks("r", 4.0, "g", 100.0, promised=False, unsure_slack_s=0.5) == (
+        Interval(-math.inf, 104.5),
+    )
+    assert signal_blocks("r", 4.0, "g", 100.0, promised=True, unsure_slack_s=0.5) == (
+        Interval(-math.inf, 104.0),
+    )
+    assert signal_blocks("g", 4.0, "y", 100.0, promised=False, unsure_slack_s=0.5) == (
+        Interval(104.0, math.inf),
+    )
 
 
 def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(hand_junction) -> None:

@@ -105,6 +105,9 @@ class LinkSignal(NamedTuple):
     """Until the movement's own state changes, looking through the program's next phases
     (a SPaT message's end time of the movement's state; the earliest possible for an
     actuated program), s (NaN: not known; inf: it never changes)."""
+    promised: bool = True
+    """The change comes at ``time_to_change_s`` (a fixed-time program). False: that is the
+    earliest an actuated phase may end, and it may run on."""
 
     @property
     def green(self) -> bool:

@@ -419,6 +419,11 @@ class SituationAwareCAV:
         own_err = self._own_err_m = self.safety.noise_sigmas * own_position_std_m
         self._own_buffers = (self._buffers[0] + own_err, self._buffers[1] + own_err)
         self._margin = self.safety.pet_margin_s
+        # An actuated red may run on past its earliest end: an arrival planned for it comes
+        # this much later, so that at that end it can still stop at the line (from the
+        # inflow's top arrival speed at the camera check's deceleration: v / (2 b), the
+        # time its stopping distance takes at that speed), s.
+        self._unsure_red_s = spec.inflow_speed_max_mps / (2.0 * spec.check_decel_mps2)
         # Past the stop line this far (its own error included), its rear has left every
         # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
         # Every crosswalk it drives over too: past them all it speeds up to the road's limit.
@@ -949,7 +954,14 @@ class SituationAwareCAV:
             for w in obs.ahead.windows:
                 ahead_occ.setdefault(w.lane, []).append(Interval(w.start_s, w.end_s))
         return _Moment(
-            signal_blocks(sig.state, sig.time_to_change_s, sig.next_state, obs.ego.t_s),
+            signal_blocks(
+                sig.state,
+                sig.time_to_change_s,
+                sig.next_state,
+                obs.ego.t_s,
+                sig.promised,
+                self._unsure_red_s + obs.dt_s,
+            ),
             queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
             obs.promises,
             obs.ahead,

@@ -421,15 +421,24 @@ def is_gap(
     )
 
 
-def signal_blocks(state: str, time_to_change_s: float, next_state: str, t_s: float):
+def signal_blocks(
+    state: str,
+    time_to_change_s: float,
+    next_state: str,
+    t_s: float,
+    promised: bool = True,
+    unsure_slack_s: float = 0.0,
+):
     """Stop-line arrival times the signal forbids, as far as its phase timing says: from
     now until the change while it is not green, from the change on if it turns to not
-    green. Yellow counts as not green: no plan enters on it."""
+    green. Yellow counts as not green: no plan enters on it. A red's end that is only the
+    earliest an actuated phase may end (``promised`` False) blocks ``unsure_slack_s``
+    longer: an arrival then leaves room to stop at the line should the red run on."""
     change = t_s + time_to_change_s
     if is_green(state):
         return () if is_green(next_state) else (Interval(change, math.inf),)
     if is_green(next_state) and time_to_change_s > 0.0:
-        return (Interval(-math.inf, change),)
+        return (Interval(-math.inf, change if promised else change + unsure_slack_s),)
     # Red with no end ahead (an actuated phase past its minimum, waiting for a call: the
     # SPaT's change is "now" at every step) or turning to red again: no arrival until it
     # shows green (a Hamburg CAV rolled off its line on such a red, taking the change at

@@ -182,6 +182,7 @@ class SumoBackend:
         self.sumo_version = str(self._conn.getVersion()[1]).removeprefix("SUMO ").strip()
         """The SUMO release this instance runs (as it reports itself)."""
         self._junction = junction
+        self._dt_s = float(self._conn.simulation.getDeltaT())
         self._radius_m = math.nan
         self.look_within(nearby_range_m)
         self._tracked: list[str] = []
@@ -386,10 +387,17 @@ class SumoBackend:
                 tl.getNextSwitch(tls),
                 tl.getPhase(tls),
             )
-        left = switch - self.time_s()
+        # SUMO switches a program at its next switch after that step's moves: the state the
+        # vehicles move by (and that is read) changes one step later. A red switching "at
+        # 112.0" still held the move from 112.0 to 112.1, and a CAV timed to cross at
+        # 112.045 crossed on red (Hamburg 401531649). The SPaT says when the state changes.
+        left = switch - self.time_s() + self._dt_s
         min_durations = self._min_durations.get(tls)
         if min_durations is not None:
-            left = min(left, max(min_durations[phase] - tl.getSpentDuration(tls), 0.0))
+            # An actuated phase ends at its minimum at the earliest (the state read changes
+            # one step after, as above); past it, any step: no promise (0).
+            to_min = min_durations[phase] - tl.getSpentDuration(tls)
+            left = min(left, to_min + self._dt_s if to_min > 1e-9 else 0.0)
         after = program[(phase + 1) % len(program)]
         if len(program) == 1:
             left = float("inf")
@@ -403,7 +411,7 @@ class SumoBackend:
             else:
                 for d in rest:  # one by one, as the program runs: the same bits every step
                     until += d
-            out.append(LinkSignal(state[i], left, after[i], (), until))
+            out.append(LinkSignal(state[i], left, after[i], (), until, min_durations is None))
         return tuple(out)
 
     def _state_rest(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
