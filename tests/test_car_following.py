@@ -42,6 +42,27 @@ def test_a_driver_that_catches_up_settles_at_krauss_s_spacing() -> None:
     assert out[1] > alone_s(60.0, 14.0, leave)
 
 
+@pytest.mark.parametrize(
+    ("gap_m", "speed_mps", "lead_mps", "to_go_m"),
+    [(30.0, 14.0, 10.0, 120.0), (8.0, 12.0, 4.0, 40.0), (60.0, 16.0, 2.5, 300.0)],
+)
+def test_the_closing_drivers_time_is_the_continuous_approach_s(
+    gap_m, speed_mps, lead_mps, to_go_m
+) -> None:
+    """The closed form (solved by Newton's method) against the motion it describes, stepped
+    at 1 ms: never faster than its start, never above the safe speed behind a leader at
+    ``lead_mps``."""
+    dt, x, gap, t, v = 1e-3, 0.0, gap_m, 0.0, speed_mps
+    while x < to_go_m:
+        v = min(v, FOLLOW.safe_mps(gap, lead_mps))
+        x += v * dt
+        gap += (lead_mps - v) * dt
+        t += dt
+    assert FOLLOW.closing_exit_s(gap_m, speed_mps, lead_mps, to_go_m) == pytest.approx(
+        t, abs=0.02
+    )
+
+
 def test_no_slowing_with_room_or_behind_a_faster_one() -> None:
     leave = 20.0
     # 200 m behind: it leaves the area long before it could catch up.

@@ -456,18 +456,22 @@ class CarFollowing:
         def t_of(u: float) -> float:
             return (w0 - (k + (w0 - k) * math.exp(-u)) + k * u) / b
 
-        def driven(u: float) -> float:
-            # Its travel is the leader's less the gap closed (t_of's arithmetic, its w
-            # reckoned once).
+        # Newton's method on the travel, from u = 0: the travel rises with u, ever less
+        # steeply (d/du = w v / b, w falling to K), so every tangent lies above it and the
+        # steps climb to the root from below, never past it.
+        u = 0.0
+        for _ in range(100):
             w = k + (w0 - k) * math.exp(-u)
-            return lead_mps * ((w0 - w + k * u) / b) + (w0 * w0 - w * w) / (2.0 * b)
-
-        hi = 1.0
-        while driven(hi) < to_go_m:
-            hi *= 2.0
-            if hi > 1e6:  # a leader all but standing: it never gets there
+            short = to_go_m - (lead_mps * ((w0 - w + k * u) / b) + (w0 * w0 - w * w) / (2.0 * b))
+            if short <= 0.0:
+                break
+            step = short * b / (w * (w - tb))
+            u += step
+            if u > 1e6:  # a leader all but standing: it never gets there
                 return math.inf
-        return t0 + t_of(bisect_up(driven, to_go_m, hi, halvings=50))
+            if step <= 1e-13 * u:
+                break
+        return t0 + t_of(u)
 
 
 def slowed_exits_s(
