@@ -237,6 +237,7 @@ def test_network_cache_verifies_entries_and_leaks_nothing(tmp_path: Path, monkey
     net = build.ensure_network(spec, tmp_path).net
     built = net.stat().st_mtime_ns
     assert build.ensure_network(spec, tmp_path).net == net  # a hit: not rebuilt
+    assert build.ensure_network(spec, str(tmp_path)).net == net  # a caller's string path
     assert net.stat().st_mtime_ns == built
     net.write_text(net.read_text().replace("</net>", "<!-- edited --></net>"))  # tampered
     assert build.ensure_network(spec, tmp_path).net == net

@@ -84,13 +84,14 @@ def external_network(spec: ScenarioSpec) -> NetworkFiles:
     return NetworkFiles.in_dir(path.parent, net_name=path.name)
 
 
-def ensure_network(spec: ScenarioSpec, cache_dir: Path) -> NetworkFiles:
+def ensure_network(spec: ScenarioSpec, cache_dir: Path | str) -> NetworkFiles:
     """The network of ``spec`` from the cache under ``cache_dir``, built on a miss.
 
     An entry is keyed by its content (the network and signal spec and the netconvert
     version), carries a manifest of its files' SHA-256 and is checked against it before
     every use; a damaged entry is rebuilt. Entries are built in a private folder and renamed
     into place, so a reader never sees half an entry, and nothing is left behind."""
+    cache_dir = Path(cache_dir)  # a caller's string path too
     cache_dir.mkdir(parents=True, exist_ok=True)
     content: dict = {
         "network": spec.network.model_dump(),
