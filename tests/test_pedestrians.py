@@ -63,6 +63,17 @@ def test_one_heading_away_counts_only_off_the_band() -> None:
     assert math.isinf(iv.end_s)
 
 
+def test_one_walking_across_the_way_to_the_band_may_turn_onto_it() -> None:
+    """Beside the crosswalk, 1 m before its start, walking south across the way to the
+    band's centre (92 degrees off it, as a person rounding a walking area's corner): it may
+    turn onto the crossing, so it is in the way; heading 146 degrees off it, it is not."""
+    across = PersonSighting("p", -1.0, 0.3, 1.2, 186.0, None)
+    (iv,) = occupations([across], (CW,), 0.0, ENV, unseen=False)[-1]
+    assert math.isinf(iv.end_s)
+    away = PersonSighting("p", -1.0, 0.3, 1.2, 240.0, None)
+    assert occupations([away], (CW,), 0.0, ENV, unseen=False)[-1] == []
+
+
 def test_one_read_walking_within_the_speed_error_may_be_standing() -> None:
     """A camera 0.5 m/s off (3 sigmas): a person read at 1.0 m/s on the crosswalk may be
     standing on it, in the way until seen clearly walking; read at 2.0 m/s it walks."""

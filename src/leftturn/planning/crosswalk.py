@@ -185,11 +185,21 @@ def _to_band_m(u: float, w: float, lo: float, hi: float, half_w: float) -> float
     return math.hypot(du, dw)
 
 
+AWAY_COS = math.cos(math.radians(120.0))
+"""A person beside the crosswalk walks away from the band only when heading at least 120
+degrees off the way to its centre. Across it (90 degrees), on a walking area, is how a
+person rounds the corner onto the crossing: SUMO's ``ped167`` (seed 1096, 600 veh/h/lane,
+1200 people/h), heading 91 degrees off it, turned onto the crosswalk a second later and
+was hit by the CAV that had let it go."""
+
+
 def _walks_away(
     s: PersonSighting, vx: float, vy: float, c: CrosswalkArea, lo: float, hi: float
 ) -> bool:
-    """Is a walking person beside the crosswalk heading away from the band's centre?"""
+    """Is a walking person beside the crosswalk heading clearly away from the band's
+    centre (:data:`AWAY_COS`)?"""
     mid = 0.5 * (lo + hi)
-    cx = c.origin_xy[0] + c.axis[0] * mid
-    cy = c.origin_xy[1] + c.axis[1] * mid
-    return (cx - s.x_m) * vx + (cy - s.y_m) * vy < 0.0
+    dx = c.origin_xy[0] + c.axis[0] * mid - s.x_m
+    dy = c.origin_xy[1] + c.axis[1] * mid - s.y_m
+    norm = math.hypot(dx, dy) * math.hypot(vx, vy)
+    return norm > 0.0 and dx * vx + dy * vy < AWAY_COS * norm
