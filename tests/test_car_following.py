@@ -58,9 +58,7 @@ def test_the_closing_drivers_time_is_the_continuous_approach_s(
         x += v * dt
         gap += (lead_mps - v) * dt
         t += dt
-    assert FOLLOW.closing_exit_s(gap_m, speed_mps, lead_mps, to_go_m) == pytest.approx(
-        t, abs=0.02
-    )
+    assert FOLLOW.closing_exit_s(gap_m, speed_mps, lead_mps, to_go_m) == pytest.approx(t, abs=0.02)
 
 
 def test_no_slowing_with_room_or_behind_a_faster_one() -> None:

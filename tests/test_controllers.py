@@ -66,3 +66,34 @@ def test_gap_known_answers(hand_junction) -> None:
     assert time_to_conflict_s(FrontReading(0.0, (past,)), hand_junction, buf_in, buf_out) == float(
         "inf"
     )
+
+
+def test_waiting_inside_reckons_cars_speeding_up(hand_junction) -> None:
+    """Waiting inside the junction, a car the camera sees at one speed may be speeding up
+    (``base_av.inside_speed_up``): some turns its constant-speed prediction allows are
+    refused, and none is allowed that the constant-speed prediction refuses."""
+    spec = ScenarioSpec()
+    c1 = hand_junction.conflict(1)
+    rules = {}
+    for on in (False, True):
+        rule = stop_line_rule(spec.model_copy(update={"base_av": BaseAVSpec(inside_speed_up=on)}),
+                              hand_junction)  # fmt: skip
+        rule.inside = True
+        rules[on] = rule
+    assert rules[True].inside_speed_up_mps2 == spec.vehicle.max_accel_mps2
+    past = rules[True].hold_m
+    refused_only_when_speeding_up = 0
+    for d in range(0, 160, 2):
+        det = Detection(c1.opposing_lane, float(d), float(d), 7.0)
+        front = FrontReading(0.0, (det,))
+        const, up = (rules[on].within_envelope(front, 0.0, 0.0, past) for on in (False, True))
+        assert const or not up
+        refused_only_when_speeding_up += const and not up
+    assert refused_only_when_speeding_up > 0
+    # At its stop line (not inside) the rule is the paper's: constant speed.
+    rules[True].inside = False
+    det = Detection(c1.opposing_lane, 60.0, 60.0, 7.0)
+    front = FrontReading(0.0, (det,))
+    assert rules[True].within_envelope(front, 0.0, 0.0) == rules[False].within_envelope(
+        front, 0.0, 0.0
+    )

@@ -338,14 +338,24 @@ class BaseAVSpec(_Spec):
     base2_decision: Literal["d_stop", "rolling"] = "d_stop"
     """Base #2 decides at d_stop (eq. 18) whether to pass without stopping or to stop
     (Fig. 5, profiles a and b). ``rolling``: at every step, like the old rule."""
-    enter_to_wait: bool = False
+    enter_to_wait: bool = True
     """As ``cav.enter_to_wait``: stopped at its line on a permissive green that ends, with
     the opposing greens ending no later, it waits inside the junction short of the first
     conflict area, and turns there by its own rule (beyond the paper; never on the
-    paper's endless green). Off: the paper's baselines wait at their stop line, and under
-    the realistic preset a base AV turning from inside broke the PET margin where one
-    waiting at its line kept it (its camera predicts an opposing car speeding up from a
-    signal upstream at constant speed; docs/results/junctions.md, fifth part)."""
+    paper's endless green). Off: the paper's baselines wait at their stop line, and on
+    saturated permissive greens (Berlin-Rudow's and Hamburg's bays) no 5 s gap opens and
+    they wait out the time limit where SUMO's driver turns at the green's end. (Off by
+    default until ``inside_speed_up``: a base AV turning from inside broke the PET margin
+    under the realistic preset, its camera predicting an opposing car speeding up from a
+    signal upstream at constant speed; docs/results/junctions.md, fifth and eighth
+    parts.)"""
+    inside_speed_up: bool = True
+    """Waiting inside the junction (``enter_to_wait``), it reckons every opposing car its
+    camera sees as possibly speeding up, at the drivers' top acceleration
+    (``vehicle.max_accel_mps2``) up to the fastest speed they drive, beside the
+    constant-speed prediction: a camera frame gives a speed, not a speed change, and at a
+    green's end the cars coming are those speeding up from a signal upstream or to make
+    the yellow. Off: at constant speed, as at its stop line."""
 
     @model_validator(mode="after")
     def _bounds(self) -> BaseAVSpec:

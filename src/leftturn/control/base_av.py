@@ -87,6 +87,9 @@ class StopLineRule:
     enter_to_wait: bool = False
     """Stopped at its line on a permissive green that ends, with the opposing greens
     ending no later, it waits inside the junction (``base_av.enter_to_wait``)."""
+    inside_speed_up_mps2: float = 0.0
+    """Waiting inside the junction, every car its camera sees may also be speeding up at
+    this rate up to ``appear_speed_mps`` (``base_av.inside_speed_up``), m/s^2; 0: none."""
     decision: str = "rolling"
     """When it decides to turn: ``rolling`` (at every step of the approach), ``d_stop``
     (once, on reaching d_stop: pass without stopping or stop, Fig. 5 a/b) or ``stop``
@@ -188,6 +191,23 @@ class StopLineRule:
             follow_step_s=self.follow_step_s,
             follow=self.follow,
         )
+        if self.inside and self.inside_speed_up_mps2 > 0.0:
+            # A frame gives a speed, not a speed change: each car may as well be speeding
+            # up (from a signal upstream, to make the yellow), which comes earlier and
+            # leaves sooner. Both predictions are reckoned.
+            a_up = self.inside_speed_up_mps2
+            up = predicted_occupations(
+                ((lane, d, v, max(a, a_up)) for lane, d, v, a in sightings(front.detections)),
+                front.t_s,
+                self.junction,
+                b_in,
+                b_out,
+                max_speed_mps=self.appear_speed_mps or self.junction.opposing_speed_mps,
+                uncertainty=self.camera_uncertainty,
+                queue=self._queue_now,
+                follow_step_s=self.follow_step_s,
+            )
+            occ = {lane: sorted(ivs + up.get(lane, [])) for lane, ivs in occ.items()}
         if self.people is not None and self.junction.crosswalks:
             occ = {
                 **occ,
@@ -334,6 +354,7 @@ def stop_line_rule(
         own_position_std_m=own_position_std_m,
         decision=decision,
         enter_to_wait=spec.base_av.enter_to_wait,
+        inside_speed_up_mps2=spec.vehicle.max_accel_mps2 if spec.base_av.inside_speed_up else 0.0,
         queue=queue_start(spec, junction),
         appear_speed_mps=opposing_top_speed_mps(spec, junction),
         follow_step_s=following_step_s(spec, junction),
