@@ -196,3 +196,28 @@ def test_a_sumo_driver_waits_clear_of_the_opposing_lane_where_its_waiting_point_
         s = np.arange(net.getLane(start).getLength(), G.polyline_length(path), 0.25)
         foes = shapely.union_all(G._bodies_along(path, s, *car))
         assert shapely.area(shapely.intersection(bodies, foes)).max() < 1e-6
+
+
+def test_where_a_turn_crosses_an_opposing_lane_before_sumos_waiting_point(spec, network_dir):
+    """The distance before SUMO's waiting point at which a turner's body first touches an
+    opposing body: none on the paper's right-angle junction; on SUMO's hiking network,
+    whose waiting point itself touches, it is where the set-back starts from (the set-back
+    less its clearance, to the 5 cm grid)."""
+    from tests.conftest import scenario_on
+
+    from leftturn.scenario import geometry as G
+    from leftturn.scenario.build import ensure_network
+    from leftturn.scenario.roads import load_net
+
+    car = (spec.vehicle.length_m, spec.vehicle.width_m)
+    paper = ensure_network(spec, network_dir)
+    roads = G.read_junction_map(paper.net, spec).roads
+    assert G.crossing_before_waiting_m(load_net(paper.net), roads, *car) == 0.0
+    net_file = sumo_home() / HIKING
+    case = scenario_on(net_file, "WC", "CN", "EC", approach_m=76.1)
+    net = load_net(net_file)
+    roads = G.read_junction_map(net_file, case).roads
+    crossing = G.crossing_before_waiting_m(net, roads, *car)
+    setback = G.waiting_setback_m(net, roads, *car)
+    assert crossing > 0.0
+    assert crossing == pytest.approx(setback - G.WAITING_CLEARANCE_M, abs=0.05 + 1e-9)

@@ -243,6 +243,11 @@ def scenario_movements(
                 mark += (
                     f" (SUMO's drivers wait {m.waiting_setback_m:.1f} m short of its waiting point)"
                 )
+            if m.crossing_before_waiting_m > m.waiting_setback_m:
+                mark += (
+                    f" (SUMO's drivers cross an opposing lane {m.crossing_before_waiting_m:.1f} m"
+                    " before their waiting point, and may stop in it)"
+                )
             typer.echo(
                 f"  {m.approach_edge} -> {m.turn_edge} (opposing {m.opposing_edge}, "
                 f"{m.lane} lane, {m.approach_length_m:.0f} m): {mark}"

@@ -664,7 +664,6 @@ def waiting_setback_m(net: sumolib.net.Net, roads: Roads, length_m: float, width
     )
 
 
-@functools.lru_cache(maxsize=256)
 def _setback_of(
     net: sumolib.net.Net,
     approach: str,
@@ -675,11 +674,67 @@ def _setback_of(
     length_m: float,
     width_m: float,
 ) -> float:
-    """:func:`waiting_setback_m`, remembered: every episode of a sweep asks it again of one
-    parsed network (``load_net`` hands out the same one), and it is a pure function of it."""
+    """:func:`waiting_setback_m` of :func:`_waiting_hits`."""
+    first_m, fronts, hit = _waiting_hits(
+        net, approach, turn_edge, turn_lane, opposing, opposing_exit_edge, length_m, width_m
+    )
+    if hit.size == 0 or not hit[0]:
+        return 0.0
+    clear = np.flatnonzero(~hit)
+    if clear.size == 0:
+        return first_m  # nowhere inside: at its stop line
+    return float(min(first_m, first_m - fronts[clear[0]] + WAITING_CLEARANCE_M))
+
+
+def crossing_before_waiting_m(
+    net: sumolib.net.Net, roads: Roads, length_m: float, width_m: float
+) -> float:
+    """How far before SUMO's waiting point for the left turn a car's body on its way there
+    first touches an opposing through body, m (0: nowhere before it).
+
+    On a joined cluster the turn's first internal lane can cross an opposing lane well
+    before its end, where SUMO's drivers wait (Hamburg ``457986148#0``: 24 m). A SUMO
+    driver turning there (the leader under ``--strategy sumo``, a follower turning from a
+    bay) decides that crossing by SUMO's crossing logic inside the junction, and can stop
+    in the opposing lane (``docs/results/junctions.md``, eighth part)."""
+    opposing = tuple(f"{roads.opposing_edge}_{lane}" for lane in roads.opposing_lanes)
+    first_m, fronts, hit = _waiting_hits(
+        net,
+        f"{roads.approach_edge}_{roads.approach_lane}",
+        roads.turn_edge,
+        roads.turn_lane,
+        opposing,
+        roads.opposing_exit_edge,
+        float(length_m),
+        float(width_m),
+    )
+    touching = np.flatnonzero(hit)
+    if touching.size == 0:
+        return 0.0
+    return float(first_m - fronts[touching[-1]])  # ``fronts`` run back to the stop line
+
+
+@functools.lru_cache(maxsize=256)
+def _waiting_hits(
+    net: sumolib.net.Net,
+    approach: str,
+    turn_edge: str,
+    turn_lane: int,
+    opposing: tuple[str, ...],
+    opposing_exit_edge: str,
+    length_m: float,
+    width_m: float,
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """(length of the turn's first internal lane m, fronts m, touching): a car's body
+    (``length_m`` by ``width_m``, headed along the path as SUMO heads it) with its front at
+    each of ``fronts`` along the first internal lane, from its end (SUMO's waiting point)
+    back to the stop line, and whether it touches an opposing through body there (no
+    fronts: no internal junction, it waits at its stop line). Remembered: every episode of
+    a sweep asks it again of one parsed network (``load_net`` hands out the same one), and
+    it is a pure function of it."""
     via = _via_chain(net, approach, turn_edge)
     if len(via) < 2:
-        return 0.0  # no internal junction: it waits at its stop line
+        return 0.0, np.zeros(0), np.zeros(0, dtype=bool)
     path = _shape(net, [approach, *via, f"{turn_edge}_{turn_lane}"])
     line_m = net.getLane(approach).getLength()
     first_m = net.getLane(via[0]).getLength()
@@ -692,12 +747,7 @@ def _setback_of(
     fronts = np.arange(first_m, -1e-9, -0.05)
     waiting = _bodies_along(path, line_m + fronts, length_m, width_m)
     hit = shapely.area(shapely.intersection(waiting, foes)) > _OVERLAP_M2
-    if not hit[0]:
-        return 0.0
-    clear = np.flatnonzero(~hit)
-    if clear.size == 0:
-        return first_m  # nowhere inside: at its stop line
-    return float(min(first_m, first_m - fronts[clear[0]] + WAITING_CLEARANCE_M))
+    return first_m, fronts, hit
 
 
 def _shape(net: sumolib.net.Net, lanes: list[str]) -> Polyline:

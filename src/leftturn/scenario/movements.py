@@ -12,7 +12,12 @@ import sumolib
 
 from leftturn.config import NetworkSpec, ScenarioSpec, VehicleSpec
 from leftturn.errors import InputError, require_regular
-from leftturn.scenario.geometry import opposing_need_m, path_problem, waiting_setback_m
+from leftturn.scenario.geometry import (
+    crossing_before_waiting_m,
+    opposing_need_m,
+    path_problem,
+    waiting_setback_m,
+)
 from leftturn.scenario.roads import (
     _LEFT,
     _STRAIGHT,
@@ -69,6 +74,12 @@ class Movement:
     """How far short of SUMO's waiting point inside the junction a SUMO-driven turner of a
     runnable movement waits, so that it stands clear of the opposing stream, m (0: it is
     clear there; :func:`~leftturn.scenario.geometry.waiting_setback_m`)."""
+    crossing_before_waiting_m: float = 0.0
+    """How far before SUMO's waiting point a turner's body on its way there first touches
+    an opposing body, m (0: nowhere). Beyond the set-back plus its clearance, a SUMO-driven
+    turner (SUMO's leader, a follower from a bay) crosses an opposing lane before it waits,
+    by SUMO's crossing logic, and can stop in it
+    (:func:`~leftturn.scenario.geometry.crossing_before_waiting_m`)."""
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -189,6 +200,16 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                             roads=roads if reason is None else None,
                             waiting_setback_m=(
                                 round(waiting_setback_m(net, roads, _CAR.length_m, _CAR.width_m), 2)
+                                if reason is None and roads is not None
+                                else 0.0
+                            ),
+                            crossing_before_waiting_m=(
+                                round(
+                                    crossing_before_waiting_m(
+                                        net, roads, _CAR.length_m, _CAR.width_m
+                                    ),
+                                    2,
+                                )
                                 if reason is None and roads is not None
                                 else 0.0
                             ),
