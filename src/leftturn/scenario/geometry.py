@@ -651,39 +651,29 @@ def waiting_setback_m(net: sumolib.net.Net, roads: Roads, length_m: float, width
     SUMO heads it) is placed along the first internal lane; the set-back brings its front
     back to ``WAITING_CLEARANCE_M`` behind the last place it is clear.
     """
-    opposing = tuple(f"{roads.opposing_edge}_{lane}" for lane in roads.opposing_lanes)
-    return _setback_of(
-        net,
-        f"{roads.approach_edge}_{roads.approach_lane}",
-        roads.turn_edge,
-        roads.turn_lane,
-        opposing,
-        roads.opposing_exit_edge,
-        float(length_m),
-        float(width_m),
-    )
-
-
-def _setback_of(
-    net: sumolib.net.Net,
-    approach: str,
-    turn_edge: str,
-    turn_lane: int,
-    opposing: tuple[str, ...],
-    opposing_exit_edge: str,
-    length_m: float,
-    width_m: float,
-) -> float:
-    """:func:`waiting_setback_m` of :func:`_waiting_hits`."""
-    first_m, fronts, hit = _waiting_hits(
-        net, approach, turn_edge, turn_lane, opposing, opposing_exit_edge, length_m, width_m
-    )
+    first_m, fronts, hit = _hits_of(net, roads, length_m, width_m)
     if hit.size == 0 or not hit[0]:
         return 0.0
     clear = np.flatnonzero(~hit)
     if clear.size == 0:
         return first_m  # nowhere inside: at its stop line
     return float(min(first_m, first_m - fronts[clear[0]] + WAITING_CLEARANCE_M))
+
+
+def _hits_of(
+    net: sumolib.net.Net, roads: Roads, length_m: float, width_m: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """:func:`_waiting_hits` of the movement ``roads`` describes."""
+    return _waiting_hits(
+        net,
+        f"{roads.approach_edge}_{roads.approach_lane}",
+        roads.turn_edge,
+        roads.turn_lane,
+        tuple(f"{roads.opposing_edge}_{lane}" for lane in roads.opposing_lanes),
+        roads.opposing_exit_edge,
+        float(length_m),
+        float(width_m),
+    )
 
 
 def crossing_before_waiting_m(
@@ -697,17 +687,7 @@ def crossing_before_waiting_m(
     driver turning there (the leader under ``--strategy sumo``, a follower turning from a
     bay) decides that crossing by SUMO's crossing logic inside the junction, and can stop
     in the opposing lane (``docs/results/junctions.md``, eighth part)."""
-    opposing = tuple(f"{roads.opposing_edge}_{lane}" for lane in roads.opposing_lanes)
-    first_m, fronts, hit = _waiting_hits(
-        net,
-        f"{roads.approach_edge}_{roads.approach_lane}",
-        roads.turn_edge,
-        roads.turn_lane,
-        opposing,
-        roads.opposing_exit_edge,
-        float(length_m),
-        float(width_m),
-    )
+    first_m, fronts, hit = _hits_of(net, roads, length_m, width_m)
     touching = np.flatnonzero(hit)
     if touching.size == 0:
         return 0.0
