@@ -76,9 +76,9 @@ class Movement:
     clear there; :func:`~leftturn.scenario.geometry.waiting_setback_m`)."""
     crossing_before_waiting_m: float = 0.0
     """How far before SUMO's waiting point a turner's body on its way there first touches
-    an opposing body, m (0: nowhere). Beyond the set-back plus its clearance, a SUMO-driven
-    turner (SUMO's leader, a follower from a bay) crosses an opposing lane before it waits,
-    by SUMO's crossing logic, and can stop in it
+    an opposing body, m (0: nowhere). Beyond the set-back, a SUMO-driven turner (SUMO's
+    leader, a follower from a bay) crosses an opposing lane before it waits, by SUMO's
+    crossing logic, and can stop in it
     (:func:`~leftturn.scenario.geometry.crossing_before_waiting_m`)."""
 
     def as_dict(self) -> dict[str, Any]:
@@ -192,27 +192,20 @@ def movements(net: sumolib.net.Net, signalized_only: bool = True) -> list[Moveme
                             f"{length:.1f} m of approach, the study needs more than "
                             f"{MIN_APPROACH_M:g} m"
                         )
+                    # Where SUMO's drivers wait inside the junction (runnable ones only).
+                    setback = crossing = 0.0
+                    if reason is None and roads is not None:
+                        car = (_CAR.length_m, _CAR.width_m)
+                        setback = round(waiting_setback_m(net, roads, *car), 2)
+                        crossing = round(crossing_before_waiting_m(net, roads, *car), 2)
                     out.append(
                         Movement(
                             opposing_edge=o.getID(),
                             runnable=reason is None,
                             reason=reason,
                             roads=roads if reason is None else None,
-                            waiting_setback_m=(
-                                round(waiting_setback_m(net, roads, _CAR.length_m, _CAR.width_m), 2)
-                                if reason is None and roads is not None
-                                else 0.0
-                            ),
-                            crossing_before_waiting_m=(
-                                round(
-                                    crossing_before_waiting_m(
-                                        net, roads, _CAR.length_m, _CAR.width_m
-                                    ),
-                                    2,
-                                )
-                                if reason is None and roads is not None
-                                else 0.0
-                            ),
+                            waiting_setback_m=setback,
+                            crossing_before_waiting_m=crossing,
                             **common,
                         )
                     )
