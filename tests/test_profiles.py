@@ -170,3 +170,51 @@ def test_the_cav_turns_at_the_speed_of_the_roads_it_turns_between(network_dir):
     assert ScenarioSpec().cav.outflow_speed_from == "network"
     assert all(v <= 7.0 + 1e-6 for v in top["spec"]), top
     assert all(n > s + 0.5 for n, s in zip(top["network"], top["spec"], strict=True)), top
+
+
+_finite = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    v0=st.floats(0.0, 30.0),
+    j0=_finite,
+    js=_finite,
+    duration=st.floats(0.0, 20.0),
+    lead=st.one_of(st.just(0.0), st.just(-0.0), st.floats(-20.0, 20.0)),
+    times=st.lists(st.floats(-10.0, 60.0), min_size=1, max_size=20),
+)
+def test_position_fn_is_position_to_the_bit(v0, j0, js, duration, lead, times) -> None:
+    """The root finding's fast path gives the very float Eq. (17) gives, before 0, inside
+    [0, T] and past T, so the CAV's plans (and Table I's episodes) do not move."""
+    profile = JerkProfile(v0, j0, js, duration)
+    fn = profile.position_fn(lead)
+    for t in [*times, 0.0, -0.0, duration]:
+        expected = profile.position(t) - lead if lead else profile.position(t)
+        got = fn(t)
+        assert got == expected and math.copysign(1.0, got) == math.copysign(1.0, expected), (
+            t,
+            got,
+            expected,
+        )
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    v0=st.floats(0.0, 30.0),
+    j0=st.floats(0.0, 20.0),
+    js=st.floats(-5.0, 0.0),
+    duration=st.floats(0.0, 20.0),
+    lead=st.one_of(st.just(0.0), st.floats(-20.0, 20.0)),
+    targets=st.lists(st.floats(-30.0, 400.0), min_size=1, max_size=10),
+    t_end=st.sampled_from([60.0, 7.5]),
+)
+def test_reach_fn_is_the_bisection_to_the_bit(v0, j0, js, duration, lead, targets, t_end) -> None:
+    """The planner's inline root finding gives the very time ``first_time_at_s`` gives on
+    the same profile: before the start (0), beyond the horizon (inf) and between."""
+    from leftturn.planning.gaps import first_time_at_s
+
+    profile = JerkProfile(v0, j0, js, duration)
+    reach = profile.reach_fn(lead, t_end)
+    for target in [*targets, profile.position(t_end / 3.0) - lead]:
+        assert reach(target) == first_time_at_s(profile.position_fn(lead), target, t_end)

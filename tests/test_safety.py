@@ -25,6 +25,7 @@ from leftturn.scenario.roads import Roads
 from leftturn.sensing.localisation import Localiser
 from leftturn.sensing.sensors import Detection, EgoReading, FrontReading
 from leftturn.sensing.tracking import DetectionTracker
+from leftturn.state import PersonSighting
 
 H = 1.0  # conflict-area half extent of the hand-made junction, m
 L = 4.8
@@ -178,6 +179,49 @@ def test_tracker_keeps_two_cars_apart_and_passes_exact_frames() -> None:
     exact = DetectionTracker(0.0, 0.0)
     frame = FrontReading(0.0, (Detection(1, 5.0, 5.0, 3.0),))
     assert exact.update(frame) is frame
+
+
+def test_trackers_shared_gains_give_what_each_track_computes_alone() -> None:
+    """The trackers compute a covariance's prediction and gain once and share them among
+    tracks (cars that enter and leave view at different frames, people too): the tracked
+    frames are the same floats as with both computed afresh for every track at every frame
+    (seeded)."""
+    from leftturn.sensing.tracking import PeopleTracker
+
+    rng = np.random.default_rng(3)
+    cars = [DetectionTracker(1.0, 0.5) for _ in range(2)]
+    walkers = [PeopleTracker(1.0, 0.5) for _ in range(2)]
+    for k in range(120):
+        t = 0.1 * k + (0.05 if k > 60 else 0.0)  # one uneven frame interval
+        dets = tuple(
+            Detection(
+                lane,
+                vid,
+                150.0 - 12.0 * t + 40 * vid + rng.normal(0, 1.0),
+                12.0 + rng.normal(0, 0.5),
+            )  # fmt: skip
+            for lane, vid in ((0, 0), (1, 1), (0, 2))
+            if vid != 2 or 30 <= k < 90
+        )
+        people = tuple(
+            PersonSighting(
+                f"p{i}",
+                1.3 * t + rng.normal(0, 1.0),
+                i + rng.normal(0, 1.0),
+                max(1.3 + rng.normal(0, 0.5), 0.0),
+                90.0,
+            )  # fmt: skip
+            for i in range(3)
+            if i != 1 or k >= 20
+        )
+        cars[1]._gains.clear()
+        cars[1]._predicted.clear()
+        walkers[1]._gains.clear()
+        a, b = (c.update(FrontReading(t, dets)) for c in cars)
+        assert a == b
+        pa, pb = (w.update(t, people) for w in walkers)
+        assert pa == pb
+    assert cars[0]._gains and walkers[0]._gains
 
 
 def test_localiser_speed_wanders_far_less_than_raw_readings() -> None:

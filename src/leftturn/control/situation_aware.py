@@ -654,9 +654,10 @@ class SituationAwareCAV:
         return self._offset_memo.get(
             (outflow, lead_m),
             lambda: occupation_offsets(
-                (lambda t: outflow.position(t) - lead_m) if lead_m else outflow.position,
+                outflow.position_fn(lead_m),
                 self.junction,
                 *self._own_buffers,
+                reach=outflow.reach_fn(lead_m),
             ),
         )
 

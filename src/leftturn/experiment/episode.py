@@ -653,6 +653,7 @@ class _Loop:
         self.agents: dict[str, Agent] = {r.vid: r.agent for r in roles if r.agent is not None}
         # Asked once: a runtime protocol check costs microseconds, and the step is hot.
         self.leader_asks = isinstance(self.agents.get(LEADER_ID), AsksForGaps)
+        self.seeing = [a for a in self.agents.values() if isinstance(a, SeesPeople)]
         self.rec = _Recorder(truth.center_xy, truth.opposing_lane_at)
         self.dt = spec.simulation.step_length_s
         self.t_end = spec.demand.warmup_s + spec.simulation.time_limit_s
@@ -792,8 +793,8 @@ class _Loop:
             since = self._red_since.setdefault(edge, t)
             walks.append((edge, CrosswalkSignal(False, soon, t - since)))
         seen = tuple(walks)
-        for agent in self.agents.values():
-            if isinstance(agent, SeesPeople) and agent.eyes is not None:
+        for agent in self.seeing:
+            if agent.eyes is not None:
                 agent.eyes.people = people
                 agent.eyes.walks = seen
 

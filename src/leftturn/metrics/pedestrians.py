@@ -87,12 +87,12 @@ def collisions(people: Mapping[str, bodies.Track], vehicles: Mapping[str, bodies
             continue
         v_index = {round(t, 6): k for k, t in enumerate(vt.t_s)}
         v_corners = bodies.corners(vt.x_m, vt.y_m, vt.angle_deg, vt.length_m, vt.width_m)
+        # Only near the vehicle's path: its bodies' bounding box and a metre more.
+        lo = v_corners.reshape(-1, 2).min(axis=0) - 1.0
+        hi = v_corners.reshape(-1, 2).max(axis=0) + 1.0
         for pid, pt in people.items():
             if pid in hit:
                 continue
-            # Only near the vehicle's path: its bodies' bounding box and a metre more.
-            lo = v_corners.reshape(-1, 2).min(axis=0) - 1.0
-            hi = v_corners.reshape(-1, 2).max(axis=0) + 1.0
             near = (pt.x_m >= lo[0]) & (pt.x_m <= hi[0]) & (pt.y_m >= lo[1]) & (pt.y_m <= hi[1])
             if not near.any():
                 continue

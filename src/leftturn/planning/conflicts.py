@@ -392,7 +392,13 @@ def lane_windows(
             yield lane, to_stop_line_m, w
 
 
-def bisect_up(f: Callable[[float], float], target: float, hi: float, halvings: int = 48) -> float:
+HALVINGS = 48
+"""Halvings of a root finding's bracket: of a 60 s horizon, well under a microsecond."""
+
+
+def bisect_up(
+    f: Callable[[float], float], target: float, hi: float, halvings: int = HALVINGS
+) -> float:
     """The least ``x`` in (0, ``hi``] with ``f(x) >= target`` for a non-decreasing ``f``
     with ``f(hi) >= target``, to ``hi / 2**halvings``."""
     lo = 0.0

@@ -32,6 +32,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import numpy as np
 import shapely
 
 from leftturn.config import PedestrianSpec, ScenarioSpec
@@ -114,13 +115,15 @@ def occupations(
         late = p.late_share > 0.0 and sig.red_for_s < p.late_window_s
         not_before = 0.0 if sig.green or late else sig.green_in_s
         ivs = out[c.key]
-        for s, err, speed_err in people:
+        # To a walking area: every person's distance in one call (GEOS's, as one by one).
+        to_area = _to_area_m(people, c.covered_xy) if c.covered_xy and people else ()
+        for i, (s, err, speed_err) in enumerate(people):
             lo, hi = c.band_m[0] - PERSON_RADIUS_M - err, c.band_m[1] + PERSON_RADIUS_M + err
             half_w = 0.5 * c.width_m + PERSON_RADIUS_M + err
             faster = p.speed_change_mps + speed_err
             u, w = c.along(s.x_m, s.y_m)
             dist = (
-                _to_area_m(s.x_m, s.y_m, c.covered_xy, PERSON_RADIUS_M + err)
+                max(to_area[i] - (PERSON_RADIUS_M + err), 0.0)
                 if c.covered_xy
                 else _to_band_m(u, w, lo, hi, half_w)
             )
@@ -167,9 +170,10 @@ def occupations(
     return out
 
 
-def _to_area_m(x: float, y: float, polygon, reach_m: float) -> float:
-    """Distance from a point to a (convex) polygon, less ``reach_m`` (at least 0), m."""
-    return max(shapely.distance(shapely.Point(x, y), _polygon(polygon)) - reach_m, 0.0)
+def _to_area_m(people: tuple, polygon: tuple[tuple[float, float], ...]) -> list[float]:
+    """Distance from each person ((sighting, ...) pairs) to a (convex) polygon, m."""
+    xy = np.array([(s.x_m, s.y_m) for s, *_ in people], dtype=float)
+    return shapely.distance(shapely.points(xy), _polygon(polygon)).tolist()
 
 
 @functools.lru_cache(maxsize=64)

@@ -328,16 +328,21 @@ def occupation_offsets(
     buffer_in_m: float,
     buffer_out_m: float,
     t_end_s: float = 60.0,
+    reach: Callable[[float], float] | None = None,
 ) -> dict[int, Interval]:
     """When the CAV occupies each conflict area, relative to crossing its stop line, s.
 
     ``position_m(t)`` is the distance driven past the stop line ``t`` seconds after
-    crossing it (non-decreasing).
+    crossing it (non-decreasing). ``reach``: a faster ``target -> first_time_at_s(
+    position_m, target, t_end_s)`` with the very same results (a jerk profile's
+    :meth:`~leftturn.planning.profiles.JerkProfile.reach_fn`).
     """
     length = junction.vehicle_length_m
 
-    def first_time(target_m: float) -> float:
+    def bisected(target_m: float) -> float:
         return first_time_at_s(position_m, target_m, t_end_s)
+
+    first_time = reach or bisected
 
     return {
         key: Interval(

@@ -14,6 +14,7 @@ which the optimum lies at a bound or a switch between active constraints).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
@@ -21,6 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from leftturn.config import CAVSpec
+from leftturn.planning.conflicts import HALVINGS
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,72 @@ class JerkProfile:
         )
         return d + max(t_s - self.duration_s, 0.0) * self.speed(self.duration_s)
 
+    def position_fn(self, lead_m: float = 0.0) -> Callable[[float], float]:
+        """``t -> position(t) - lead_m`` (``position`` itself if ``lead_m`` is 0), m, as
+        one plain function: the same arithmetic in the same order, so the same float to
+        the bit, with v(T) read once."""
+        v0, j0, js, dur = self._terms()
+        v_end = self.speed(dur)
+
+        def position(t_s: float) -> float:
+            # min(max(t_s, 0.0), dur) and max(t_s - dur, 0.0) spelt out: the builtins'
+            # results, NaN and signed zeros included, without their calls.
+            t = 0.0 if 0.0 > t_s else t_s
+            t = dur if dur < t else t
+            past = t_s - dur
+            past = 0.0 if 0.0 > past else past
+            return v0 * t + j0 * t**3 / 6.0 + js * t**4 / 24.0 + past * v_end
+
+        if not lead_m:
+            return position
+
+        def shifted(t_s: float) -> float:
+            t = 0.0 if 0.0 > t_s else t_s
+            t = dur if dur < t else t
+            past = t_s - dur
+            past = 0.0 if 0.0 > past else past
+            return v0 * t + j0 * t**3 / 6.0 + js * t**4 / 24.0 + past * v_end - lead_m
+
+        return shifted
+
+    def reach_fn(self, lead_m: float = 0.0, t_end_s: float = 60.0) -> Callable[[float], float]:
+        """``target -> first_time_at_s(position_fn(lead_m), target, t_end_s)``, s: the
+        first time in [0, ``t_end_s``] the position less ``lead_m`` reaches ``target`` m
+        (infinite if it does not), by the same 48 halvings with the position's arithmetic
+        inline, so the same float to the bit.
+
+        The CAV's root finding bisects some 45 times per conflict area and plan: the calls
+        of a position function per halving were the larger part of a CAV episode's run
+        time (a profile: 3.9 million in one 990 s episode with people on the crosswalk)."""
+        v0, j0, js, dur = self._terms()
+        v_end = self.speed(dur)
+        lead = lead_m if lead_m else 0.0  # x - 0.0 is x, bit for bit
+        position = self.position_fn(lead_m)
+        at_start, at_end = position(0.0), position(t_end_s)
+
+        def reach(target_m: float) -> float:
+            if at_start >= target_m:
+                return 0.0
+            if at_end < target_m:
+                return math.inf
+            lo, hi = 0.0, t_end_s
+            for _ in range(HALVINGS):
+                mid = 0.5 * (lo + hi)
+                t = 0.0 if 0.0 > mid else mid
+                t = dur if dur < t else t
+                past = mid - dur
+                past = 0.0 if 0.0 > past else past
+                if v0 * t + j0 * t**3 / 6.0 + js * t**4 / 24.0 + past * v_end - lead >= target_m:
+                    hi = mid
+                else:
+                    lo = mid
+            return hi
+
+        return reach
+
+    def _terms(self) -> tuple[float, float, float, float]:
+        return self.v0_mps, self.initial_jerk_mps3, self.jerk_slope_mps4, self.duration_s
+
 
 @dataclass(frozen=True)
 class ProfileResult:
@@ -93,6 +161,12 @@ class ProfileResult:
 
     def position(self, t_s: float) -> float:
         return self.profile.position(t_s)
+
+    def position_fn(self, lead_m: float = 0.0) -> Callable[[float], float]:
+        return self.profile.position_fn(lead_m)
+
+    def reach_fn(self, lead_m: float = 0.0, t_end_s: float = 60.0) -> Callable[[float], float]:
+        return self.profile.reach_fn(lead_m, t_end_s)
 
 
 def _result(

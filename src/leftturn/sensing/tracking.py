@@ -10,6 +10,7 @@ settled error, not the raw one. With a perfect camera the detections pass unchan
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -47,6 +48,8 @@ class DetectionTracker:
     accel_std_mps2: float = 0.5
     gate_m: float = 6.0
     _tracks: list[_Track] = field(default_factory=list, init=False)
+    _gains: dict = field(default_factory=dict, init=False, repr=False)
+    _predicted: dict = field(default_factory=dict, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -57,11 +60,18 @@ class DetectionTracker:
 
     def _predict(self, tr: _Track, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = t_s - tr.t_s
-        f = np.array([[1.0, -dt], [0.0, 1.0]])  # the distance to the line shrinks at v
-        q = self.accel_std_mps2**2 * np.array(
-            [[dt**4 / 4.0, -(dt**3) / 2.0], [-(dt**3) / 2.0, dt**2]]
-        )
-        return f @ tr.x, f @ tr.p @ f.T + q
+        f, q = _closing_matrices(dt, self.accel_std_mps2)
+        # The covariance's prediction, like its gain, is the same for every track at the
+        # same frame: computed once (see _gain).
+        key = (tr.p.tobytes(), dt)
+        p = self._predicted.get(key)
+        if p is None:
+            p = f @ tr.p @ f.T + q
+            p.setflags(write=False)
+            if len(self._predicted) >= 4096:
+                self._predicted.clear()
+            self._predicted[key] = p
+        return f @ tr.x, p
 
     def steady_std(self, dt_s: float) -> tuple[float, float]:
         """(distance, speed) error of a settled track, m and m/s."""
@@ -97,14 +107,44 @@ class DetectionTracker:
             else:
                 free.remove(best)
                 _, x, p = predicted[best]
-                gain = p @ np.linalg.inv(p + r)
+                gain, p = _gain(self._gains, p, r)
                 x = x + gain @ (z - x)
-                p = (np.eye(2) - gain) @ p
             kept.append(_Track(det.lane, x, p, t))
             out.append(det._replace(to_stop_line_m=float(x[0]), speed_mps=max(0.0, float(x[1]))))
         # A car the camera no longer sees has left its view: its track ends.
         self._tracks = kept
         return FrontReading(t, tuple(out), reading.covered_m, reading.people, reading.walks)
+
+
+def _gain(memo: dict, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Kalman gain and the updated covariance from a predicted covariance ``p``.
+
+    Every track fed at the same frame rate runs through the same covariances, whatever it
+    measured, so each is computed once per tracker (``memo``, keyed by the covariance's
+    bits; ``r`` is the tracker's own): the same arrays, bit for bit, without an inverse per
+    car or person per frame."""
+    key = p.tobytes() + r.tobytes()
+    hit = memo.get(key)
+    if hit is None:
+        gain = p @ np.linalg.inv(p + r)
+        hit = (gain, (np.eye(2) - gain) @ p)
+        for a in hit:
+            a.setflags(write=False)  # shared by the tracks: never written in place
+        if len(memo) >= 4096:  # a bound, should a covariance never settle
+            memo.clear()
+        memo[key] = hit
+    return hit
+
+
+@functools.lru_cache(maxsize=64)
+def _closing_matrices(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """The transition and process noise of [distance to the line, speed]: the distance
+    shrinks at the speed. Read-only: shared by every track and tracker."""
+    f = np.array([[1.0, -dt], [0.0, 1.0]])
+    q = accel_std**2 * np.array([[dt**4 / 4.0, -(dt**3) / 2.0], [-(dt**3) / 2.0, dt**2]])
+    f.setflags(write=False)
+    q.setflags(write=False)
+    return f, q
 
 
 def _cv_matrices(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +191,7 @@ class PeopleTracker:
     speed_std_mps: float
     accel_std_mps2: float = 1.0
     _tracks: dict[str, _PersonTrack] = field(default_factory=dict, init=False)
+    _gains: dict = field(default_factory=dict, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -193,11 +234,9 @@ class PeopleTracker:
                 x, p = z, r
             else:
                 f, q = _cv_matrices(t_s - tr.t_s, self.accel_std_mps2)
-                p = f @ tr.p @ f.T + q
-                gain = p @ np.linalg.inv(p + r)
+                gain, p = _gain(self._gains, f @ tr.p @ f.T + q, r)
                 x = tr.x @ f.T
                 x = x + (z - x) @ gain.T
-                p = (np.eye(2) - gain) @ p
             kept[s.pid] = _PersonTrack(x, p, t_s)
             out.append(
                 s._replace(
