@@ -111,6 +111,7 @@ def hand_built_junction():
             turn_lane=0,
             follower_exit_lane=1,
             opposing_exit_lanes=(0, 1),
+            opposing_turns=(("right", 0, "C2N", ":C_3_0"), ("left", 1, "C2S", ":C_6_0")),
         ),  # fmt: skip
         lane_width_m=3.6,
         opposing_stop_line_m=9.323089616645332,

@@ -460,6 +460,17 @@ class TrafficSpec(_Spec):
     once the first is committed, if its own plan keeps the margin to the first at every
     conflict area, to every opposing vehicle, and never needs more than the safe following
     speed behind it (false: its stop line stays closed until the first is off its path)."""
+    opposing_right_share: float = Field(0.0, ge=0.0, le=1.0)
+    """Share of the opposing vehicles on a lane that has a right turn which take it: on a
+    four-way junction they merge into the leader's turn road (the envelope's merge areas,
+    docs/traffic.md). It applies with or without approach traffic."""
+    opposing_left_share: float = Field(0.0, ge=0.0, le=1.0)
+    """Share of the opposing vehicles on a lane that has a left turn which take it (they
+    give way to the approach's through traffic, inside the junction)."""
+    opposing_turn_decel_mps2: float = Field(1.0, gt=0.0, le=10.0)
+    """The gentlest deceleration the envelope reckons an opposing driver slows for its turn
+    with (and one behind it), reaching the turn's speed at its stop line: the latest it
+    leaves an area, m/s^2 (SUMO's drivers brake at their ``decel``, harder)."""
     duration_s: float = Field(600.0, gt=0.0, le=7200.0)
     """How long approach vehicles arrive after the warm-up, s: the traffic period the
     summary measures."""
@@ -475,6 +486,11 @@ class TrafficSpec(_Spec):
                 "left_share + right_share must be at most 1 "
                 f"(got {self.left_share} + {self.right_share})"
             )
+        if self.opposing_left_share + self.opposing_right_share > 1.0 + 1e-12:
+            raise ValueError(
+                "opposing_left_share + opposing_right_share must be at most 1 "
+                f"(got {self.opposing_left_share} + {self.opposing_right_share})"
+            )
         if self.approach_volume_vphpl > 0.0:
             mean_s = 3600.0 / self.approach_volume_vphpl
             if mean_s <= 1.0:
@@ -487,6 +503,11 @@ class TrafficSpec(_Spec):
     @property
     def enabled(self) -> bool:
         return self.approach_volume_vphpl > 0.0
+
+    @property
+    def opposing_turns(self) -> bool:
+        """Opposing vehicles turn (else the paper's through stream)."""
+        return self.opposing_left_share > 0.0 or self.opposing_right_share > 0.0
 
 
 _DEFAULT_TRAFFIC = TrafficSpec()
@@ -843,6 +864,17 @@ class ScenarioSpec(_Spec):
             raise ValueError(
                 "pedestrians.volume_pph: people on the crosswalks run with the paper's pair "
                 "only, not yet with [traffic] (set one of them to 0)"
+            )
+        if tr.opposing_turns and self.pedestrians.enabled:
+            raise ValueError(
+                "traffic.opposing_right_share / opposing_left_share: opposing turns run "
+                "without people on the crosswalks only, not yet with [pedestrians] (a "
+                "right-turner waiting for people stands in the merge; set one of them to 0)"
+            )
+        if tr.opposing_turns and self.cooperation.cav_share > 0.0:
+            raise ValueError(
+                "traffic.opposing_right_share / opposing_left_share: opposing turns run "
+                "with human opposing drivers only, not yet with cooperation.cav_share > 0"
             )
         if tr.enabled and tr.duration_s + tr.clearance_s > self.simulation.time_limit_s:
             raise ValueError(

@@ -38,6 +38,7 @@ from leftturn.metrics import episode as m
 from leftturn.metrics import pedestrians as pm
 from leftturn.metrics import traffic as tm
 from leftturn.metrics.ssm import collision_typed, ssm_pair
+from leftturn.planning.following import following_cap_mps
 from leftturn.provenance import file_sha256, json_hash, leftturn_version, scenario_hash
 from leftturn.registry import episode_metrics, sweep_dimensions
 from leftturn.scenario.build import ScenarioFiles, build_scenario
@@ -47,6 +48,9 @@ from leftturn.scenario.roads import Roads
 from leftturn.sensing.v2i import Upstream
 from leftturn.sim.backend import BackendName, Collision, SumoBackend, sumo_version, warm_up
 from leftturn.state import CrosswalkSignal, LinkSignal, VehicleState
+
+AHEAD_RANGE_M = 100.0
+"""How far along its route a studied vehicle looks for one ahead of it to follow, m."""
 
 TRAJ_COLUMNS = [
     "time_s",
@@ -754,6 +758,8 @@ class _Loop:
             if vid in states and vid not in self.sumo_driven:
                 cmd = agent.act(t, states, nearby, signals[vid])
                 if cmd is not None:
+                    if truth.turner_conflicts:
+                        cmd = self._behind_ahead(vid, states[vid], nearby, cmd)
                     sim.set_speed(vid, cmd)
         fleet = self.fleet
         if fleet is not None:
@@ -775,6 +781,30 @@ class _Loop:
             self.completed = True
             return t, True
         return t, t >= self.t_end - 1e-9
+
+    def _behind_ahead(
+        self, vid: str, own: VehicleState, nearby: dict[str, VehicleState], cmd: float
+    ) -> float:
+        """With opposing turns, a right-turner may merge ahead of a studied vehicle on its
+        road: its command is capped by the safe speed behind whatever is ahead on its route
+        (as in traffic; the paper's stream never is)."""
+        found = self.sim.leader(vid, AHEAD_RANGE_M)
+        if found is None:
+            return cmd
+        other = nearby.get(found[0]) or self.states.get(found[0])
+        if other is None:
+            return cmd
+        v = self.spec.vehicle
+        cap = following_cap_mps(
+            own.speed_mps,
+            other.speed_mps,
+            found[1],
+            v.comfort_decel_mps2,
+            v.emergency_decel_mps2,
+            v.min_gap_m,
+            self.dt,
+        )
+        return min(cmd, cap)
 
     def _people_step(self, t: float) -> None:
         people = self.sim.people()
@@ -870,7 +900,9 @@ def _summarise(
     areas = safety.area_occupations(lead, opp_paths, truth)
     size = (spec.vehicle.length_m, spec.vehicle.width_m)
     pet_s, worst = bodies.min_pet(
-        bodies.encounters(bodies.Track.of(lead, *size), bodies.tracks(opp, *size))
+        bodies.encounters(
+            bodies.Track.of(lead, *size), bodies.tracks(safety.merged_cut(opp, truth), *size)
+        )
     )
     summary: dict[str, Any] = {
         "volume_vphpl": spec.demand.opposing_volume_vphpl,

@@ -49,7 +49,7 @@ from leftturn.experiment.rng import EpisodeRandom
 from leftturn.metrics import bodies, safety
 from leftturn.metrics import episode as m
 from leftturn.metrics import traffic as tm
-from leftturn.planning.following import CAV_REACTION_S, safe_following_mps
+from leftturn.planning.following import following_cap_mps
 from leftturn.registry import sweep_dimensions
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.scenario.traffic import ApproachVehicle
@@ -345,16 +345,15 @@ class TrafficLoop:
                 continue
             if ahead is not None:
                 lead = ahead[1]
-                cap = safe_following_mps(
+                cap = following_cap_mps(
                     own.speed_mps,
                     lead.speed_mps,
                     lead.gap_m,
                     v_spec.comfort_decel_mps2,
-                    CAV_REACTION_S,
+                    v_spec.emergency_decel_mps2,
                     v_spec.min_gap_m,
+                    self.dt,
                 )
-                # Never harder than the emergency deceleration in one step.
-                cap = max(cap, own.speed_mps - v_spec.emergency_decel_mps2 * self.dt)
                 if cap < cmd:
                     cmd = cap
                     self.capped_steps[vid] = self.capped_steps.get(vid, 0) + 1
@@ -462,7 +461,7 @@ class TrafficLoop:
         out["opposing_delay_s"] = m.opposing_delay_s(opp, truth.major_speed_mps, self.dt)
         # Safety of every controlled turn, from the recorded bodies.
         opp_paths = safety.opposing_paths(opp, truth)
-        opp_tracks = bodies.tracks(opp, *size)
+        opp_tracks = bodies.tracks(safety.merged_cut(opp, truth), *size)
         spans = {
             k: (float(tr.t_s[0]), float(tr.t_s[-1])) for k, tr in opp_tracks.items() if len(tr)
         }

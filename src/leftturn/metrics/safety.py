@@ -98,6 +98,21 @@ class AreaOccupation:
     opposing: dict[str, list[tuple[float, float]]]
 
 
+def merged_cut(opposing: pd.DataFrame, junction: JunctionMap) -> pd.DataFrame:
+    """The recorded opposing rows without those of a turner once its rear is a body
+    length into its exit (``JunctionMap.turner_conflicts``): a right-turner merges into the
+    leader's turn road, and past the junction one of the two follows the other in one lane
+    (car following, which the SSM's TTC measures); the conflict area of the merge, where
+    the two swept bodies overlap, ends there. The paper's through stream passes as it is."""
+    exits = {e for _, _, e, _ in junction.roads.opposing_turns}
+    if not junction.turner_conflicts or opposing.empty or not exits:
+        return opposing
+    past = opposing["edge"].isin(exits).to_numpy() & (
+        opposing["lane_pos_m"].to_numpy(dtype=float) > 2.0 * junction.vehicle_length_m
+    )
+    return opposing[~past]
+
+
 def opposing_paths(opposing: pd.DataFrame, junction: JunctionMap) -> pd.DataFrame:
     """The recorded opposing rows on their through path, with ``path_lane`` and ``s_m``
     (the front's distance past the opposing stop line, negative before it)."""

@@ -346,10 +346,21 @@ def lane_windows(
     uncertainty: Uncertainty | None = None,
     t_ref_s: float = 0.0,
 ) -> Iterator[tuple[int, float, Interval]]:
-    """(lane, distance to its stop line m, :func:`occupation_window`) of each of
-    ``vehicles`` (:func:`sightings`) not yet past its lane's area."""
-    entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
-    exit_ = {c.opposing_lane: c.opposing_out_m for c in junction.conflicts}
+    """(area key, distance to its stop line m, :func:`occupation_window`) of each of
+    ``vehicles`` (:func:`sightings`) at each area of its lane it is not yet past: its
+    lane's conflict area (keyed by the lane) and, where opposing vehicles turn
+    (:attr:`~leftturn.scenario.geometry.JunctionMap.turner_conflicts`), the area where a
+    turn from its lane meets the leader's (keyed by the area's key: whether it turns is
+    not known). On a lane with turns (``lane_turn_speeds``) any vehicle may slow to the
+    turn's speed, itself or behind one that turns: each area's occupation ends no sooner
+    than at that speed it would."""
+    areas: dict[int, list[tuple[int, float, float]]] = {
+        c.opposing_lane: [(c.opposing_lane, c.opposing_in_m, c.opposing_out_m)]
+        for c in junction.conflicts
+    }
+    for tc in junction.turner_conflicts:
+        areas.setdefault(tc.opposing_lane, []).append((tc.key, tc.opposing_in_m, tc.opposing_out_m))
+    slow = dict(junction.lane_turn_speeds)
     length = junction.vehicle_length_m
     rising = junction.rising_limits
     # How far back a road's lower limit may still hold a driver below its new pace: the
@@ -361,35 +372,65 @@ def lane_windows(
             top = 1.2 * junction.opposing_road_speed_mps
         back_m = top * top / (2.0 * junction.opposing_accel_mps2) if top == top else 0.0
     for lane, to_stop_line_m, speed_mps, accel_mps2 in vehicles:
-        up = None
-        if rising and lane in rising:
-            # A faster road before its area: it speeds up there, as drivers do (keeping
-            # its speed factor), up to the top speed at most.
-            found = junction.speed_up(lane, to_stop_line_m, to_stop_line_m + entry[lane], back_m)
-            if found is not None:
-                ahead_m, ratio = found
-                up = (
-                    ahead_m,
-                    min(speed_mps * ratio, top_speed_mps),
-                    junction.opposing_accel_mps2,
+        for key, entry_m, exit_m in areas.get(lane, ()):
+            up = None
+            if rising and lane in rising:
+                # A faster road before its area: it speeds up there, as drivers do
+                # (keeping its speed factor), up to the top speed at most.
+                found = junction.speed_up(lane, to_stop_line_m, to_stop_line_m + entry_m, back_m)
+                if found is not None:
+                    ahead_m, ratio = found
+                    up = (
+                        ahead_m,
+                        min(speed_mps * ratio, top_speed_mps),
+                        junction.opposing_accel_mps2,
+                    )
+            w = occupation_window(
+                to_stop_line_m,
+                speed_mps,
+                accel_mps2,
+                entry_m,
+                exit_m,
+                length,
+                buffer_in_m,
+                buffer_out_m,
+                queue,
+                top_speed_mps,
+                uncertainty,
+                t_ref_s,
+                up,
+            )
+            turn_mps = slow.get(lane)
+            if w is not None and turn_mps is not None and speed_mps > turn_mps:
+                to_go = to_stop_line_m + exit_m + length + buffer_out_m
+                late = turn_slowed_s(
+                    to_stop_line_m, to_go, speed_mps, turn_mps, junction.turn_decel_mps2
                 )
-        w = occupation_window(
-            to_stop_line_m,
-            speed_mps,
-            accel_mps2,
-            entry[lane],
-            exit_[lane],
-            length,
-            buffer_in_m,
-            buffer_out_m,
-            queue,
-            top_speed_mps,
-            uncertainty,
-            t_ref_s,
-            up,
-        )
-        if w is not None:
-            yield lane, to_stop_line_m, w
+                if uncertainty is not None and not uncertainty.exact:
+                    late += uncertainty.widen_s(late, turn_mps)
+                if t_ref_s + late > w.end_s:
+                    w = Interval(w.start_s, t_ref_s + late)
+            if w is not None:
+                yield key, to_stop_line_m, w
+
+
+def turn_slowed_s(
+    to_stop_line_m: float, to_go_m: float, speed_mps: float, turn_mps: float, decel_mps2: float
+) -> float:
+    """Time to drive ``to_go_m`` for a driver ``to_stop_line_m`` before its stop line at
+    ``speed_mps`` that slows to ``turn_mps`` by the line, at ``decel_mps2`` (harder if it
+    is nearer than that takes), and holds it from there (a driver turning, or one behind
+    it), s. Past its line it goes on at the turn's speed, or its own if slower."""
+    if to_stop_line_m <= 0.0:
+        return to_go_m / max(min(speed_mps, turn_mps), 0.1)
+    brake_m = (speed_mps * speed_mps - turn_mps * turn_mps) / (2.0 * decel_mps2)
+    if brake_m > to_stop_line_m:  # too near for that: it brakes harder, from now
+        brake_m = to_stop_line_m
+    b = (speed_mps * speed_mps - turn_mps * turn_mps) / (2.0 * brake_m)
+    t_brake = (speed_mps - turn_mps) / b
+    if to_go_m <= to_stop_line_m:  # an area before the line: no later than the line
+        return (to_stop_line_m - brake_m) / speed_mps + t_brake
+    return (to_stop_line_m - brake_m) / speed_mps + t_brake + (to_go_m - to_stop_line_m) / turn_mps
 
 
 HALVINGS = 48

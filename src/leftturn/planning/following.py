@@ -35,6 +35,24 @@ def safe_following_mps(
     return max(0.0, lead_speed_mps + (g - lead_speed_mps * tau_s) / (mean / decel_mps2 + tau_s))
 
 
+def following_cap_mps(
+    v_mps: float,
+    lead_speed_mps: float,
+    gap_m: float,
+    comfort_decel_mps2: float,
+    emergency_decel_mps2: float,
+    min_gap_m: float,
+    dt_s: float,
+) -> float:
+    """The most a controlled vehicle may be commanded behind one ``gap_m`` ahead of it on
+    its route: Krauss's safe speed (its comfort deceleration, :data:`CAV_REACTION_S`), but
+    never a harder slowdown in one step than its emergency deceleration, m/s."""
+    cap = safe_following_mps(
+        v_mps, lead_speed_mps, gap_m, comfort_decel_mps2, CAV_REACTION_S, min_gap_m
+    )
+    return max(cap, v_mps - emergency_decel_mps2 * dt_s)
+
+
 def ahead_at(course: CourseAhead, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Front position (m from the stop line) and speed (m/s) of the CAV ahead at ``t_s``:
     interpolated between its samples, at its last speed past them (it speeds up there,

@@ -177,10 +177,12 @@ def predicted_occupations(
     if follow is not None:
         vehicles = list(vehicles)
         late = _slowed_ends(vehicles, junction, buffer_out_m, follow)
-    # Where each prediction starts from, by lane (for no_overtaking; kept only for it).
+    # Where each prediction starts from, by area (for no_overtaking; kept only for it).
     track = follow_step_s is not None
     where: dict[int, list[float]] = {c.opposing_lane: [] for c in junction.conflicts}
     entry = {c.opposing_lane: c.opposing_in_m for c in junction.conflicts}
+    for tc in junction.turner_conflicts:  # a turn's area: by its key (lane_windows)
+        out[tc.key], where[tc.key], entry[tc.key] = [], [], tc.opposing_in_m
     held = queue is not None and queue.holds_moving
     top = max_speed_mps if max_speed_mps is not None else math.inf
     seen = lane_windows(
@@ -188,6 +190,7 @@ def predicted_occupations(
     )
     for lane, to_stop_line_m, w in seen:
         if follow is not None:
+            # (Keyed by the through areas' lanes: a turn's area is never slowed here.)
             end = late.get((lane, to_stop_line_m))
             if end is not None and t_ref_s + end > w.end_s:
                 w = Interval(w.start_s, t_ref_s + end)
@@ -358,6 +361,7 @@ def own_areas(junction: JunctionMap) -> list[tuple[int, float, float]]:
     opposing lane's conflict area (keyed by the lane) and each crosswalk it drives over
     (keyed by :attr:`~leftturn.scenario.geometry.CrosswalkArea.key`, negative)."""
     out = [(c.opposing_lane, c.leader_in_m, c.leader_out_m) for c in junction.conflicts]
+    out += [(c.key, c.leader_in_m, c.leader_out_m) for c in junction.turner_conflicts]
     out += [(c.key, c.leader_in_m, c.leader_out_m) for c in junction.crosswalks]
     return out
 

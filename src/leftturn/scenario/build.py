@@ -18,6 +18,7 @@ from leftturn.errors import InputError, require_regular
 from leftturn.provenance import file_sha256, json_hash
 from leftturn.scenario.demand import (
     OpposingVehicle,
+    opposing_movements,
     opposing_stream,
     vehicle_attributes,
     write_routes,
@@ -240,7 +241,9 @@ def build_scenario(
     else:
         network = ensure_network(spec, network_dir)
     net, roads, entry = _movement(spec, network)
-    vehicles = opposing_stream(spec, traffic_rng, roads.opposing_lanes)
+    vehicles = opposing_movements(
+        spec, opposing_stream(spec, traffic_rng, roads.opposing_lanes), roads, seed
+    )
     setback = waiting_setback_m(net, roads, spec.vehicle.length_m, spec.vehicle.width_m)
     approach: list[ApproachVehicle] = []
     lanes = None

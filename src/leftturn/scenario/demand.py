@@ -8,7 +8,8 @@ give every strategy the very same opposing traffic (paired comparison).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,43 @@ class OpposingVehicle:
     depart_s: float
     lane: int
     speed_factor: float
+    movement: str = "through"
+    """``through``, or ``right`` / ``left`` (``traffic.opposing_right_share``, ...)."""
+
+
+_TURN_DRAWS = 101
+"""The spawn key of the opposing turns' draws, apart from the episode's streams
+(:class:`~leftturn.experiment.rng.EpisodeRandom` spawns 0-7)."""
+
+
+def turn_draw(seed: int, vid: str) -> float:
+    """A uniform draw in [0, 1) for opposing vehicle ``vid`` of episode ``seed``: it turns
+    when the draw is below its lane's share. One draw per vehicle name, from a stream of
+    its own: the opposing traffic is the same whatever the shares (paired comparison), and
+    a vehicle that turns at a share of 0.2 turns at 0.4 too."""
+    key = int.from_bytes(hashlib.sha256(vid.encode()).digest()[:8], "little")
+    child = np.random.SeedSequence(seed, spawn_key=(_TURN_DRAWS, key))
+    return float(np.random.default_rng(child).random())
+
+
+def opposing_movements(
+    spec: ScenarioSpec, vehicles: list[OpposingVehicle], roads: Roads, seed: int
+) -> list[OpposingVehicle]:
+    """The opposing stream with each vehicle's movement drawn: on a lane with a right turn
+    (``roads.opposing_turns``) it turns right with ``traffic.opposing_right_share``, on one
+    with a left turn left with ``opposing_left_share``, else it goes straight on."""
+    tr = spec.traffic
+    if not tr.opposing_turns:
+        return vehicles
+    turns = {(m, k) for m, k, *_ in roads.opposing_turns}
+    out = []
+    for v in vehicles:
+        right = tr.opposing_right_share if ("right", v.lane) in turns else 0.0
+        left = tr.opposing_left_share if ("left", v.lane) in turns else 0.0
+        u = turn_draw(seed, v.vid)
+        movement = "right" if u < right else ("left" if u < right + left else "through")
+        out.append(replace(v, movement=movement))
+    return out
 
 
 def truncated_normal(
@@ -171,6 +209,12 @@ def write_routes(
         f'    <route id="follower_route" edges="{approach} {roads.follower_edge}"/>',
         f'    <route id="opposing_route" edges="{opposing} {roads.opposing_exit_edge}"/>',
     ]
+    moves = {(o.movement, o.lane) for o in vehicles}
+    lines += [
+        f'    <route id="opposing_{m}{k}_route" edges="{opposing} {exit_edge}"/>'
+        for m, k, exit_edge, _ in roads.opposing_turns
+        if (m, k) in moves
+    ]
     studied = [
         (
             leader_depart_s(spec),
@@ -193,10 +237,14 @@ def write_routes(
     entries = studied + [
         (
             o.depart_s,
-            f'    <vehicle id="{o.vid}" type="opposing" route="opposing_route" '
+            f'    <vehicle id="{o.vid}" type="opposing" route="{_route_of(o)}" '
             f'depart="{o.depart_s:.3f}" departLane="{head.get(o.lane, o.lane)}" departPos="0" '
             f'departSpeed="max" speedFactor="{o.speed_factor:.6f}"'
-            + (f' arrivalLane="{opposing_end[o.lane]}"' if o.lane in opposing_end else "")
+            + (
+                f' arrivalLane="{opposing_end[o.lane]}"'
+                if o.lane in opposing_end and o.movement == "through"
+                else ""
+            )
             + close,
         )
         for o in vehicles
@@ -207,3 +255,9 @@ def write_routes(
     lines.append("</routes>")
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _route_of(o: OpposingVehicle) -> str:
+    if o.movement == "through":
+        return "opposing_route"
+    return f"opposing_{o.movement}{o.lane}_route"

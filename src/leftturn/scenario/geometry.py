@@ -171,6 +171,30 @@ class ConflictPoint:
 
 
 @dataclass(frozen=True)
+class TurnerConflict:
+    """Where the leader's turn meets the path of an opposing vehicle that turns
+    (``traffic.opposing_right_share``, ``opposing_left_share``): on a four-way junction a
+    right-turner merges into the leader's turn road, and the area runs from where the two
+    bodies first overlap until both are a body length into the exit (beyond it one
+    follows the other in one lane). The bounds as :class:`ConflictPoint`'s, the opposing
+    ones along the turner's own path."""
+
+    key: int
+    """The area's key among the conflict areas: ``100 + lane`` (right), ``200 + lane``
+    (left)."""
+    movement: str
+    opposing_lane: int
+    leader_in_m: float
+    leader_out_m: float
+    opposing_in_m: float
+    opposing_out_m: float
+
+
+TURNER_KEYS = {"right": 100, "left": 200}
+"""The first key of each movement's :class:`TurnerConflict` areas."""
+
+
+@dataclass(frozen=True)
 class CrosswalkArea:
     """A crosswalk the left turn drives over (``[pedestrians]``): where, along the turn,
     the leader's body is on it, and where, across the road, its body passes.
@@ -289,6 +313,15 @@ class JunctionMap:
     it, inside the junction), upstream first. Empty: unknown (a hand-made map), and no
     driver is predicted to speed up for a faster road ahead (:meth:`speed_up`)."""
     opposing_accel_mps2: float = 0.0
+    turner_conflicts: tuple[TurnerConflict, ...] = ()
+    """Areas where opposing vehicles that turn meet the leader's turn (empty: the opposing
+    stream goes straight on, as in the paper)."""
+    lane_turn_speeds: tuple[tuple[int, float], ...] = ()
+    """(opposing lane, speed limit of its slowest turn, m/s) of the lanes some of whose
+    vehicles turn: any vehicle there may slow to it (the one turning, those behind it)."""
+    turn_decel_mps2: float = 1.0
+    """How gently such a vehicle may slow to the turn's speed, m/s^2
+    (``traffic.opposing_turn_decel_mps2``)."""
     crosswalks: tuple[CrosswalkArea, ...] = ()
     """The crosswalks the leader's turn drives over (empty: none, as without
     ``[pedestrians]``)."""
@@ -864,6 +897,9 @@ def read_junction_map(
         )
         for k, (s_l, lane, s_o, sin, ext) in enumerate(conflicts)
     )
+    turners, turn_speeds = _turner_conflicts(
+        net, spec, roads, turn_long, turn_line, polyline_length(turn), places
+    )
     # Clear of the through path once the leader's body (half its width, plus half the
     # follower's, plus 0.3 m) is beside it, not on it.
     turn_len = polyline_length(turn)
@@ -929,6 +965,9 @@ def read_junction_map(
             w,
         ),  # fmt: skip
         opposing_accel_mps2=spec.vehicle.max_accel_mps2,
+        turner_conflicts=turners,
+        lane_turn_speeds=turn_speeds,
+        turn_decel_mps2=spec.traffic.opposing_turn_decel_mps2,
         opposing_signals_ahead=tuple(
             sorted(
                 {
@@ -943,6 +982,51 @@ def read_junction_map(
     if (path_model or spec.conflict.path_model) == "parabola":
         return with_parabolic_path(junction, junction.lane_width_m)
     return junction
+
+
+def _turner_conflicts(
+    net: sumolib.net.Net,
+    spec: ScenarioSpec,
+    roads: Roads,
+    turn_long: Polyline,
+    turn_line_m: float,
+    turn_inside_m: float,
+    places: list[tuple[str, int, int, float]],
+) -> tuple[tuple[TurnerConflict, ...], tuple[tuple[int, float], ...]]:
+    """The areas where the opposing turns the scenario has (``traffic.opposing_*_share``
+    above 0) meet the leader's turn, and each such lane's slowest turn speed. The turns'
+    lanes inside the junction and their exit's first lane join ``places`` (a turner is
+    seen there, by its distance along its own path)."""
+    tr = spec.traffic
+    shares = {"right": tr.opposing_right_share, "left": tr.opposing_left_share}
+    length, w = spec.vehicle.length_m, spec.vehicle.width_m
+    out: list[TurnerConflict] = []
+    speeds: dict[int, float] = {}
+    for movement, lane, exit_edge, _ in roads.opposing_turns:
+        if shares[movement] <= 0.0:
+            continue
+        into = f"{roads.opposing_edge}_{lane}"
+        via = _via_chain(net, into, exit_edge)
+        exit_lane = net.getLane(via[-1]).getOutgoing()[0].getToLane().getID()
+        inside = 0.0
+        for part in via:
+            places.append((part, lane, 1, inside))
+            inside += net.getLane(part).getLength()
+        places.append((exit_lane, lane, 1, inside))
+        speeds[lane] = min(speeds.get(lane, math.inf), min(_speed(net, v) for v in via))
+        ext = _cached_extents(
+            turn_long,
+            turn_line_m,
+            turn_inside_m,
+            _shape(net, [into, *via, exit_lane]),
+            polyline_length(_shape(net, [into])),
+            inside,
+            length,
+            w,
+        )
+        if ext is not None:
+            out.append(TurnerConflict(TURNER_KEYS[movement] + lane, movement, lane, *ext))
+    return tuple(out), tuple(sorted(speeds.items()))
 
 
 def _crosswalk_areas(

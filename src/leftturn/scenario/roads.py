@@ -30,6 +30,7 @@ VCLASS = "passenger"
 # SUMO link directions (sumolib Connection.getDirection()).
 _LEFT = ("l", "L")
 _STRAIGHT = ("s",)
+_RIGHT = ("r", "R")
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,10 @@ class Roads:
     edges (a lane may split into two on the next one) or a lane has two ways into the
     same edge, SUMO's driver, lane changes off, takes whichever its route finds best; the
     lane it must end on holds it to the lanes the junction map was built for."""
+    opposing_turns: tuple[tuple[str, int, str, str], ...] = ()
+    """Turns the opposing stream's lanes have: (``right`` or ``left``, lane index, exit
+    edge, via lane), the first connection of each lane and direction
+    (``traffic.opposing_right_share``, ``opposing_left_share``)."""
 
 
 HEAD_ON_DEG = 45.0
@@ -479,7 +484,21 @@ def find_roads(
         follower_exit_lane=follower.getToLane().getIndex(),
         opposing_exit_lanes=tuple(c.getToLane().getIndex() for _, c in opp),
         pin_lanes=pin,
+        opposing_turns=_opposing_turns(o, opp_lanes),
     )
+
+
+def _opposing_turns(edge, lanes: tuple[int, ...]) -> tuple[tuple[str, int, str, str], ...]:
+    """(movement, lane, exit edge, via lane) of each right and left turn of the opposing
+    stream's ``lanes``: the first connection of each lane and direction."""
+    out = []
+    for movement, directions in (("right", _RIGHT), ("left", _LEFT)):
+        for k in lanes:
+            for c in edge.getLanes()[k].getOutgoing():
+                if c.getDirection() in directions and c.getToLane().allows(VCLASS):
+                    out.append((movement, k, c.getTo().getID(), c.getViaLaneID()))
+                    break
+    return tuple(out)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,184 @@
+"""Opposing vehicles that turn (``traffic.opposing_right_share``, ``opposing_left_share``):
+the spec's checks, the draws, the merge area from the network's lanes, the envelope's
+predictions, the truth metric's cut at the merge, and real SUMO episodes."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from leftturn.config import ScenarioSpec, validate_scenario
+from leftturn.errors import InputError
+from leftturn.planning.conflicts import lane_windows
+from leftturn.scenario.demand import OpposingVehicle, opposing_movements, opposing_stream
+
+
+def turns_spec(right: float = 0.3, left: float = 0.2, volume: float = 800.0, **more):
+    data = ScenarioSpec().model_dump()
+    data["demand"]["opposing_volume_vphpl"] = volume
+    data["traffic"] = {"opposing_right_share": right, "opposing_left_share": left}
+    for section, values in more.items():
+        data.setdefault(section, {}).update(values)
+    return validate_scenario(data)
+
+
+@pytest.fixture(scope="module")
+def maps(network_dir: Path):
+    """(roads, map without turns, map with right and left turns) of the Table I network."""
+    from leftturn.scenario.build import ensure_network
+    from leftturn.scenario.geometry import read_junction_map, study_roads
+    from leftturn.scenario.roads import load_net
+
+    plain = ScenarioSpec()
+    net_file = ensure_network(plain, network_dir).net
+    roads = study_roads(load_net(net_file), plain)
+    return roads, read_junction_map(net_file, plain), read_junction_map(net_file, turns_spec())
+
+
+# -- the spec -----------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("traffic", "more", "words"),
+    [
+        ({"opposing_right_share": 0.7, "opposing_left_share": 0.4}, {}, "at most 1"),
+        ({"opposing_right_share": 1.2}, {}, "opposing_right_share"),
+        ({"opposing_left_share": -0.1}, {}, "opposing_left_share"),
+        ({"opposing_right_share": 0.2}, {"pedestrians": {"volume_pph": 300.0}}, "[pedestrians]"),
+        ({"opposing_left_share": 0.2}, {"cooperation": {"cav_share": 0.5}}, "cav_share"),
+    ],
+)
+def test_bad_opposing_shares_are_refused_naming_the_field(traffic, more, words) -> None:
+    data = ScenarioSpec().model_dump()
+    data["traffic"] = traffic
+    for section, values in more.items():
+        data.setdefault(section, {}).update(values)
+    with pytest.raises(InputError) as err:
+        validate_scenario(data)
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+# -- the draws ----------------------------------------------------------------------------
+def test_turn_draws_nest_across_shares_and_keep_the_stream(maps) -> None:
+    """The same arrivals at every share; a vehicle that turns at 0.2 turns at 0.4; only a
+    lane with that turn has turners; over the stream the share holds (binomial, 5 sigma)."""
+    roads = maps[0]
+    spec = turns_spec(0.0, 0.0)
+
+    def stream(right: float, left: float) -> list[OpposingVehicle]:
+        s = turns_spec(right, left)
+        raw = opposing_stream(s, np.random.default_rng(11), roads.opposing_lanes)
+        return opposing_movements(s, raw, roads, seed=11)
+
+    none = opposing_stream(spec, np.random.default_rng(11), roads.opposing_lanes)
+    assert opposing_movements(spec, none, roads, seed=11) is none
+    low, high = stream(0.2, 0.1), stream(0.4, 0.1)
+    assert [(v.vid, v.depart_s, v.lane) for v in low] == [(v.vid, v.depart_s, v.lane) for v in none]
+    assert [(v.vid, v.depart_s, v.lane) for v in high] == [
+        (v.vid, v.depart_s, v.lane) for v in none
+    ]
+    right_low = {v.vid for v in low if v.movement == "right"}
+    right_high = {v.vid for v in high if v.movement == "right"}
+    assert right_low < right_high
+    turns = {(m, k) for m, k, *_ in roads.opposing_turns}
+    assert all((v.movement, v.lane) in turns for v in high if v.movement != "through")
+    for movement, share in (("right", 0.4), ("left", 0.1)):
+        lane = next(k for m, k, *_ in roads.opposing_turns if m == movement)
+        on = [v for v in high if v.lane == lane]
+        n, k = len(on), sum(v.movement == movement for v in on)
+        assert n > 100 and abs(k - share * n) < 5.0 * math.sqrt(n * share * (1 - share))
+    # Another seed draws other turners.
+    other = opposing_movements(turns_spec(0.2, 0.1), none, roads, seed=12)
+    assert {v.vid for v in other if v.movement == "right"} != right_low
+
+
+# -- the geometry -------------------------------------------------------------------------
+def test_the_merge_area_is_read_from_the_lanes_past_the_crossings(maps) -> None:
+    """The right turn from the outer opposing lane merges into the leader's turn road: its
+    area lies along the leader's path beyond both lane crossings, and along the turner's
+    path inside its turn. The left turn from the inner lane passes the leader's path by
+    (no area) but slows its lane. Without turns the map is the paper's."""
+    _, plain, turns = maps
+    assert plain.turner_conflicts == () and plain.lane_turn_speeds == ()
+    (merge,) = turns.turner_conflicts
+    assert (merge.key, merge.movement, merge.opposing_lane) == (100, "right", 0)
+    assert merge.leader_in_m > max(c.leader_in_m for c in turns.conflicts)
+    assert 0.0 < merge.opposing_in_m < merge.opposing_out_m
+    speeds = dict(turns.lane_turn_speeds)
+    assert set(speeds) == {0, 1} and all(
+        0.0 < v < turns.opposing_speed_mps for v in speeds.values()
+    )
+    assert turns.conflicts == plain.conflicts
+    extra = {lane for lane, *_ in turns.opposing_places} - {
+        lane for lane, *_ in plain.opposing_places
+    }
+    assert extra == {":C_3_0", "C2N_0", ":C_6_0", ":C_14_0", "C2S_0"}
+    # A right-turner inside its turn is seen on its lane, by its distance along its path.
+    assert turns.opposing_to_stop_line(":C_3", 0, 2.0) == (0, -2.0)
+    assert plain.opposing_to_stop_line(":C_3", 0, 2.0) is None
+
+
+# -- the envelope -------------------------------------------------------------------------
+def test_a_vehicle_on_a_turning_lane_may_leave_late_and_may_merge(maps) -> None:
+    """80 m out at 13 m/s on the outer lane: the crossing is entered as early as without
+    turns and left no sooner than slowing to the turn's speed by the line allows; the merge
+    area is occupied too. A vehicle already slower than the turn is predicted as before."""
+    _, plain, turns = maps
+    fast = [(0, 80.0, 13.0, 0.0)]
+    (a,) = lane_windows(fast, plain, 1.0, 1.0)
+    got = {key: w for key, _, w in lane_windows(fast, turns, 1.0, 1.0)}
+    assert set(got) == {0, 100}
+    assert got[0].start_s == a[2].start_s and got[0].end_s > a[2].end_s
+    turn_mps = dict(turns.lane_turn_speeds)[0]
+    c = turns.conflicts[[c.opposing_lane for c in turns.conflicts].index(0)]
+    # Known answer: at 13 m/s until it must brake at 1 m/s^2 to reach the turn's speed
+    # at its line, then at that speed until its rear is 1 m past the area.
+    brake_m = (13.0**2 - turn_mps**2) / 2.0
+    late = (80.0 - brake_m) / 13.0 + (13.0 - turn_mps) / 1.0
+    late += (c.opposing_out_m + turns.vehicle_length_m + 1.0) / turn_mps
+    assert got[0].end_s == pytest.approx(late)
+    assert got[100].start_s > got[0].start_s
+    slow = [(0, 80.0, 0.5 * turn_mps, 0.0)]
+    (b,) = (w for key, _, w in lane_windows(slow, turns, 1.0, 1.0) if key == 0)
+    ((_, _, b_plain),) = lane_windows(slow, plain, 1.0, 1.0)
+    assert b == b_plain
+
+
+def test_the_truth_cuts_a_turner_a_body_past_its_merge_only(maps) -> None:
+    _, plain, turns = maps
+    rows = pd.DataFrame(
+        {
+            "vid": ["opp0_1"] * 3 + ["opp1_2"] * 2,
+            "edge": ["E2C", "C2N", "C2N", "C2W", "C2W"],
+            "lane_pos_m": [390.0, 4.0, 30.0, 4.0, 30.0],
+        }
+    )
+    from leftturn.metrics.safety import merged_cut
+
+    assert merged_cut(rows, plain) is rows
+    kept = merged_cut(rows, turns)
+    assert list(kept["lane_pos_m"]) == [390.0, 4.0, 4.0, 30.0]
+
+
+# -- real episodes ------------------------------------------------------------------------
+@pytest.mark.sumo
+@pytest.mark.parametrize("strategy", ["situation-aware", "base2"])
+def test_turning_opposing_traffic_is_driven_and_the_turns_keep_the_margin(
+    strategy: str, network_dir: Path
+) -> None:
+    """Right-turners merge into the turn road and left-turners turn, in SUMO, around the
+    controlled leader, which keeps its margin by the recorded bodies (seeds 301-302 at
+    800 veh/h/lane, 40% right, 20% left)."""
+    from leftturn.experiment.episode import run_episode
+
+    spec = turns_spec(0.4, 0.2)
+    for seed in (301, 302):
+        res = run_episode(spec, strategy=strategy, seed=seed, network_dir=network_dir)
+        s = res.summary
+        assert s["completed"] and s["safety_ok"], (seed, s.get("safety_violation"))
+        assert s["collisions"] == 0 and s["opposing_forced_yields"] == 0
+        assert s["leader_min_pet_s"] >= spec.safety.pet_margin_s
+        opp = res.opposing
+        assert {"C2N", "C2S", "C2W"} <= set(opp["edge"])  # they turned, both ways
