@@ -182,3 +182,18 @@ def test_turning_opposing_traffic_is_driven_and_the_turns_keep_the_margin(
         assert s["leader_min_pet_s"] >= spec.safety.pet_margin_s
         opp = res.opposing
         assert {"C2N", "C2S", "C2W"} <= set(opp["edge"])  # they turned, both ways
+
+
+@pytest.mark.sumo
+def test_the_follower_still_drives_its_own_model_behind_the_leader(network_dir: Path) -> None:
+    """Only a vehicle that merged in ahead caps a studied vehicle's command: with turns
+    configured but none drawn (a share of 1e-9), the follower behind SUMO's leader drives
+    exactly as without turns (its model's braking is what the study measures)."""
+    from leftturn.experiment.episode import run_episode
+
+    a = run_episode(turns_spec(0.0, 0.0), strategy="sumo", seed=7, network_dir=network_dir)
+    b = run_episode(turns_spec(1e-9, 1e-9), strategy="sumo", seed=7, network_dir=network_dir)
+    fa = a.trajectories[a.trajectories["vid"] == "follower"].reset_index(drop=True)
+    fb = b.trajectories[b.trajectories["vid"] == "follower"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(fa, fb)
+    assert a.summary["follower_abrupt_brakes"] == b.summary["follower_abrupt_brakes"]

@@ -786,10 +786,12 @@ class _Loop:
         self, vid: str, own: VehicleState, nearby: dict[str, VehicleState], cmd: float
     ) -> float:
         """With opposing turns, a right-turner may merge ahead of a studied vehicle on its
-        road: its command is capped by the safe speed behind whatever is ahead on its route
-        (as in traffic; the paper's stream never is)."""
+        road: its command is capped by the safe speed behind such a vehicle ahead on its
+        route (as in traffic; the paper's stream never is)."""
         found = self.sim.leader(vid, AHEAD_RANGE_M)
-        if found is None:
+        if found is None or found[0] in self.targets:
+            # The follower's own model follows the leader (the paper's driver: its abrupt
+            # braking is what is studied); only a vehicle that merged in is followed so.
             return cmd
         other = nearby.get(found[0]) or self.states.get(found[0])
         if other is None:
