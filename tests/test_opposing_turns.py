@@ -121,29 +121,39 @@ def test_the_merge_area_is_read_from_the_lanes_past_the_crossings(maps) -> None:
 
 
 # -- the envelope -------------------------------------------------------------------------
-def test_a_vehicle_on_a_turning_lane_may_leave_late_and_may_merge(maps) -> None:
-    """80 m out at 13 m/s on the outer lane: the crossing is entered as early as without
-    turns and left no sooner than slowing to the turn's speed by the line allows; the merge
-    area is occupied too. A vehicle already slower than the turn is predicted as before."""
+def test_a_vehicle_on_a_turning_lane_may_merge_and_the_one_behind_it_leaves_late(maps) -> None:
+    """On the outer lane at 13 m/s: the first vehicle, 80 m out, is reckoned at the merge
+    area as slowing to the turn's speed by its line (a known answer), and at the crossing as
+    without turns (going straight on, nobody ahead slows it). One 20 m behind it leaves the
+    crossing no sooner than slowing so allows; one 200 m behind, as without turns. A
+    vehicle already slower than the turn is predicted as before."""
+    from leftturn.planning.conflicts import behind_turner_m
+
     _, plain, turns = maps
-    fast = [(0, 80.0, 13.0, 0.0)]
-    (a,) = lane_windows(fast, plain, 1.0, 1.0)
-    got = {key: w for key, _, w in lane_windows(fast, turns, 1.0, 1.0)}
-    assert set(got) == {0, 100}
-    assert got[0].start_s == a[2].start_s and got[0].end_s > a[2].end_s
     turn_mps = dict(turns.lane_turn_speeds)[0]
-    c = turns.conflicts[[c.opposing_lane for c in turns.conflicts].index(0)]
-    # Known answer: at 13 m/s until it must brake at 1 m/s^2 to reach the turn's speed
-    # at its line, then at that speed until its rear is 1 m past the area.
+    length = turns.vehicle_length_m
+    cars = [(0, 80.0, 13.0, 0.0), (0, 80.0 + 20.0 + length, 13.0, 0.0), (0, 300.0, 13.0, 0.0)]
+    before = {d: w for _, d, w in lane_windows(cars, plain, 1.0, 1.0)}
+    got: dict[int, dict[float, object]] = {}
+    for key, d, w in lane_windows(cars, turns, 1.0, 1.0):
+        got.setdefault(key, {})[d] = w
+    assert set(got) == {0, 100}
+    assert got[0][80.0] == before[80.0] and got[0][300.0] == before[300.0]
+    behind = got[0][80.0 + 20.0 + length]
+    assert 20.0 < behind_turner_m(13.0, turn_mps, 1.0, length) < 200.0
+    assert behind.start_s == before[80.0 + 20.0 + length].start_s
+    assert behind.end_s > before[80.0 + 20.0 + length].end_s
+    # Known answer, the merge: at 13 m/s until it must brake at 1 m/s^2 to reach the turn's
+    # speed at its line, then at that speed until its rear is 1 m past the area.
+    (merge,) = turns.turner_conflicts
     brake_m = (13.0**2 - turn_mps**2) / 2.0
     late = (80.0 - brake_m) / 13.0 + (13.0 - turn_mps) / 1.0
-    late += (c.opposing_out_m + turns.vehicle_length_m + 1.0) / turn_mps
-    assert got[0].end_s == pytest.approx(late)
-    assert got[100].start_s > got[0].start_s
-    slow = [(0, 80.0, 0.5 * turn_mps, 0.0)]
-    (b,) = (w for key, _, w in lane_windows(slow, turns, 1.0, 1.0) if key == 0)
-    ((_, _, b_plain),) = lane_windows(slow, plain, 1.0, 1.0)
-    assert b == b_plain
+    late += (merge.opposing_out_m + length + 1.0) / turn_mps
+    assert got[100][80.0].end_s == pytest.approx(late)
+    assert got[100][80.0].start_s > got[0][80.0].start_s
+    slow = [(0, 80.0, 0.5 * turn_mps, 0.0), (0, 90.0 + length, 0.5 * turn_mps, 0.0)]
+    plain_slow = [w for key, _, w in lane_windows(slow, plain, 1.0, 1.0)]
+    assert [w for key, _, w in lane_windows(slow, turns, 1.0, 1.0) if key == 0] == plain_slow
 
 
 def test_the_truth_cuts_a_turner_a_body_past_its_merge_only(maps) -> None:

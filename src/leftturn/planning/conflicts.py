@@ -362,6 +362,9 @@ def lane_windows(
         areas.setdefault(tc.opposing_lane, []).append((tc.key, tc.opposing_in_m, tc.opposing_out_m))
     slow = dict(junction.lane_turn_speeds)
     length = junction.vehicle_length_m
+    if slow:
+        vehicles = list(vehicles)
+        ahead_m = _gaps_ahead_m(vehicles, length)
     rising = junction.rising_limits
     # How far back a road's lower limit may still hold a driver below its new pace: the
     # distance to speed up from standing to the top speed (1.2 times the road's fastest
@@ -401,7 +404,18 @@ def lane_windows(
                 up,
             )
             turn_mps = slow.get(lane)
-            if w is not None and turn_mps is not None and speed_mps > turn_mps:
+            if (
+                w is not None
+                and turn_mps is not None
+                and speed_mps > turn_mps
+                # Its own turn is its turn's area; going straight on, it slows only
+                # behind one ahead that turns.
+                and (
+                    key != lane
+                    or ahead_m[(lane, to_stop_line_m)]
+                    < behind_turner_m(speed_mps, turn_mps, junction.turn_decel_mps2, length)
+                )
+            ):
                 to_go = to_stop_line_m + exit_m + length + buffer_out_m
                 late = turn_slowed_s(
                     to_stop_line_m, to_go, speed_mps, turn_mps, junction.turn_decel_mps2
@@ -412,6 +426,34 @@ def lane_windows(
                     w = Interval(w.start_s, t_ref_s + late)
             if w is not None:
                 yield key, to_stop_line_m, w
+
+
+def _gaps_ahead_m(
+    vehicles: list[tuple[int, float, float, float]], length_m: float
+) -> dict[tuple[int, float], float]:
+    """Each vehicle's bumper gap to the nearest one ahead in its lane, m (inf: none), by
+    (lane, distance to its stop line)."""
+    by_lane: dict[int, list[float]] = {}
+    for lane, d, _, _ in vehicles:
+        by_lane.setdefault(lane, []).append(d)
+    out: dict[tuple[int, float], float] = {}
+    for lane, ds in by_lane.items():
+        ds.sort()
+        out[(lane, ds[0])] = math.inf
+        for near, far in zip(ds, ds[1:], strict=False):
+            # Reports less than a metre apart are one vehicle reported twice.
+            out[(lane, far)] = far - near - length_m if far - near > 1.0 else out[(lane, near)]
+    return out
+
+
+def behind_turner_m(speed_mps: float, turn_mps: float, decel_mps2: float, length_m: float) -> float:
+    """How close behind one that turns (slowing to ``turn_mps`` by its line at
+    ``decel_mps2``, as :func:`turn_slowed_s`) a driver at ``speed_mps`` must slow too, m:
+    going on at its speed it would reach the line before the turner's rear is ``1 s`` past
+    it at the turn's speed."""
+    brake_m = (speed_mps * speed_mps - turn_mps * turn_mps) / (2.0 * decel_mps2)
+    late_s = (speed_mps - turn_mps) / decel_mps2 + length_m / turn_mps + 1.0
+    return max(speed_mps * late_s - brake_m, 0.0)
 
 
 def turn_slowed_s(
