@@ -351,9 +351,11 @@ def lane_windows(
     lane's conflict area (keyed by the lane) and, where opposing vehicles turn
     (:attr:`~leftturn.scenario.geometry.JunctionMap.turner_conflicts`), the area where a
     turn from its lane meets the leader's (keyed by the area's key: whether it turns is
-    not known). On a lane with turns (``lane_turn_speeds``) any vehicle may slow to the
-    turn's speed, itself or behind one that turns: each area's occupation ends no sooner
-    than at that speed it would."""
+    not known). On a lane with turns (``lane_turn_speeds``) a vehicle leaves its turn's
+    area no sooner than slowing to the turn's speed by its line allows
+    (:func:`turn_slowed_s`), and its lane's crossing so too if it is within
+    :func:`behind_turner_m` of one ahead (which may turn); it enters each as early as at
+    its own speed."""
     areas: dict[int, list[tuple[int, float, float]]] = {
         c.opposing_lane: [(c.opposing_lane, c.opposing_in_m, c.opposing_out_m)]
         for c in junction.conflicts
