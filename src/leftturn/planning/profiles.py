@@ -87,11 +87,7 @@ class JerkProfile:
             return position
 
         def shifted(t_s: float) -> float:
-            t = 0.0 if 0.0 > t_s else t_s
-            t = dur if dur < t else t
-            past = t_s - dur
-            past = 0.0 if 0.0 > past else past
-            return v0 * t + j0 * t**3 / 6.0 + js * t**4 / 24.0 + past * v_end - lead_m
+            return position(t_s) - lead_m
 
         return shifted
 

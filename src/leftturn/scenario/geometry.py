@@ -318,7 +318,8 @@ class JunctionMap:
     stream goes straight on, as in the paper)."""
     lane_turn_speeds: tuple[tuple[int, float], ...] = ()
     """(opposing lane, speed limit of its slowest turn, m/s) of the lanes some of whose
-    vehicles turn: any vehicle there may slow to it (the one turning, those behind it)."""
+    vehicles turn: the one turning slows to it, and one close behind it may
+    (:func:`~leftturn.planning.conflicts.behind_turner_m`)."""
     turn_decel_mps2: float = 1.0
     """How gently such a vehicle may slow to the turn's speed, m/s^2
     (``traffic.opposing_turn_decel_mps2``)."""
