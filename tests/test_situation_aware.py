@@ -285,3 +285,43 @@ def test_past_its_stop_line_for_sure_only_beyond_its_own_position_error(hand_jun
     assert exact.surely_past(-1e-9) and not exact.surely_past(0.0)
     cav.course.waiting_inside = True
     assert cav.surely_past(0.3)
+
+
+def test_cavs_sharing_predictions_predict_each_message_once(hand_junction, monkeypatch) -> None:
+    """CAVs built alike that hear one roadside unit (``share_predictions``) predict each V2I
+    message once between them, and command what each would alone. (An empty shared memo
+    has no length; it was once passed over for each CAV's own, so nothing was shared.)"""
+    import leftturn.control.situation_aware as sa
+
+    calls = []
+    real = sa.predicted_occupations
+
+    def counted(*args, **kwargs):
+        calls.append(args[1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sa, "predicted_occupations", counted)
+    spec = ScenarioSpec()
+    reports = (OpposingReport(0, 120.0, 12.0), OpposingReport(1, 60.0, 13.0))
+
+    def drive(cavs, steps=5):
+        out = []
+        for k in range(steps):
+            t = 100.0 + 0.1 * k
+            msg = V2IMessage(t, tuple(r._replace(to_stop_line_m=r.to_stop_line_m - 1.2 * k)
+                                      for r in reports))  # fmt: skip
+            for i, cav in enumerate(cavs):
+                ego = EgoReading(t, 200.0 + 40.0 * i, 0.0, 0.0, 10.0, 0.0)
+                out.append(cav.act(CAVObservation(ego, None, FrontReading(t, ()), msg, 0.1)))
+        return out
+
+    alone = [SituationAwareCAV.from_scenario(spec, hand_junction) for _ in range(3)]
+    commands_alone = drive(alone)
+    per_message_alone = len(calls) / 5
+    calls.clear()
+    shared = [SituationAwareCAV.from_scenario(spec, hand_junction) for _ in range(3)]
+    for cav in shared[1:]:
+        cav.share_predictions(shared[0])
+    assert drive(shared) == commands_alone
+    assert per_message_alone >= 3  # each CAV its own
+    assert len(calls) / 5 <= per_message_alone / 3  # one CAV's worth for all three

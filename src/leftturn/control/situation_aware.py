@@ -459,7 +459,7 @@ class SituationAwareCAV:
         # The same for the roadside unit's messages alone: CAVs built alike that hear one
         # unit may share it (:meth:`share_predictions`), one prediction a message for all.
         self._v2i_memo: BoundedMemo[tuple, tuple[object, dict[int, list[Interval]]]] = BoundedMemo(
-            "opposing occupations by V2I message", 8
+            "opposing occupations by V2I message", 32
         )
         # The coarse and fine cruise grids, by cruise bounds (one per hurry share).
         shares = (0.0, 0.25, 0.5, 0.75, 1.0) if spec.hurry_by == "level" else (0.0, 1.0)
@@ -551,7 +551,10 @@ class SituationAwareCAV:
         """One prediction per reading, envelope, queue rule and promises. The memo keeps
         the reading itself, so its ``id`` is no other object's while it is held."""
         key = (id(reading), commit, self._now.queue, self._now.promises)
-        return (memo or self._occupation_memo).get(key, lambda: (reading, make()))[1]
+        # ``is None``, not ``or``: an empty memo has no length, and ``or`` would pass it
+        # over, so a shared memo was never filled and each CAV predicted every message.
+        held = self._occupation_memo if memo is None else memo
+        return held.get(key, lambda: (reading, make()))[1]
 
     def share_predictions(self, other: SituationAwareCAV) -> None:
         """Use ``other``'s memo of predictions from V2I messages (and of its cruise grids
