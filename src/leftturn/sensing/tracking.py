@@ -50,6 +50,7 @@ class DetectionTracker:
     _tracks: list[_Track] = field(default_factory=list, init=False)
     _gains: dict = field(default_factory=dict, init=False, repr=False)
     _predicted: dict = field(default_factory=dict, init=False, repr=False)
+    _r_held: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -57,6 +58,13 @@ class DetectionTracker:
 
     def _r(self) -> np.ndarray:
         return np.diag([max(self.position_std_m, 1e-3) ** 2, max(self.speed_std_mps, 1e-3) ** 2])
+
+    def _r_once(self) -> np.ndarray:
+        """:meth:`_r`, built once (read-only: the tracks share it)."""
+        if self._r_held is None:
+            self._r_held = self._r()
+            self._r_held.setflags(write=False)
+        return self._r_held
 
     def _predict(self, tr: _Track, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = t_s - tr.t_s
@@ -89,24 +97,30 @@ class DetectionTracker:
         """Fuse one frame; return the tracked detections (the frame itself if exact)."""
         if self.exact:
             return reading
-        t, r = reading.t_s, self._r()
+        t, r = reading.t_s, self._r_once()
         predicted = [(tr, *self._predict(tr, t)) for tr in self._tracks]
-        free = list(range(len(predicted)))
+        # The free tracks of each lane with their predicted distances as floats, in track
+        # order: the gate compares the same differences as the arrays would, bit for bit,
+        # without a NumPy scalar per pair.
+        free: dict[int, list[tuple[int, float]]] = {}
+        for i, (tr, x, _) in enumerate(predicted):
+            free.setdefault(tr.lane, []).append((i, float(x[0])))
         kept: list[_Track] = []
         out: list[Detection] = []
         for det in sorted(reading.detections, key=lambda d: (d.lane, d.to_stop_line_m)):
-            z = np.array([det.to_stop_line_m, det.speed_mps])
+            z0 = det.to_stop_line_m
             best, best_err = None, self.gate_m
-            for i in free:
-                tr, x, _ = predicted[i]
-                err = abs(x[0] - z[0])
-                if tr.lane == det.lane and err < best_err:
-                    best, best_err = i, err
+            lane_free = free.get(det.lane, ())
+            for k, (_, x0) in enumerate(lane_free):
+                err = abs(x0 - z0)
+                if err < best_err:
+                    best, best_err = k, err
+            z = np.array([z0, det.speed_mps])
             if best is None:
                 x, p = z, r
             else:
-                free.remove(best)
-                _, x, p = predicted[best]
+                i, _ = lane_free.pop(best)
+                _, x, p = predicted[i]
                 gain, p = _gain(self._gains, p, r)
                 x = x + gain @ (z - x)
             kept.append(_Track(det.lane, x, p, t))
@@ -192,6 +206,7 @@ class PeopleTracker:
     accel_std_mps2: float = 1.0
     _tracks: dict[str, _PersonTrack] = field(default_factory=dict, init=False)
     _gains: dict = field(default_factory=dict, init=False, repr=False)
+    _r_held: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -218,7 +233,10 @@ class PeopleTracker:
         ends."""
         if self.exact:
             return people
-        r = self._r()
+        if self._r_held is None:
+            self._r_held = self._r()
+            self._r_held.setflags(write=False)  # shared by the new tracks
+        r = self._r_held
         kept: dict[str, _PersonTrack] = {}
         out = []
         for s in people:
