@@ -207,3 +207,36 @@ def test_the_follower_still_drives_its_own_model_behind_the_leader(network_dir: 
     fb = b.trajectories[b.trajectories["vid"] == "follower"].reset_index(drop=True)
     pd.testing.assert_frame_equal(fa, fb)
     assert a.summary["follower_abrupt_brakes"] == b.summary["follower_abrupt_brakes"]
+
+
+# -- the sweep's dimensions ------------------------------------------------------------
+def test_the_shares_are_sweep_dimensions_and_zero_is_the_plain_scenario() -> None:
+    """``--opposing-right-share`` / ``--opposing-left-share`` (``opposing_right_shares``,
+    ``opposing_left_shares``): each value its own scenario and column; a share of 0 is the
+    scenario without turns, so its episodes are the plain ones (the same key)."""
+    from leftturn.config import SweepSpec
+    from leftturn.experiment.sweep import tasks_of
+
+    plain = SweepSpec(volumes_vphpl=(600.0,), seeds=(1,), strategies=("base2",))
+    swept = plain.model_copy(
+        update={"dimensions": {"opposing_right_shares": (0.0, 0.3), "opposing_left_shares": (0.1,)}}
+    )
+    swept = SweepSpec.model_validate(swept.model_dump())
+    tasks = tasks_of(swept)
+    got = sorted(
+        (s.traffic.opposing_right_share, s.traffic.opposing_left_share)
+        for s in (ScenarioSpec.model_validate_json(t.scenario_json) for t in tasks)
+    )
+    assert got == [(0.0, 0.1), (0.3, 0.1)]
+    zero = SweepSpec.model_validate(
+        {**plain.model_dump(), "dimensions": {"opposing_right_shares": (0.0,)}}
+    )
+    assert [t.key for t in tasks_of(zero)] == [t.key for t in tasks_of(plain)]
+
+
+@pytest.mark.sumo
+def test_an_episode_reports_its_shares(network_dir: Path) -> None:
+    from leftturn.experiment.episode import run_episode
+
+    s = run_episode(turns_spec(0.3, 0.0), strategy="base2", seed=5, network_dir=network_dir).summary
+    assert (s["opposing_right_share"], s["opposing_left_share"]) == (0.3, 0.0)

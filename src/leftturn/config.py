@@ -1263,6 +1263,20 @@ APPROACH_VOLUME = _traffic_field(
     "approach_volume_vphpl",
     "Approach traffic volumes, veh/h/lane, e.g. 300,500 (0: the pair).",
 )
+OPPOSING_RIGHT_SHARE = _traffic_field(
+    "--opposing-right-share",
+    "opposing_right_share",
+    "opposing_right_share",
+    "Shares of the opposing vehicles that turn right where their lane has the turn (the "
+    "traffic section), e.g. 0,0.3.",
+)
+OPPOSING_LEFT_SHARE = _traffic_field(
+    "--opposing-left-share",
+    "opposing_left_share",
+    "opposing_left_share",
+    "Shares of the opposing vehicles that turn left where their lane has the turn (the "
+    "traffic section), e.g. 0,0.15.",
+)
 
 
 def _pedestrian_setter(data: dict[str, Any], value: Any) -> None:
