@@ -425,3 +425,27 @@ def test_study_help_names_every_built_in_study() -> None:
     text = " ".join(proc.stdout.split())
     for name in names:
         assert name in text, name
+
+
+def test_against_another_checkout_its_own_registries_are_read(tmp_path: Path) -> None:
+    """``bench --against``: the other checkout's code sees the entry points of its own
+    pyproject, not the installed checkout's (a dimension this one added and that one
+    lacks failed every episode there: "KeyError: 'sim_end_s'")."""
+    from leftturn.experiment.bench import shadow_metadata
+
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "pyproject.toml").write_text(
+        '[project]\nname = "leftturn"\nversion = "0.0.9"\n'
+        '[project.entry-points."leftturn.sweep_dimensions"]\n'
+        'v2i_delays_s = "leftturn.config:V2I_DELAY"\n'
+    )
+    shadow = shadow_metadata(other, tmp_path / "meta")
+    code = (
+        "from importlib.metadata import entry_points, version; "
+        "print(version('leftturn'), sorted(e.name for e in "
+        "entry_points(group='leftturn.sweep_dimensions')))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(shadow)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.split() == ["0.0.9", "['v2i_delays_s']"], out.stderr

@@ -33,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -513,16 +514,20 @@ def measure_elsewhere(
         raise InputError(f"--against: {source} is not a leftturn checkout (no src/leftturn)")
     if progress is not None:
         progress(f"the same measurements on {source}'s code")
-    env = {**os.environ, "PYTHONPATH": str(src)}
-    # run_path, not ``python FILE``: that would put this package's folder on sys.path.
-    code = "import runpy, sys; runpy.run_path(sys.argv[1], run_name='__main__')"
-    proc = subprocess.run(
-        [sys.executable, "-c", code, __file__, json.dumps(args)],
-        env=env,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    with tempfile.TemporaryDirectory(prefix="leftturn-against-") as tmp:
+        # Its own registries, not the installed checkout's: a strategy or sweep dimension
+        # this one registers and that one lacks would fail to load in every episode there.
+        shadow = shadow_metadata(source, Path(tmp))
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shadow), str(src)])}
+        # run_path, not ``python FILE``: that would put this package's folder on sys.path.
+        code = "import runpy, sys; runpy.run_path(sys.argv[1], run_name='__main__')"
+        proc = subprocess.run(
+            [sys.executable, "-c", code, __file__, json.dumps(args)],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+        )
     if proc.returncode != 0:
         from leftturn.errors import InputError
 
@@ -530,6 +535,26 @@ def measure_elsewhere(
         raise InputError(f"--against {source}: the bench failed there: {tail[0]}")
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     return [BenchRow(**r) for r in out["rows"]], out["version"]
+
+
+def shadow_metadata(source: Path, into: Path) -> Path:
+    """A folder holding a ``leftturn`` distribution's metadata with the entry points of
+    ``source``'s own ``pyproject.toml``. First on a process's path, it shadows the installed
+    leftturn's (``importlib.metadata`` takes the first distribution of a name), so the
+    registries of ``source``'s code list what ``source`` registers."""
+    project = tomllib.loads((source / "pyproject.toml").read_text())["project"]
+    info = into / f"leftturn-{project['version']}.dist-info"
+    info.mkdir(parents=True, exist_ok=True)
+    (info / "METADATA").write_text(
+        f"Metadata-Version: 2.1\nName: leftturn\nVersion: {project['version']}\n"
+    )
+    lines = []
+    for group, entries in project.get("entry-points", {}).items():
+        lines.append(f"[{group}]")
+        lines += [f"{name} = {target}" for name, target in entries.items()]
+        lines.append("")
+    (info / "entry_points.txt").write_text("\n".join(lines))
+    return into
 
 
 if __name__ == "__main__":
