@@ -79,6 +79,28 @@ def test_episodes_of_another_version_are_recomputed_not_reused(tmp_path: Path, m
     assert set(df["leftturn_version"]) == {"0.0.0+src.other", ours}
 
 
+def test_a_sweep_says_when_the_database_holds_its_episodes_from_other_code(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """Before running, one line: how many of the sweep's episodes are stored from other
+    code, which it will not reuse (a user resuming with a newer checkout learns it before
+    the hours, not after)."""
+    from leftturn.experiment.sweep import other_code_note
+
+    db = tmp_path / "r.sqlite"
+    with ResultsStore(db) as store:
+        run_sweep(SPEC, store, workers=1, runner=CountingRunner())
+        assert other_code_note(SPEC, store) is None  # the same code: all reused
+    monkeypatch.setattr(sweep_mod, "code_versions", lambda: ("0.0.0+src.other", "1.0.0"))
+    with ResultsStore(db) as store:
+        note = other_code_note(SPEC, store)
+        more = SPEC.model_copy(update={"seeds": (1, 2, 3, 4)})
+        assert f"holds {SPEC.n_episodes()} of these" in other_code_note(more, store)
+    ours = sweep_mod.leftturn_version()
+    assert note is not None and f"holds {SPEC.n_episodes()} of these episodes" in note
+    assert f"{ours} ({SPEC.n_episodes()})" in note
+
+
 def test_a_worker_of_another_version_gives_an_error_not_a_result(tmp_path: Path) -> None:
     with ResultsStore(tmp_path / "r.sqlite") as store:
         rep = run_sweep(SPEC, store, workers=1, runner=CountingRunner(versions=("9.9", "9.9")))

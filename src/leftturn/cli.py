@@ -557,6 +557,11 @@ def sweep(
         connect_scheduler(scheduler).close()
     _fresh_db(db, new_db)
     with ResultsStore(db) as store:
+        from leftturn.experiment.sweep import other_code_note
+
+        stale = other_code_note(resolved, store)
+        if stale is not None:
+            _notes(stale)
         report = _sweep_with_progress(resolved, store, workers, scheduler)
     typer.echo(describe(report))
     typer.echo(f"results in {db.resolve()}")

@@ -77,6 +77,31 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
     return out
 
 
+def other_code_note(spec: SweepSpec, store: ResultsStore) -> str | None:
+    """One line, or None: how many of the sweep's episodes the store holds from other code,
+    which this code does not reuse (it runs them again, and keeps theirs)."""
+    from leftturn.provenance import scenario_hash
+
+    tasks = tasks_of(spec)
+    hashes: dict[str, str] = {}
+    cells = []
+    for t in tasks:
+        h = hashes.get(t.scenario_json)
+        if h is None:
+            h = hashes[t.scenario_json] = scenario_hash(t.scenario_json)
+        cells.append((h, t.strategy, t.follower, t.seed))
+    found = store.other_code(cells, (t.key for t in tasks))
+    if not found:
+        return None
+    n = sum(found.values())
+    versions = ", ".join(f"{v} ({k})" for v, k in sorted(found.items()))
+    return (
+        f"the database holds {n} of these episodes from other code ({versions}); an "
+        "episode's key carries the code's hash, so they are kept but not reused, and run "
+        "again here (to resume them, run the sweep from a checkout of that code)"
+    )
+
+
 def preflight(spec: SweepSpec) -> None:
     """Refuse a sweep whose scenario cannot run at all, in one line, before anything is
     stored (its episodes would each fail the same way: "0 ok, 0 failed, 9 errors")."""

@@ -410,6 +410,23 @@ class ResultsStore:
         rows = self._con.execute("SELECT key FROM episodes WHERE status != 'error'")
         return {r[0] for r in rows}
 
+    def other_code(
+        self, cells: Iterable[tuple[str, str, str, int]], keys: Iterable[str]
+    ) -> dict[str, int]:
+        """Stored episodes (not errors) of ``cells`` (scenario hash, strategy, follower,
+        seed) whose key is none of ``keys``: the same episodes run by other code (a key
+        carries the code's hash). Counted by the version that ran them."""
+        wanted, mine = set(cells), set(keys)
+        out: dict[str, int] = {}
+        rows = self._con.execute(
+            "SELECT key, scenario_hash, strategy, follower, seed, leftturn_version "
+            "FROM episodes WHERE status != 'error'"
+        )
+        for key, scen, strategy, follower, seed, version in rows:
+            if key not in mine and (scen, strategy, follower, int(seed)) in wanted:
+                out[version] = out.get(version, 0) + 1
+        return out
+
     def failures(self, keys: Iterable[str]) -> dict[str, str]:
         """The error line of each of ``keys`` stored as ``failed``."""
         wanted = set(keys)
