@@ -496,7 +496,12 @@ def study(
     _fresh_db(db, new_db)
     done = []
     with ResultsStore(db) as store:
+        from leftturn.experiment.sweep import other_code_note
+
         for part in parts:
+            stale = other_code_note(part.sweep, store)
+            if stale is not None:
+                _notes(f"{part.title}: {stale}")
             rep = _sweep_with_progress(part.sweep, store, workers, None)
             typer.echo(f"{part.title}: {describe(rep)}")
             mine = store.episodes()
