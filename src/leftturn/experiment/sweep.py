@@ -24,7 +24,7 @@ from typing import Any
 from leftturn.config import ScenarioSpec, SweepSpec
 from leftturn.errors import InputError
 from leftturn.experiment.cache import cache_dir
-from leftturn.provenance import leftturn_version
+from leftturn.provenance import leftturn_version, scenario_hash
 from leftturn.store.sqlite import EpisodeRecord, ResultsStore, frame_to_parquet
 
 
@@ -80,8 +80,6 @@ def tasks_of(spec: SweepSpec) -> list[Task]:
 def other_code_note(spec: SweepSpec, store: ResultsStore) -> str | None:
     """One line, or None: how many of the sweep's episodes the store holds from other code,
     which this code does not reuse (it runs them again, and keeps theirs)."""
-    from leftturn.provenance import scenario_hash
-
     tasks = tasks_of(spec)
     hashes: dict[str, str] = {}
     cells = []

@@ -50,7 +50,6 @@ class DetectionTracker:
     _tracks: list[_Track] = field(default_factory=list, init=False)
     _gains: dict = field(default_factory=dict, init=False, repr=False)
     _predicted: dict = field(default_factory=dict, init=False, repr=False)
-    _r_held: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -59,12 +58,10 @@ class DetectionTracker:
     def _r(self) -> np.ndarray:
         return np.diag([max(self.position_std_m, 1e-3) ** 2, max(self.speed_std_mps, 1e-3) ** 2])
 
-    def _r_once(self) -> np.ndarray:
-        """:meth:`_r`, built once (read-only: the tracks share it)."""
-        if self._r_held is None:
-            self._r_held = self._r()
-            self._r_held.setflags(write=False)
-        return self._r_held
+    @functools.cached_property
+    def _r_fixed(self) -> np.ndarray:
+        """:meth:`_r`, built once: read-only, the new tracks share it."""
+        return _read_only(self._r())
 
     def _predict(self, tr: _Track, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         dt = t_s - tr.t_s
@@ -97,7 +94,7 @@ class DetectionTracker:
         """Fuse one frame; return the tracked detections (the frame itself if exact)."""
         if self.exact:
             return reading
-        t, r = reading.t_s, self._r_once()
+        t, r = reading.t_s, self._r_fixed
         predicted = [(tr, *self._predict(tr, t)) for tr in self._tracks]
         # The free tracks of each lane with their predicted distances as floats, in track
         # order: the gate compares the same differences as the arrays would, bit for bit,
@@ -128,6 +125,11 @@ class DetectionTracker:
         # A car the camera no longer sees has left its view: its track ends.
         self._tracks = kept
         return FrontReading(t, tuple(out), reading.covered_m, reading.people, reading.walks)
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def _gain(memo: dict, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +208,6 @@ class PeopleTracker:
     accel_std_mps2: float = 1.0
     _tracks: dict[str, _PersonTrack] = field(default_factory=dict, init=False)
     _gains: dict = field(default_factory=dict, init=False, repr=False)
-    _r_held: np.ndarray | None = field(default=None, init=False, repr=False)
 
     @property
     def exact(self) -> bool:
@@ -214,6 +215,11 @@ class PeopleTracker:
 
     def _r(self) -> np.ndarray:
         return np.diag([max(self.position_std_m, 1e-3) ** 2, max(self.speed_std_mps, 1e-3) ** 2])
+
+    @functools.cached_property
+    def _r_fixed(self) -> np.ndarray:
+        """:meth:`_r`, built once: read-only, the new tracks share it."""
+        return _read_only(self._r())
 
     def steady_std(self, dt_s: float) -> tuple[float, float]:
         """(position per axis, speed) error of a settled track, m and m/s."""
@@ -233,10 +239,7 @@ class PeopleTracker:
         ends."""
         if self.exact:
             return people
-        if self._r_held is None:
-            self._r_held = self._r()
-            self._r_held.setflags(write=False)  # shared by the new tracks
-        r = self._r_held
+        r = self._r_fixed
         kept: dict[str, _PersonTrack] = {}
         out = []
         for s in people:
