@@ -449,3 +449,34 @@ def test_against_another_checkout_its_own_registries_are_read(tmp_path: Path) ->
     env = {**os.environ, "PYTHONPATH": str(shadow)}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert out.stdout.split() == ["0.0.9", "['v2i_delays_s']"], out.stderr
+
+
+def test_the_junctions_study_takes_a_spec_s_settings_and_a_noise_preset(tmp_path) -> None:
+    """``study junctions --net NET --spec S``: every section of S but [network] holds on
+    each movement of NET (a CAV variant, a noise preset across a city); a spec that sets
+    [network] is refused in one line."""
+    from tests.conftest import plain_net
+
+    from leftturn.cli import _net_scenario
+    from leftturn.config import load_scenario, with_noise
+    from leftturn.experiment.studies import JUNCTIONS
+
+    net = plain_net(tmp_path, "skew60")
+    settings = tmp_path / "gentle.toml"
+    settings.write_text('[cav]\nlaunch = "gentlest"\n\n[safety]\npet_margin_s = 1.5\n')
+    base = with_noise(_net_scenario(net, load_scenario(settings)), "realistic")
+    parts = JUNCTIONS.parts((1,), (300.0,), base)
+    assert parts
+    for part in parts:
+        sc = part.sweep.scenario
+        assert sc.cav.launch == "gentlest" and sc.safety.pet_margin_s == 1.5
+        assert sc.network.net_file == str(net.resolve())
+        assert sc.sensors == with_noise(load_scenario(None), "realistic").sensors
+    assert _net_scenario(net).cav.launch == "briskest"
+
+    with_net = tmp_path / "with-net.toml"
+    with_net.write_text("[network]\napproach_length_m = 200.0\n")
+    proc = run("study", "junctions", "--net", str(net), "--spec", str(with_net),
+               "--out", str(tmp_path / "out"))  # fmt: skip
+    _one_line_error(proc, "--spec", "[network]")
+    assert not (tmp_path / "out" / "junctions.sqlite").exists()

@@ -218,3 +218,45 @@ def test_reach_fn_is_the_bisection_to_the_bit(v0, j0, js, duration, lead, target
     reach = profile.reach_fn(lead, t_end)
     for target in [*targets, profile.position(t_end / 3.0) - lead]:
         assert reach(target) == first_time_at_s(profile.position_fn(lead), target, t_end)
+
+
+def test_the_briskest_launch_known_answer() -> None:
+    """From standstill to the network's 9-10 m/s: the least T with |J0| = 6 dv / T^2 <= 1.5
+    and |j'| = 12 dv / T^3 <= 0.6 is sqrt(6 * 9 / 1.5) = 6.0 s (the slope bound alone
+    would allow 5.65 s); the gentlest eq. (16) takes cbrt(12 * 9 / 0.2) = 8.14 s."""
+    from leftturn.config import CAVSpec
+    from leftturn.planning.approach import outflow_for
+    from leftturn.planning.profiles import ProfileBounds, briskest_launch
+
+    fast = ProfileBounds.from_spec(CAVSpec(), outflow_top_mps=10.0)
+    brisk = outflow_for(0.0, briskest_launch(0.0, fast))
+    gentle = outflow_for(0.0, fast)
+    assert brisk.success and gentle.success
+    assert brisk.duration_s == pytest.approx(6.0)
+    assert brisk.final_speed_mps == pytest.approx(9.0)
+    assert brisk.initial_jerk_mps3 == pytest.approx(1.5)
+    assert gentle.duration_s == pytest.approx(math.cbrt(540.0))
+    # Already at the lower final speed: nothing to shorten.
+    assert briskest_launch(9.0, fast) is fast
+
+
+@settings(max_examples=100, deadline=None)
+@given(v0=st.floats(0.0, 2.5), top=st.floats(7.0, 16.0))
+def test_the_briskest_launch_holds_every_printed_bound_and_is_never_behind(
+    v0: float, top: float
+) -> None:
+    """From standing or rolling in (up to the inflow's top speed): the briskest launch
+    keeps eq. (16)'s bounds (its T_max only shorter), and is at or ahead of the gentlest
+    at every moment until the gentlest ends."""
+    from leftturn.config import CAVSpec
+    from leftturn.planning.approach import outflow_for
+    from leftturn.planning.profiles import ProfileBounds, briskest_launch
+
+    bounds = ProfileBounds.from_spec(CAVSpec(), outflow_top_mps=top)
+    brisk_bounds = briskest_launch(v0, bounds)
+    brisk, gentle = outflow_for(v0, brisk_bounds), outflow_for(v0, bounds)
+    assert brisk.success and gentle.success
+    _check_bounds(brisk, outflow_problem(v0, bounds), None)
+    assert brisk.duration_s <= gentle.duration_s + 1e-9
+    for t in np.linspace(0.0, gentle.duration_s, 60):
+        assert brisk.position(t) >= gentle.position(t) - 1e-9

@@ -270,6 +270,58 @@ def test_past_every_conflict_area_it_speeds_up_to_the_road_s_limit(hand_junction
     assert (steps <= spec.cav.accel_mps2 * dt + 1e-9).all()
 
 
+@pytest.mark.parametrize("launch", ["briskest", "gentlest"])
+def test_from_standing_it_pulls_away_on_the_launch_its_spec_names(hand_junction, launch):
+    """A mechanism: standing at its line with the way clear it pulls away on eq. (16)'s
+    outflow, with T_max as short as the printed jerk bounds allow (``briskest``: its
+    initial jerk at the 1.5 m/s^3 bound) or the longest (``gentlest``); the briskest is
+    never behind the gentlest."""
+    from leftturn.planning.profiles import ProfileBounds
+
+    def pull(launch: str) -> tuple[SituationAwareCAV, list[float]]:
+        spec = ScenarioSpec().model_copy(
+            update={"cav": ScenarioSpec().cav.model_copy(update={"launch": launch})}
+        )
+        cav = SituationAwareCAV.from_scenario(spec, hand_junction)
+        dt, t, v = 0.1, 100.0, 0.0
+        pos = hand_junction.stop_line_route_m - spec.cav.stop_margin_m
+        cmds = []
+        for _ in range(60):
+            obs = CAVObservation(
+                ego=EgoReading(t, pos, 0.0, 0.0, v, 0.0),
+                rear=None,
+                front=FrontReading(t, ()),
+                v2i=V2IMessage(t, ()),
+                dt_s=dt,
+            )
+            cmd = cav.act(obs)
+            cmds.append(cmd)
+            pos, v, t = pos + cmd * dt, cmd, t + dt
+        return cav, cmds
+
+    cav, cmds = pull(launch)
+    other_launch = "gentlest" if launch == "briskest" else "briskest"
+    _, other = pull(other_launch)
+    assert cav.outflow is not None and cav.outflow.success
+    bounds = ProfileBounds.from_spec(ScenarioSpec().cav)
+    j0 = max(abs(b) for b in bounds.outflow_initial_jerk_mps3)
+    js = max(abs(b) for b in bounds.outflow_jerk_slope_mps4)
+    t_min = bounds.outflow_duration_s[0]
+    out = cav.outflow
+    at_a_bound = (
+        out.initial_jerk_mps3 == pytest.approx(j0)
+        or abs(out.jerk_slope_mps4) == pytest.approx(js)
+        or out.duration_s == pytest.approx(t_min)
+    )
+    brisk, gentle = (cmds, other) if launch == "briskest" else (other, cmds)
+    assert all(b >= g - 1e-9 for b, g in zip(brisk, gentle, strict=True))
+    if launch == "briskest":
+        assert at_a_bound  # no shorter outflow keeps the printed bounds
+        assert brisk[30] > gentle[30] + 0.5  # 3 s on: well ahead
+    else:
+        assert not at_a_bound and out.duration_s > t_min + 1.0
+
+
 def test_past_its_stop_line_for_sure_only_beyond_its_own_position_error(hand_junction):
     """The signal stops counting for the CAV only once it is past its stop line whatever
     its position error, or waiting inside the junction: a noisy estimate that creeps over

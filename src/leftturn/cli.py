@@ -109,14 +109,17 @@ def _spec(path: Path | None, volume: float | None, noise: str | None = None):
     return spec
 
 
-def _net_scenario(net: Path):
-    """The default scenario on the network file ``net`` (its own signal program), checked
-    to be a SUMO network."""
+def _net_scenario(net: Path, settings=None):
+    """The scenario on the network file ``net`` (its own signal program), checked to be a
+    SUMO network: the defaults, with what ``settings`` (a ScenarioSpec loaded from a TOML)
+    sets outside its network."""
     from leftturn.config import resolve_net_file, validate_scenario
     from leftturn.scenario.movements import read_net
 
     read_net(net)
-    data = resolve_net_file({"network": {"net_file": str(net)}}, Path.cwd(), "--net")
+    data = {} if settings is None else settings.model_dump(exclude={"network"}, exclude_unset=True)
+    data["network"] = {"net_file": str(net)}
+    data = resolve_net_file(data, Path.cwd(), "--net")
     return validate_scenario(data, source="--net")
 
 
@@ -447,7 +450,14 @@ def study(
     new_db: Annotated[bool, NewDbOpt] = False,
     net: Annotated[
         Path | None,
-        typer.Option(help="A SUMO network (.net.xml): the junctions study runs on it."),
+        typer.Option(
+            help="A SUMO network (.net.xml): the junctions study runs on it (with --spec: "
+            "that spec's every section but [network])."
+        ),
+    ] = None,
+    noise: Annotated[
+        str | None,
+        typer.Option(help="Sensor and V2I noise preset: perfect or realistic (over the spec's)."),
     ] = None,
 ) -> None:
     """A study beyond the paper, run and reported: its sweeps into OUT/NAME.sqlite
@@ -485,11 +495,20 @@ def study(
     if spec.needs_net:
         if net is None:
             raise InputError(f"--net: the {name} study runs on a network file (a .net.xml)")
-        if spec_file is not None:
-            raise InputError("--spec: the junctions study reads everything from --net; drop --spec")
-        base = _net_scenario(net)
+        from leftturn.config import NetworkSpec
+
+        if spec_file is not None and base.network != NetworkSpec():
+            raise InputError(
+                "--spec: with --net, the spec gives every section but [network] (the "
+                f"network comes from --net); {spec_file} sets [network]"
+            )
+        base = _net_scenario(net, None if spec_file is None else base)
     elif net is not None:
         raise InputError(f"--net: the {name} study runs on its own scenario; drop --net")
+    if noise is not None:
+        from leftturn.config import with_noise
+
+        base = with_noise(base, noise)
     parts = spec.parts(tuple(range(first_seed, first_seed + n)), vols, base)
     _out_dir("--out", out)
     db = out / f"{name}.sqlite"
@@ -509,7 +528,9 @@ def study(
         _damage_check(store, strict=False)  # a resumed file's damaged records: named
     label = "the paper's Table I intersection" if spec_file is None else str(spec_file)
     if net is not None:
-        label = str(net)
+        label = str(net) if spec_file is None else f"{net} with {spec_file}"
+    if noise is not None:
+        label += f", {noise} sensors"
     with _written_whole(out / name) as staging:
         build_named_page(spec, done, staging, label)
     page = out / name / "index.html"

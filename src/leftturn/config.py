@@ -624,6 +624,15 @@ class CAVSpec(_Spec):
     outflow_jerk_slope_max_mps4: float = Field(-0.2, ge=-5.0, lt=0.0)
     outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
     outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
+    launch: Literal["briskest", "gentlest"] = "briskest"
+    """How it pulls away from standing (or rolling in) at its stop line: the outflow of
+    eq. (16) with T_min-outflow,max (not printed; it "depends on the minor street
+    corridor") as short as the printed bounds on the initial jerk and the slope of jerk
+    allow (``briskest``, the default: it waited because no gap came, and then makes "a
+    left-turn as soon as possible", Sec. V-C), or at ``outflow_max_duration_s``
+    (``gentlest``: eq. (16)'s min |J_T| then takes the longest the slope bound allows,
+    8.1 s from standstill to 9 m/s where 6.0 s would do; the reading before issue 21's
+    ninth part). An outflow that follows an inflow is eq. (16) as it was either way."""
     outflow_speed_from: Literal["network", "spec"] = "network"
     """Where the outflow's final speed bounds come from. ``network`` (default): up to the
     minor road's speed, as eq. (16) and Sec. IV say ("based on the minor street speed

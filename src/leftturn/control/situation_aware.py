@@ -76,7 +76,7 @@ from leftturn.planning.gaps import (
     queue_under,
     signal_blocks,
 )
-from leftturn.planning.profiles import ProfileResult
+from leftturn.planning.profiles import ProfileResult, briskest_launch
 from leftturn.scenario.geometry import JunctionMap
 from leftturn.sensing.sensors import EgoReading, FrontReading, RearReading
 from leftturn.sensing.v2i import V2IMessage
@@ -863,7 +863,7 @@ class SituationAwareCAV:
     def _fresh_ask(self, t: float, v: float, d: float) -> tuple[LaneWindow, ...]:
         wanted = self.course.wanted
         if d <= self.spec.stop_margin_m + 1.0 and v <= 0.5:
-            pull = outflow_for(round(v, 6), self._bounds)
+            pull = self._pull_away(v)
             # From standing at the line: the soonest it could go is a second from now, or
             # when its signal next lets it.
             start = self._signal_allows(t + 1.0)
@@ -1049,7 +1049,7 @@ class SituationAwareCAV:
             self._now.ahead is not None and room > 0.5 and v <= self.spec.inflow_speed_max_mps
         )
         if standing or rolling_in or following:
-            pull = outflow_for(round(v, 6), self._bounds)
+            pull = self._pull_away(v)
             if pull.success:
                 offsets = self._offsets(pull, lead_m=d)
                 if obs.v2i is not None:
@@ -1100,6 +1100,14 @@ class SituationAwareCAV:
         if c.waiting_inside:
             cruise = min(cruise, self.spec.inflow_speed_max_mps)  # rolling in, ready to go
         return self._limit(v, min(cruise, allowed), dt)
+
+    def _pull_away(self, v: float) -> ProfileResult:
+        """The outflow from standing (or rolling in) at ``v`` m/s: eq. (16), its T_max by
+        ``spec.launch``."""
+        v0 = round(v, 6)
+        if self.spec.launch == "briskest":
+            return outflow_for(v0, briskest_launch(v0, self._bounds))
+        return outflow_for(v0, self._bounds)
 
     def _enter(self, t: float, v: float) -> None:
         c = self.course

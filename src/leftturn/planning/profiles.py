@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -656,6 +656,27 @@ class ProfileBounds:
 
 PAPER_BOUNDS = ProfileBounds.from_spec(CAVSpec())
 """The paper's printed bounds (the CAVSpec defaults)."""
+
+
+@lru_cache(maxsize=256)
+def briskest_launch(v0_mps: float, bounds: ProfileBounds) -> ProfileBounds:
+    """``bounds`` with the outflow's T_max as short as its other bounds allow for a start
+    at ``v0_mps``: the least T that reaches the lower final speed with |J0| and |j'|
+    within theirs (|J0| = 6 dv / T^2, |j'| = 12 dv / T^3, a(T) = 0). Eq. (16)'s min |J_T|
+    then ends at that speed in that time. Unchanged where that T is not below T_max, or
+    where no outflow reaches the lower final speed (a start close below it, which T_min
+    and the least |j'| leave no profile to it)."""
+    t_min, t_max = bounds.outflow_duration_s
+    dv = bounds.outflow_final_speed_mps[0] - v0_mps
+    if not dv > 0.0:
+        return bounds
+    jlo = min(abs(b) for b in bounds.outflow_jerk_slope_mps4)
+    jhi = max(abs(b) for b in bounds.outflow_jerk_slope_mps4)
+    j0m = min(abs(b) for b in bounds.outflow_initial_jerk_mps3)
+    shortest = max(t_min, math.cbrt(12.0 * dv / jhi), math.sqrt(6.0 * dv / j0m))
+    if not shortest < t_max or shortest > math.cbrt(12.0 * dv / jlo):
+        return bounds
+    return replace(bounds, outflow_duration_s=(t_min, shortest))
 
 
 def inflow_problem(
