@@ -451,10 +451,10 @@ def test_against_another_checkout_its_own_registries_are_read(tmp_path: Path) ->
     assert out.stdout.split() == ["0.0.9", "['v2i_delays_s']"], out.stderr
 
 
-def test_the_junctions_study_takes_a_spec_s_settings_and_a_noise_preset(tmp_path) -> None:
+def test_the_junctions_study_takes_a_spec_s_settings_a_noise_preset_and_strategies(tmp_path):
     """``study junctions --net NET --spec S``: every section of S but [network] holds on
     each movement of NET (a CAV variant, a noise preset across a city); a spec that sets
-    [network] is refused in one line."""
+    [network] is refused in one line; ``--strategies`` runs only those."""
     from tests.conftest import plain_net
 
     from leftturn.cli import _net_scenario
@@ -473,6 +473,15 @@ def test_the_junctions_study_takes_a_spec_s_settings_and_a_noise_preset(tmp_path
         assert sc.network.net_file == str(net.resolve())
         assert sc.sensors == with_noise(load_scenario(None), "realistic").sensors
     assert _net_scenario(net).cav.launch == "briskest"
+    from leftturn.cli import _only_strategies
+
+    only = _only_strategies(parts, "situation-aware,base2")
+    assert [p.sweep.strategies for p in only] == [("situation-aware", "base2")] * len(parts)
+    assert [p.sweep.scenario for p in only] == [p.sweep.scenario for p in parts]
+    for bad, needle in (("bogus", "allowed"), ("base2,base2", "once")):
+        proc = run("study", "junctions", "--net", str(net), "--strategies", bad,
+                   "--out", str(tmp_path / "out"))  # fmt: skip
+        _one_line_error(proc, "--strategies", needle)
 
     with_net = tmp_path / "with-net.toml"
     with_net.write_text("[network]\napproach_length_m = 200.0\n")

@@ -423,6 +423,24 @@ def reproduce(
     typer.echo(f"report: {page.resolve()}")
 
 
+def _only_strategies(parts: list, text: str) -> list:
+    """The study's parts running only the strategies of ``--strategies`` ``text``."""
+    import dataclasses
+
+    from leftturn.config import parse_list
+    from leftturn.registry import strategies as known
+
+    names = parse_list("--strategies", text)
+    for name in names:
+        known.check(name, "--strategies")
+    if len(set(names)) != len(names):
+        raise InputError(f"--strategies: each strategy once (got {text!r})")
+    return [
+        dataclasses.replace(p, sweep=p.sweep.model_copy(update={"strategies": names}))
+        for p in parts
+    ]
+
+
 @app.command("study")
 def study(
     name: Annotated[
@@ -458,6 +476,12 @@ def study(
     noise: Annotated[
         str | None,
         typer.Option(help="Sensor and V2I noise preset: perfect or realistic (over the spec's)."),
+    ] = None,
+    strategies: Annotated[
+        str | None,
+        typer.Option(
+            help="Only these strategies, e.g. situation-aware,base2 (default: the study's)."
+        ),
     ] = None,
 ) -> None:
     """A study beyond the paper, run and reported: its sweeps into OUT/NAME.sqlite
@@ -510,6 +534,8 @@ def study(
 
         base = with_noise(base, noise)
     parts = spec.parts(tuple(range(first_seed, first_seed + n)), vols, base)
+    if strategies is not None:
+        parts = _only_strategies(parts, strategies)
     _out_dir("--out", out)
     db = out / f"{name}.sqlite"
     _fresh_db(db, new_db)
