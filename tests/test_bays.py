@@ -174,6 +174,42 @@ def test_the_spat_says_when_the_state_the_vehicles_move_by_changes(bay_net) -> N
 
 
 @pytest.mark.sumo
+def test_the_spat_says_when_the_greens_end_through_the_phases(bay_net) -> None:
+    """The bay's left shows ``g`` for 38 s and 3 s (beside the opposing green, then its
+    yellow), then a 6 s arrow ``G``, then yellow: every green reading's ``green_ends_s``
+    is how long until the state read is no green at all, to the step (not the next phase
+    change, which is still green); no green, no end."""
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.sim.backend import SumoBackend
+    from leftturn.state import is_green
+
+    spec = scenario_on(bay_net, "W1C", "C2N", "E1C")
+    files = build_scenario(spec, bay_net.parent / "greens", 1, EpisodeRandom.from_seed(1).traffic)
+    r = files.roads
+    readings = []
+    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
+        while sim.time_s() < 200.0:
+            sim.step()
+            (sig,) = sim.signal(r.tls, (r.leader_link,))
+            readings.append((sim.time_s(), sig))
+    ends = [k for k in range(1, len(readings)) if is_green(readings[k - 1][1].state)
+            and not is_green(readings[k][1].state)]  # fmt: skip
+    assert len(ends) >= 2
+    into_green = 0
+    for t, sig in readings:
+        if not is_green(sig.state):
+            assert math.isnan(sig.green_ends_s)
+            continue
+        t_end = next((readings[k][0] for k in ends if readings[k][0] > t), None)
+        if t_end is None:
+            continue  # the green the run ended in
+        assert t + sig.green_ends_s == pytest.approx(t_end, abs=1e-6), (t, sig)
+        into_green += is_green(sig.next_state)
+    assert into_green > 100  # the g into g into G stretch was read
+
+
+@pytest.mark.sumo
 @pytest.mark.parametrize("strategy", ["base2", "situation-aware", "sumo"])
 def test_a_left_turn_from_a_bay_on_split_approaches_runs_safe(bay_net, strategy) -> None:
     """Seeds 2 and 3 at 600 veh/h/lane: the corridor starts 300 m before the line, on the

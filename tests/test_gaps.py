@@ -398,6 +398,22 @@ def test_a_red_without_an_end_ahead_blocks_every_arrival() -> None:
     )
 
 
+def test_a_green_into_another_green_is_blocked_where_the_greens_end() -> None:
+    """Known answers: a permissive green turning into a protected arrow (or into the same
+    green of the next phase) blocks arrivals from where the program says the greens end
+    (a Hamburg CAV planned a slow approach for a gap at 112 s while the arrow that
+    followed its ``g`` ended at 110.1 s, found out at 105.5 s and waited a whole cycle,
+    59.5 s against base #2's 24.3 s); without that end, or without an end, none."""
+    from leftturn.planning.gaps import Interval, signal_blocks
+
+    assert signal_blocks("g", 4.0, "G", 100.0, green_ends_s=9.0) == (Interval(109.0, math.inf),)
+    assert signal_blocks("G", 4.0, "g", 100.0, green_ends_s=30.0) == (Interval(130.0, math.inf),)
+    assert signal_blocks("g", 4.0, "G", 100.0) == ()  # no end known
+    assert signal_blocks("g", 4.0, "G", 100.0, green_ends_s=math.inf) == ()
+    # A change to not green blocks from the change whatever the rest.
+    assert signal_blocks("g", 4.0, "y", 100.0, green_ends_s=9.0) == (Interval(104.0, math.inf),)
+
+
 def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(hand_junction) -> None:
     """Known answer: on one lane a car at 60 m doing 15 m/s behind one at 30 m doing 5 m/s
     would, alone, leave its area first; no driver passes the one ahead in its lane, so it

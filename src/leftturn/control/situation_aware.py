@@ -965,6 +965,7 @@ class SituationAwareCAV:
                 obs.ego.t_s,
                 sig.promised,
                 self._unsure_red_s + obs.dt_s,
+                sig.green_ends_s,
             ),
             queue_under(self.queue, sig.state, sig.time_to_change_s, sig.foes),
             obs.promises,

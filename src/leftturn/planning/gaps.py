@@ -437,15 +437,21 @@ def signal_blocks(
     t_s: float,
     promised: bool = True,
     unsure_slack_s: float = 0.0,
+    green_ends_s: float = math.nan,
 ):
     """Stop-line arrival times the signal forbids, as far as its phase timing says: from
     now until the change while it is not green, from the change on if it turns to not
+    green, or from the end of the greens that follow (``green_ends_s`` from now: a
+    permissive green into a protected arrow ends with the arrow) if it turns to another
     green. Yellow counts as not green: no plan enters on it. A red's end that is only the
     earliest an actuated phase may end (``promised`` False) blocks ``unsure_slack_s``
     longer: an arrival then leaves room to stop at the line should the red run on."""
     change = t_s + time_to_change_s
     if is_green(state):
-        return () if is_green(next_state) else (Interval(change, math.inf),)
+        if not is_green(next_state):
+            return (Interval(change, math.inf),)
+        # Green into green: blocked from where the greens end, if the program says.
+        return () if not math.isfinite(green_ends_s) else (Interval(t_s + green_ends_s, math.inf),)
     if is_green(next_state) and time_to_change_s > 0.0:
         return (Interval(-math.inf, change if promised else change + unsure_slack_s),)
     # Red with no end ahead (an actuated phase past its minimum, waiting for a call: the

@@ -401,28 +401,43 @@ class SumoBackend:
         after = program[(phase + 1) % len(program)]
         if len(program) == 1:
             left = float("inf")
-            return tuple(LinkSignal(state[i], left, after[i], (), left) for i in links)
+            return tuple(
+                LinkSignal(
+                    state[i], left, after[i], (), left, True, left if state[i] in "gG" else math.nan
+                )
+                for i in links
+            )
         out = []
         for i in links:
-            rest = self._state_rest(tls, phase, i, state[i])
-            until = left
-            if rest is None:
-                until = float("inf")
-            else:
-                for d in rest:  # one by one, as the program runs: the same bits every step
-                    until += d
-            out.append(LinkSignal(state[i], left, after[i], (), until, min_durations is None))
+            until = self._through(left, self._state_rest(tls, phase, i, state[i]))
+            green_ends = math.nan
+            if state[i] in "gG":
+                green_ends = self._through(left, self._state_rest(tls, phase, i, "gG"))
+            out.append(
+                LinkSignal(state[i], left, after[i], (), until, min_durations is None, green_ends)
+            )
         return tuple(out)
+
+    @staticmethod
+    def _through(left: float, rest: tuple[float, ...] | None) -> float:
+        """``left`` and then every phase of ``rest`` (None: without end), s."""
+        if rest is None:
+            return float("inf")
+        until = left
+        for d in rest:  # one by one, as the program runs: the same bits every step
+            until += d
+        return until
 
     def _state_rest(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
         """The durations of the phases after ``phase`` of ``tls`` in which ``link`` keeps
-        showing ``state`` (None: all of them, it never changes), s. A function of the
-        program alone, so worked out once per (phase, link) rather than every step."""
+        showing ``state`` (or one of its characters: ``"gG"``, any green) (None: all of
+        them, it never changes), s. A function of the program alone, so worked out once
+        per (phase, link) rather than every step."""
         key = (tls, phase, link, state)
         if key not in self._rests:
             program, durations = self._programs[tls], self._durations[tls]
             rest, k = [], (phase + 1) % len(program)
-            while program[k][link] == state and k != phase:
+            while program[k][link] in state and k != phase:
                 rest.append(durations[k])
                 k = (k + 1) % len(program)
             self._rests[key] = None if k == phase else tuple(rest)
