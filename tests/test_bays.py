@@ -176,9 +176,9 @@ def test_the_spat_says_when_the_state_the_vehicles_move_by_changes(bay_net) -> N
 @pytest.mark.sumo
 def test_the_spat_says_when_the_greens_end_through_the_phases(bay_net) -> None:
     """The bay's left shows ``g`` for 38 s and 3 s (beside the opposing green, then its
-    yellow), then a 6 s arrow ``G``, then yellow: every green reading's ``green_ends_s``
-    is how long until the state read is no green at all, to the step (not the next phase
-    change, which is still green); no green, no end."""
+    yellow), then a 6 s arrow ``G``, then yellow: every reading's ``green_ends_s`` is how
+    long until the state read is no green at all, to the step (not the next phase change,
+    which is still green); at a red, until the next green's end."""
     from leftturn.experiment.rng import EpisodeRandom
     from leftturn.scenario.build import build_scenario
     from leftturn.sim.backend import SumoBackend
@@ -196,17 +196,16 @@ def test_the_spat_says_when_the_greens_end_through_the_phases(bay_net) -> None:
     ends = [k for k in range(1, len(readings)) if is_green(readings[k - 1][1].state)
             and not is_green(readings[k][1].state)]  # fmt: skip
     assert len(ends) >= 2
-    into_green = 0
+    into_green = reds = 0
     for t, sig in readings:
-        if not is_green(sig.state):
-            assert math.isnan(sig.green_ends_s)
-            continue
+        # The end of the green it shows, or, at a red, of the next one.
         t_end = next((readings[k][0] for k in ends if readings[k][0] > t), None)
         if t_end is None:
             continue  # the green the run ended in
         assert t + sig.green_ends_s == pytest.approx(t_end, abs=1e-6), (t, sig)
-        into_green += is_green(sig.next_state)
-    assert into_green > 100  # the g into g into G stretch was read
+        into_green += is_green(sig.state) and is_green(sig.next_state)
+        reds += not is_green(sig.state)
+    assert into_green > 100 and reds > 100  # the g into g into G stretch, and reds, read
 
 
 @pytest.mark.sumo

@@ -412,6 +412,13 @@ def test_a_green_into_another_green_is_blocked_where_the_greens_end() -> None:
     assert signal_blocks("g", 4.0, "G", 100.0, green_ends_s=math.inf) == ()
     # A change to not green blocks from the change whatever the rest.
     assert signal_blocks("g", 4.0, "y", 100.0, green_ends_s=9.0) == (Interval(104.0, math.inf),)
+    # A red turning green: until the change, and from the end of the green it turns to
+    # (a Hamburg CAV learnt of a 4.5 s arrow only as it began).
+    assert signal_blocks("r", 4.0, "G", 100.0, green_ends_s=8.5) == (
+        Interval(-math.inf, 104.0),
+        Interval(108.5, math.inf),
+    )
+    assert signal_blocks("r", 4.0, "G", 100.0) == (Interval(-math.inf, 104.0),)
 
 
 def test_a_fast_vehicle_behind_a_slow_one_leaves_after_it(hand_junction) -> None:

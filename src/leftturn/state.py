@@ -109,10 +109,10 @@ class LinkSignal(NamedTuple):
     """The change comes at ``time_to_change_s`` (a fixed-time program). False: that is the
     earliest an actuated phase may end, and it may run on."""
     green_ends_s: float = math.nan
-    """Until the movement stops showing a green (``g`` or ``G``), looking through the
-    program's next phases (a permissive green turning into a protected arrow ends with
-    the arrow; the earliest possible for an actuated program), s (NaN: not known or not
-    green; inf: it never ends)."""
+    """Until the end of the green (``g`` or ``G``) the movement shows, or, showing none, of
+    the next green it will show, looking through the program's phases (a permissive green
+    turning into a protected arrow ends with the arrow; the earliest possible for an
+    actuated program), s (NaN: not known, or no green to come; inf: it never ends)."""
 
     @property
     def green(self) -> bool:

@@ -443,17 +443,19 @@ def signal_blocks(
     now until the change while it is not green, from the change on if it turns to not
     green, or from the end of the greens that follow (``green_ends_s`` from now: a
     permissive green into a protected arrow ends with the arrow) if it turns to another
-    green. Yellow counts as not green: no plan enters on it. A red's end that is only the
+    green; a red turning green blocks from the end of that green too. Yellow counts as not green: no plan enters on it. A red's end that is only the
     earliest an actuated phase may end (``promised`` False) blocks ``unsure_slack_s``
     longer: an arrival then leaves room to stop at the line should the red run on."""
     change = t_s + time_to_change_s
+    # Where the greens end, if the program says (the current green's, or the coming one's).
+    after = (Interval(t_s + green_ends_s, math.inf),) if math.isfinite(green_ends_s) else ()
     if is_green(state):
         if not is_green(next_state):
             return (Interval(change, math.inf),)
-        # Green into green: blocked from where the greens end, if the program says.
-        return () if not math.isfinite(green_ends_s) else (Interval(t_s + green_ends_s, math.inf),)
+        return after  # green into green: blocked from where the greens end
     if is_green(next_state) and time_to_change_s > 0.0:
-        return (Interval(-math.inf, change if promised else change + unsure_slack_s),)
+        red = Interval(-math.inf, change if promised else change + unsure_slack_s)
+        return (red, *after)
     # Red with no end ahead (an actuated phase past its minimum, waiting for a call: the
     # SPaT's change is "now" at every step) or turning to red again: no arrival until it
     # shows green (a Hamburg CAV rolled off its line on such a red, taking the change at

@@ -199,7 +199,7 @@ class SumoBackend:
         self._min_durations: dict[str, list[float]] = {}
         self._durations: dict[str, list[float]] = {}
         """Each phase's duration (its minimum, for an actuated program), s."""
-        self._rests: dict[tuple[str, int, int, str], tuple[float, ...] | None] = {}
+        self._rests: dict[tuple, tuple[float, ...] | None] = {}
         self._min_gaps: dict[str, float] = {}
         self._open = True
 
@@ -410,13 +410,34 @@ class SumoBackend:
         out = []
         for i in links:
             until = self._through(left, self._state_rest(tls, phase, i, state[i]))
-            green_ends = math.nan
-            if state[i] in "gG":
-                green_ends = self._through(left, self._state_rest(tls, phase, i, "gG"))
+            green_ends = self._through(left, self._green_run(tls, phase, i, state[i]))
             out.append(
                 LinkSignal(state[i], left, after[i], (), until, min_durations is None, green_ends)
             )
         return tuple(out)
+
+    def _green_run(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
+        """The durations of the phases after ``phase`` of ``tls`` up to the end of the green
+        ``link`` shows in ``state``, or, showing none, of the next green it will show (None:
+        a green without end, or none to come), s. Once per (phase, link), as
+        :meth:`_state_rest`."""
+        key = (tls, phase, link, state, "green")
+        if key not in self._rests:
+            program, durations = self._programs[tls], self._durations[tls]
+            n = len(program)
+            rest, k = [], (phase + 1) % n
+            green_now = state in "gG"
+            if not green_now:
+                while program[k][link] not in "gG" and k != phase:
+                    rest.append(durations[k])
+                    k = (k + 1) % n
+            found = green_now or k != phase
+            while found and program[k][link] in "gG" and k != phase:
+                rest.append(durations[k])
+                k = (k + 1) % n
+            endless = green_now and k == phase
+            self._rests[key] = None if endless or not found else tuple(rest)
+        return self._rests[key]
 
     @staticmethod
     def _through(left: float, rest: tuple[float, ...] | None) -> float:
