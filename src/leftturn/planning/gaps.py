@@ -443,9 +443,10 @@ def signal_blocks(
     now until the change while it is not green, from the change on if it turns to not
     green, or from the end of the greens that follow (``green_ends_s`` from now: a
     permissive green into a protected arrow ends with the arrow) if it turns to another
-    green; a red turning green blocks from the end of that green too. Yellow counts as not green: no plan enters on it. A red's end that is only the
-    earliest an actuated phase may end (``promised`` False) blocks ``unsure_slack_s``
-    longer: an arrival then leaves room to stop at the line should the red run on."""
+    green; a red turning green blocks from the end of that green too. Yellow counts as
+    not green: no plan enters on it. A red's end that is only the earliest an actuated
+    phase may end (``promised`` False) blocks ``unsure_slack_s`` longer: an arrival then
+    leaves room to stop at the line should the red run on."""
     change = t_s + time_to_change_s
     # Where the greens end, if the program says (the current green's, or the coming one's).
     after = (Interval(t_s + green_ends_s, math.inf),) if math.isfinite(green_ends_s) else ()
