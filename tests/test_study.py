@@ -401,3 +401,36 @@ def test_export_where_nothing_may_be_written_is_one_line(tmp_path: Path) -> None
     proc = cli("export", "--db", str(db), "--to", "/proc/x.csv")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "--to /proc/x.csv: cannot write" in proc.stderr
+
+
+def test_the_junctions_page_compares_the_drivers_across_movements() -> None:
+    """Known answers on hand-made episodes: per movement each driver's mean leader travel
+    time over its completed episodes, the completed count, the time-outs where SUMO's
+    driver completed the same volume and seed, and on how many movements the CAV is at or
+    below base #2 (a tie counts)."""
+    from types import SimpleNamespace
+
+    from leftturn.report.named import part_comparison
+
+    def part(title: str, rows: list[tuple[str, float, int, bool, float]]):
+        df = pd.DataFrame(
+            rows, columns=["strategy", "volume_vphpl", "seed", "completed", "leader_travel_time_s"]
+        )
+        df["status"] = ["ok" if c else "failed" for c in df["completed"]]
+        strategies = ("base2", "situation-aware", "sumo")
+        return SimpleNamespace(title=title, sweep=SimpleNamespace(strategies=strategies)), df
+
+    nan = float("nan")
+    a = part("A", [("base2", 300, 1, True, 30.0), ("base2", 300, 2, True, 34.0),
+                   ("situation-aware", 300, 1, True, 31.0), ("situation-aware", 300, 2, True, 33.0),
+                   ("sumo", 300, 1, True, 29.0), ("sumo", 300, 2, True, 29.0)])  # fmt: skip
+    b = part("B", [("base2", 300, 1, False, nan), ("base2", 300, 2, True, 40.0),
+                   ("situation-aware", 300, 1, True, 41.0), ("situation-aware", 300, 2, False, nan),
+                   ("sumo", 300, 1, True, 35.0), ("sumo", 300, 2, False, nan)])  # fmt: skip
+    table, sentence = part_comparison([a, b])
+    assert table["base2 leader travel (s)"].tolist() == [32.0, 40.0]
+    assert table["situation-aware leader travel (s)"].tolist() == [32.0, 41.0]
+    assert table["situation-aware completed"].tolist() == ["2 / 2", "1 / 2"]
+    assert table["base2 time-outs where sumo completes"].tolist() == [0, 1]
+    assert table["situation-aware time-outs where sumo completes"].tolist() == [0, 0]
+    assert "on 1 of 2 movements" in sentence  # A ties, B is behind

@@ -43,6 +43,10 @@ class NamedStudy:
     the follower right)."""
     needs_net: bool = False
     """It runs on the network file ``--net`` names (its base scenario names it)."""
+    compare_parts: bool = False
+    """The page compares the strategies across its parts (one per movement): each one's
+    mean leader travel time per part, and on how many parts the situation-aware CAV is
+    at or below base #2."""
 
 
 BASE_METRICS = (
@@ -277,6 +281,7 @@ JUNCTIONS = NamedStudy(
     volumes_vphpl=(300.0, 600.0),
     metrics=BASE_METRICS,
     needs_net=True,
+    compare_parts=True,
 )
 
 

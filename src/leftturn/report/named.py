@@ -242,6 +242,51 @@ def safe_region(safety: pd.DataFrame, x: str, broken: str = "broke the envelope"
     return f"up to {ok[-1]:g} (the next value swept {broken})"
 
 
+def part_comparison(
+    parts: list[tuple[Any, pd.DataFrame]], reference: str = "sumo"
+) -> tuple[pd.DataFrame, str]:
+    """Per part, each strategy's mean leader travel time over its completed episodes (s),
+    how many of its episodes completed, and its time-outs where ``reference`` (SUMO's own
+    driver) completed the same volume and seed; and a sentence: on how many parts the
+    situation-aware CAV's mean is at or below base #2's (parts where both completed)."""
+    rows, at_or_below, both = [], 0, 0
+    for part, episodes in parts:
+        row: dict[str, Any] = {"part": part.title}
+        done = episodes[pd.to_numeric(episodes["completed"], errors="coerce").fillna(0) > 0]
+        ref = set(
+            zip(
+                done.loc[done["strategy"] == reference, "volume_vphpl"],
+                done.loc[done["strategy"] == reference, "seed"],
+                strict=True,
+            )
+        )
+        means = {}
+        for strategy in part.sweep.strategies:
+            mine = episodes[episodes["strategy"] == strategy]
+            fin = done[done["strategy"] == strategy]
+            tt = pd.to_numeric(fin["leader_travel_time_s"], errors="coerce").dropna()
+            means[strategy] = float(tt.mean()) if len(tt) else math.nan
+            row[f"{strategy} leader travel (s)"] = round(means[strategy], 2)
+            row[f"{strategy} completed"] = f"{len(fin)} / {len(mine)}"
+            if strategy != reference and ref:
+                missed = set(zip(mine["volume_vphpl"], mine["seed"], strict=True)) - set(
+                    zip(fin["volume_vphpl"], fin["seed"], strict=True)
+                )
+                row[f"{strategy} time-outs where {reference} completes"] = len(missed & ref)
+        cav, b2 = means.get("situation-aware", math.nan), means.get("base2", math.nan)
+        if not (math.isnan(cav) or math.isnan(b2)):
+            both += 1
+            at_or_below += cav <= b2 + 1e-9
+        rows.append(row)
+    sentence = (
+        f"The situation-aware CAV's mean leader travel time is at or below base #2's on "
+        f"{at_or_below} of {both} movements where both completed."
+        if both
+        else ""
+    )
+    return pd.DataFrame(rows), sentence
+
+
 def build_named_page(
     study: Any,
     parts: list[tuple[Any, pd.DataFrame]],
@@ -310,14 +355,13 @@ def build_named_page(
                 f"<p>Where it also classifies at least {ACCURATE:.0%} of followers right: "
                 f"<b>{e(safe_region(acc, part.x, 'classified fewer'))}</b>.</p>"
             )
-        shown = [
-            "strategy",
-            "follower",
-            "volume_vphpl",
-            part.x,
-            "n",
-            *[c for c in metrics if c in cells],
-        ]
+        # The x column may be the volume itself (the junctions study): once.
+        shown = list(
+            dict.fromkeys(
+                ["strategy", "follower", "volume_vphpl", part.x, "n"]
+                + [c for c in metrics if c in cells]
+            )
+        )
         body.append(f"<h3>Means per cell</h3>{cells[shown].round(3).to_html(index=False)}")
         sections.append("".join(body))
     pd.concat(frames, ignore_index=True).to_csv(out / "cells.csv", index=False)
@@ -327,6 +371,14 @@ def build_named_page(
         if failed or collisions
         else f"<p>All {total} episodes finished within the safety envelope; no collisions.</p>"
     )
+    compared = ""
+    if getattr(study, "compare_parts", False):
+        table, sentence = part_comparison(parts)
+        table.to_csv(out / "movements.csv", index=False)
+        compared = (
+            f"<h2>Across the movements</h2><p>{e(sentence)}</p>"
+            f"{table.to_html(index=False, na_rep='-')}"
+        )
     page = out / "index.html"
     page.write_text(
         f"""<!doctype html>
@@ -339,6 +391,7 @@ th{{background:#eee}}</style></head><body>
 <p>Intervals: 95%, over seeds (Wilson's for shares, the percentile bootstrap of the mean
 otherwise); one seed is one opposing traffic for every cell.</p>
 {verdict}
+{compared}
 {"".join(sections)}
 </body></html>
 """
