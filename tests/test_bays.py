@@ -142,25 +142,34 @@ def test_the_opposing_red_lasts_through_the_arrow_on_real_sumo(bay_net) -> None:
         assert opp == pytest.approx([left + 3.0 + 37.0 + 3.0] * 2)
 
 
+def _leader_signal(spec, folder: Path, until_s: float) -> list:
+    """(time, the leader's LinkSignal) every step of ``spec``'s scenario on real SUMO."""
+    from leftturn.experiment.rng import EpisodeRandom
+    from leftturn.scenario.build import build_scenario
+    from leftturn.sim.backend import SumoBackend
+
+    files = build_scenario(spec, folder, 1, EpisodeRandom.from_seed(1).traffic)
+    r = files.roads
+    readings = []
+    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
+        while sim.time_s() < until_s:
+            sim.step()
+            (sig,) = sim.signal(r.tls, (r.leader_link,))
+            readings.append((sim.time_s(), sig))
+    return readings
+
+
 @pytest.mark.sumo
 def test_the_spat_says_when_the_state_the_vehicles_move_by_changes(bay_net) -> None:
     """A fixed program read every step on real SUMO: each reading's time to change is how
     long until the state read (the one the vehicles move by) is the next one, to the step.
     (SUMO's next switch is one step earlier: a red read 0.0 s from its switch still held
     the following move.)"""
-    from leftturn.experiment.rng import EpisodeRandom
-    from leftturn.scenario.build import build_scenario
-    from leftturn.sim.backend import SumoBackend
-
     spec = scenario_on(bay_net, "W1C", "C2N", "E1C")
-    files = build_scenario(spec, bay_net.parent / "spat", 1, EpisodeRandom.from_seed(1).traffic)
-    r = files.roads
-    readings = []
-    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
-        while sim.time_s() < 150.0:
-            sim.step()
-            (sig,) = sim.signal(r.tls, (r.leader_link,))
-            readings.append((sim.time_s(), sig.state, sig.time_to_change_s, sig.next_state))
+    readings = [
+        (t, sig.state, sig.time_to_change_s, sig.next_state)
+        for t, sig in _leader_signal(spec, bay_net.parent / "spat", 150.0)
+    ]
     changes = [k for k in range(1, len(readings)) if readings[k][1] != readings[k - 1][1]]
     assert len(changes) >= 3
     dt = spec.simulation.step_length_s
@@ -179,20 +188,10 @@ def test_the_spat_says_when_the_greens_end_through_the_phases(bay_net) -> None:
     yellow), then a 6 s arrow ``G``, then yellow: every reading's ``green_ends_s`` is how
     long until the state read is no green at all, to the step (not the next phase change,
     which is still green); at a red, until the next green's end."""
-    from leftturn.experiment.rng import EpisodeRandom
-    from leftturn.scenario.build import build_scenario
-    from leftturn.sim.backend import SumoBackend
     from leftturn.state import is_green
 
     spec = scenario_on(bay_net, "W1C", "C2N", "E1C")
-    files = build_scenario(spec, bay_net.parent / "greens", 1, EpisodeRandom.from_seed(1).traffic)
-    r = files.roads
-    readings = []
-    with SumoBackend(files.sumocfg, r.junction, 50.0) as sim:
-        while sim.time_s() < 200.0:
-            sim.step()
-            (sig,) = sim.signal(r.tls, (r.leader_link,))
-            readings.append((sim.time_s(), sig))
+    readings = _leader_signal(spec, bay_net.parent / "greens", 200.0)
     ends = [k for k in range(1, len(readings)) if is_green(readings[k - 1][1].state)
             and not is_green(readings[k][1].state)]  # fmt: skip
     assert len(ends) >= 2
