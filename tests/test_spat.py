@@ -181,3 +181,21 @@ def test_entering_to_wait_turns_at_the_end_of_a_saturated_green(strategy, networ
     assert inside["leader_entered_to_wait"] >= 1 and inside["leader_red_entries"] == 0
     assert inside["leader_min_pet_s"] >= ScenarioSpec().safety.pet_margin_s
     assert not outside["completed"] and outside["leader_entered_to_wait"] == 0
+
+
+def test_the_green_runs_through_a_program_known_answers() -> None:
+    """Which phases a movement's green end is reckoned through (pure logic on a program
+    of four phases): a ``g`` into its arrow, a red into the next green, a movement that
+    is never green (NaN), and a green without end."""
+    from leftturn.sim.backend import SumoBackend
+
+    b = object.__new__(SumoBackend)  # the program's arithmetic alone, no SUMO
+    b._programs = {"J": ["gr", "Gr", "yr", "rr"], "K": ["G", "g"]}
+    b._durations = {"J": [10.0, 5.0, 3.0, 20.0], "K": [1.0, 2.0]}
+    b._rests = {}
+    assert b._green_run("J", 0, 0, "g") == (5.0,)  # the g, then the 5 s arrow
+    assert b._green_run("J", 3, 0, "r") == (10.0, 5.0)  # at its red: the next g and G
+    assert b._green_run("J", 2, 0, "y") == (20.0, 10.0, 5.0)
+    assert b._through(4.0, b._green_run("J", 0, 0, "g")) == 9.0
+    assert math.isnan(b._through(4.0, b._green_run("J", 0, 1, "r")))  # never green
+    assert b._through(4.0, b._green_run("K", 0, 0, "G")) == math.inf  # never ends

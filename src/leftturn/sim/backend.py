@@ -418,9 +418,9 @@ class SumoBackend:
 
     def _green_run(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
         """The durations of the phases after ``phase`` of ``tls`` up to the end of the green
-        ``link`` shows in ``state``, or, showing none, of the next green it will show (None:
-        a green without end, or none to come), s. Once per (phase, link), as
-        :meth:`_state_rest`."""
+        ``link`` shows in ``state``, or, showing none, of the next green it will show, s
+        (None: a green without end; ``(nan,)``: no green to come, so that the sum is NaN).
+        Once per (phase, link), as :meth:`_state_rest`."""
         key = (tls, phase, link, state, "green")
         if key not in self._rests:
             program, durations = self._programs[tls], self._durations[tls]
@@ -436,7 +436,7 @@ class SumoBackend:
                 rest.append(durations[k])
                 k = (k + 1) % n
             endless = green_now and k == phase
-            self._rests[key] = None if endless or not found else tuple(rest)
+            self._rests[key] = None if endless else tuple(rest) if found else (math.nan,)
         return self._rests[key]
 
     @staticmethod
@@ -451,14 +451,13 @@ class SumoBackend:
 
     def _state_rest(self, tls: str, phase: int, link: int, state: str) -> tuple[float, ...] | None:
         """The durations of the phases after ``phase`` of ``tls`` in which ``link`` keeps
-        showing ``state`` (or one of its characters: ``"gG"``, any green) (None: all of
-        them, it never changes), s. A function of the program alone, so worked out once
-        per (phase, link) rather than every step."""
+        showing ``state`` (None: all of them, it never changes), s. A function of the
+        program alone, so worked out once per (phase, link) rather than every step."""
         key = (tls, phase, link, state)
         if key not in self._rests:
             program, durations = self._programs[tls], self._durations[tls]
             rest, k = [], (phase + 1) % len(program)
-            while program[k][link] in state and k != phase:
+            while program[k][link] == state and k != phase:
                 rest.append(durations[k])
                 k = (k + 1) % len(program)
             self._rests[key] = None if k == phase else tuple(rest)
