@@ -192,7 +192,7 @@ def test_the_green_runs_through_a_program_known_answers() -> None:
     b = object.__new__(SumoBackend)  # the program's arithmetic alone, no SUMO
     b._programs = {"J": ["gr", "Gr", "yr", "rr"], "K": ["G", "g"]}
     b._durations = {"J": [10.0, 5.0, 3.0, 20.0], "K": [1.0, 2.0]}
-    b._rests = {}
+    b._green_runs = {}
     assert b._green_run("J", 0, 0, "g") == (5.0,)  # the g, then the 5 s arrow
     assert b._green_run("J", 3, 0, "r") == (10.0, 5.0)  # at its red: the next g and G
     assert b._green_run("J", 2, 0, "y") == (20.0, 10.0, 5.0)

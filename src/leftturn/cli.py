@@ -10,11 +10,14 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from leftturn.errors import InputError
+
+if TYPE_CHECKING:  # the CLI imports its modules lazily: only for the annotations
+    from leftturn.config import ScenarioSpec
 
 app = typer.Typer(
     add_completion=False,
@@ -109,7 +112,7 @@ def _spec(path: Path | None, volume: float | None, noise: str | None = None):
     return spec
 
 
-def _net_scenario(net: Path, settings=None):
+def _net_scenario(net: Path, settings: ScenarioSpec | None = None) -> ScenarioSpec:
     """The scenario on the network file ``net`` (its own signal program), checked to be a
     SUMO network: the defaults, with what ``settings`` (a ScenarioSpec loaded from a TOML)
     sets outside its network."""

@@ -19,7 +19,7 @@ from typing import Any, Literal, Protocol
 
 from leftturn.errors import InputError
 from leftturn.scenario.tools import sumo_binary
-from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, PersonState, VehicleState
+from leftturn.state import ALWAYS_PERMISSIVE, LinkSignal, PersonState, VehicleState, is_green
 
 BackendName = Literal["libsumo", "traci"]
 BACKENDS: tuple[BackendName, ...] = ("libsumo", "traci")
@@ -199,7 +199,8 @@ class SumoBackend:
         self._min_durations: dict[str, list[float]] = {}
         self._durations: dict[str, list[float]] = {}
         """Each phase's duration (its minimum, for an actuated program), s."""
-        self._rests: dict[tuple, tuple[float, ...] | None] = {}
+        self._rests: dict[tuple[str, int, int, str], tuple[float, ...] | None] = {}
+        self._green_runs: dict[tuple[str, int, int, str], tuple[float, ...] | None] = {}
         self._min_gaps: dict[str, float] = {}
         self._open = True
 
@@ -403,7 +404,13 @@ class SumoBackend:
             left = float("inf")
             return tuple(
                 LinkSignal(
-                    state[i], left, after[i], (), left, True, left if state[i] in "gG" else math.nan
+                    state[i],
+                    left,
+                    after[i],
+                    (),
+                    left,
+                    True,
+                    left if is_green(state[i]) else math.nan,
                 )
                 for i in links
             )
@@ -420,24 +427,24 @@ class SumoBackend:
         """The durations of the phases after ``phase`` of ``tls`` up to the end of the green
         ``link`` shows in ``state``, or, showing none, of the next green it will show, s
         (None: a green without end; ``(nan,)``: no green to come, so that the sum is NaN).
-        Once per (phase, link), as :meth:`_state_rest`."""
-        key = (tls, phase, link, state, "green")
-        if key not in self._rests:
+        Once per (phase, link), as :meth:`_state_rest`; green as :func:`is_green` says."""
+        key = (tls, phase, link, state)
+        if key not in self._green_runs:
             program, durations = self._programs[tls], self._durations[tls]
             n = len(program)
             rest, k = [], (phase + 1) % n
-            green_now = state in "gG"
+            green_now = is_green(state)
             if not green_now:
-                while program[k][link] not in "gG" and k != phase:
+                while not is_green(program[k][link]) and k != phase:
                     rest.append(durations[k])
                     k = (k + 1) % n
             found = green_now or k != phase
-            while found and program[k][link] in "gG" and k != phase:
+            while found and is_green(program[k][link]) and k != phase:
                 rest.append(durations[k])
                 k = (k + 1) % n
             endless = green_now and k == phase
-            self._rests[key] = None if endless else tuple(rest) if found else (math.nan,)
-        return self._rests[key]
+            self._green_runs[key] = None if endless else tuple(rest) if found else (math.nan,)
+        return self._green_runs[key]
 
     @staticmethod
     def _through(left: float, rest: tuple[float, ...] | None) -> float:
