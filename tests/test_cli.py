@@ -65,6 +65,20 @@ def test_version() -> None:
 
 
 @pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("study", "--help"), "every section but [network]"),
+        (("scenario", "import-osm", "--help"), "(for [pedestrians])"),
+    ],
+)
+def test_help_names_config_sections_as_written(args, needle) -> None:
+    # Rich markup once swallowed "[network]" as a tag, leaving "every section but )."
+    proc = run(*args)
+    assert proc.returncode == 0, proc.stderr
+    assert needle in " ".join(proc.stdout.split())
+
+
+@pytest.mark.parametrize(
     "args",
     [
         ("run", "--out", "{file}"),

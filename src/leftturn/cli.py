@@ -19,13 +19,18 @@ from leftturn.errors import InputError
 if TYPE_CHECKING:  # the CLI imports its modules lazily: only for the annotations
     from leftturn.config import ScenarioSpec
 
+# Plain help text: the help names config sections such as [network], which Rich markup
+# would swallow as tags.
 app = typer.Typer(
+    rich_markup_mode=None,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     help="Situation-aware left-turning CAV on SUMO: scenarios, episodes, studies.",
 )
-scenario_app = typer.Typer(no_args_is_help=True, help="Build and inspect scenarios.")
+scenario_app = typer.Typer(
+    rich_markup_mode=None, no_args_is_help=True, help="Build and inspect scenarios."
+)
 app.add_typer(scenario_app, name="scenario")
 
 
@@ -126,7 +131,9 @@ def _net_scenario(net: Path, settings: ScenarioSpec | None = None) -> ScenarioSp
     return validate_scenario(data, source="--net")
 
 
-cache_app = typer.Typer(help="The cache of built networks and warm states.", no_args_is_help=True)
+cache_app = typer.Typer(
+    rich_markup_mode=None, help="The cache of built networks and warm states.", no_args_is_help=True
+)
 app.add_typer(cache_app, name="cache")
 
 
