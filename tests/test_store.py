@@ -309,6 +309,31 @@ def _stored(tmp_path: Path, n: int = 4) -> Path:
     return db
 
 
+def test_each_row_names_its_movement_on_a_network_file(tmp_path: Path) -> None:
+    """A junctions study's rows differ only by their scenario's [network]: the rows carry
+    the movement (None on the generated intersection), so exports can be grouped by it."""
+    import dataclasses
+
+    net = {
+        "net_file": "/nets/city.net.xml",
+        "net_file_sha256": "ab" * 32,
+        "approach_edge": "12#0",
+        "turn_edge": "-7",
+        "opposing_edge": "13#2",
+    }
+    on_net, plain = _records(2)
+    on_net = dataclasses.replace(on_net, scenario=json.dumps({"network": net}))
+    db = tmp_path / "r.sqlite"
+    with ResultsStore(db) as store:
+        sid = store.add_sweep("{}")
+        store.put(sid, on_net)
+        store.put(sid, plain)
+    with ResultsStore(db, read_only=True) as store:
+        df = store.episodes().set_index("key")
+    assert df.loc[on_net.key, list(net)].to_dict() == net
+    assert df.loc[plain.key, list(net)].isna().all()
+
+
 def _patch(db: Path, sql: str, *params) -> None:
     con = sqlite3.connect(db)
     con.execute(sql, params)

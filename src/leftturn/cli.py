@@ -765,8 +765,9 @@ def export(
     strict: StrictOpt = False,
 ) -> None:
     """One row per episode, with the field names of `run --json` and each episode's
-    provenance (leftturn_version, sumo_version, scenario_hash, sweep_id, study_id). The
-    database is opened read-only."""
+    provenance (leftturn_version, sumo_version, scenario_hash, sweep_id, study_id), and on
+    a network file the movement (net_file, net_file_sha256, approach_edge, turn_edge,
+    opposing_edge). The database is opened read-only."""
     from leftturn.store.sqlite import ResultsStore
 
     if to.suffix not in (".parquet", ".csv"):

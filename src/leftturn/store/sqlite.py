@@ -448,8 +448,9 @@ class ResultsStore:
     def episodes(self) -> pd.DataFrame:
         """One row per episode: the ``run --json`` summary fields plus status, error and
         provenance (``leftturn_version``, ``sumo_version``, ``backend``, ``scenario_hash``,
-        ``sweep_id``, ``study_id``). A record that fails its checksum, or whose summary is
-        not JSON, is left out and named in :attr:`damaged`; so is the file's ledger when
+        ``sweep_id``, ``study_id``) and the movement (:data:`MOVEMENT_FIELDS`). A record
+        that fails its checksum, or whose summary is not JSON, is left out and named in
+        :attr:`damaged`; so is the file's ledger when
         the records it holds are not the ones it recorded (lost or added)."""
         try:
             return self._episodes()
@@ -509,6 +510,7 @@ class ResultsStore:
                 sweep_id=sweep_id,
                 study_id=study_id(scenario, lt_version, sumo_v),
             )
+            row.update(_movement(scenario))
             out.append(row)
         if v3 and (count, digest) != self._ledger():
             self._damage(
@@ -592,6 +594,22 @@ def _is_hex(text: Any) -> bool:
     except (TypeError, ValueError):
         return False
     return True
+
+
+MOVEMENT_FIELDS = ("net_file", "net_file_sha256", "approach_edge", "turn_edge", "opposing_edge")
+"""The ``[network]`` fields that name an episode's movement on a network file: each row of
+:meth:`ResultsStore.episodes` carries them (None on the generated intersection), so that
+the rows of ``study junctions`` can be told apart by movement."""
+
+
+def _movement(scenario_json: str | None) -> dict[str, Any]:
+    try:
+        net = json.loads(scenario_json or "{}").get("network", {})
+    except (ValueError, AttributeError):
+        net = {}
+    if not isinstance(net, dict):
+        net = {}
+    return {f: net.get(f) for f in MOVEMENT_FIELDS}
 
 
 def study_id(scenario_json: str, leftturn_version: str, sumo_version: str) -> str:
