@@ -121,6 +121,8 @@ def hand_built_junction():
         opposing_places=(("exit:0", 0, 2, 15.2), ("exit:1", 1, 2, 15.2)),
         opposing_limits=tuple((k, ((402.0, 0.0, 13.4), (-0.0, -15.2, 13.4))) for k in (0, 1)),
         opposing_accel_mps2=2.6,
+        opposing_exit_limits=tuple((k, -15.2, 13.4) for k in (0, 1)),
+        opposing_decel_mps2=1.5,
         approach_lanes=frozenset({"W2C_1"}),
         opposing_heads_xy=((409.6, 5.4), (409.6, 1.8)),
     )

@@ -231,6 +231,12 @@ class SafetySpec(_Spec):
     speed behind it (SUMO's driver: the vehicle's comfort deceleration, 1 s reaction):
     its occupation of the area is predicted to end as late as that makes it (false:
     each at its own speed, as if alone on its road)."""
+    opposing_slow_for_limits: bool = True
+    """An opposing driver slows ahead of a lower limit on its way (inside the junction or
+    on the road beyond it), keeping its speed factor, at the vehicle's comfort
+    deceleration, as SUMO's driver does: its occupation of the area is predicted to end
+    as late as that makes it (false: at its own speed through the junction, the reading
+    before; ``JunctionMap.limit_slowed_s``)."""
     queue_speed_mps: float = Field(5.0, ge=0.0, le=20.0)
     """An opposing vehicle slower than this (a queue at a light, a driver pulling away) is
     predicted to reach its conflict area as early as accelerating at the vehicle's

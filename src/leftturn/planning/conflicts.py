@@ -368,6 +368,7 @@ def lane_windows(
         vehicles = list(vehicles)
         ahead_m = _gaps_ahead_m(vehicles, length)
     rising = junction.rising_limits
+    falling = junction.falling_limits
     # How far back a road's lower limit may still hold a driver below its new pace: the
     # distance to speed up from standing to the top speed (1.2 times the road's fastest
     # limit where no top is given).
@@ -405,6 +406,20 @@ def lane_windows(
                 t_ref_s,
                 up,
             )
+            if (
+                falling
+                and w is not None
+                and accel_mps2 >= 0.0
+                and lane in falling
+                and not math.isinf(w.end_s)
+            ):
+                # A lower limit on its way on: it slows for it, and leaves later.
+                to_go = to_stop_line_m + exit_m + length + buffer_out_m
+                slowed = junction.limit_slowed_s(lane, to_stop_line_m, to_go, speed_mps)
+                if slowed is not None:
+                    extra = slowed - to_go / max(speed_mps, 0.1)
+                    if extra > 0.0:
+                        w = Interval(w.start_s, w.end_s + extra)
             turn_mps = slow.get(lane)
             if (
                 w is not None

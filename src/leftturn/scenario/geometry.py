@@ -313,6 +313,13 @@ class JunctionMap:
     it, inside the junction), upstream first. Empty: unknown (a hand-made map), and no
     driver is predicted to speed up for a faster road ahead (:meth:`speed_up`)."""
     opposing_accel_mps2: float = 0.0
+    opposing_exit_limits: tuple[tuple[int, float, float], ...] = ()
+    """(opposing lane, where its exit lane begins by distance to its stop line (negative:
+    past it), m, that lane's limit, m/s): the road the opposing stream drives on to after
+    the junction, beyond :attr:`opposing_limits` (empty: unknown)."""
+    opposing_decel_mps2: float = 0.0
+    """How an opposing driver slows ahead of a lower limit, m/s^2 (the vehicle type's
+    ``decel``, as SUMO's driver does; 0: not predicted, :meth:`limit_slowed_s`)."""
     turner_conflicts: tuple[TurnerConflict, ...] = ()
     """Areas where opposing vehicles that turn meet the leader's turn (empty: the opposing
     stream goes straight on, as in the paper)."""
@@ -340,6 +347,85 @@ class JunctionMap:
             if any(b[2] > a[2] for a, b in zip(stretches, stretches[1:], strict=False)):
                 out[lane] = stretches
         return out
+
+    @cached_property
+    def falling_limits(self) -> dict[int, tuple[tuple[float, float, float], ...]]:
+        """The lanes on whose way on, the exit lane included, a limit falls (only there
+        does :meth:`limit_slowed_s` find anything): their stretches, upstream first."""
+        if self.opposing_decel_mps2 <= 0.0:
+            return {}
+        exits = {lane: (start, limit) for lane, start, limit in self.opposing_exit_limits}
+        out = {}
+        for lane, stretches in self.opposing_limits:
+            way = list(stretches)
+            if lane in exits and way:
+                start, limit = exits[lane]
+                way.append((start, -math.inf, limit))
+            if any(b[2] < a[2] - 1e-6 for a, b in zip(way, way[1:], strict=False)):
+                out[lane] = tuple(way)
+        return out
+
+    def limit_slowed_s(
+        self, lane: int, to_stop_line_m: float, to_go_m: float, speed_mps: float
+    ) -> float | None:
+        """How long a driver on opposing ``lane``, ``to_stop_line_m`` before its stop line
+        at ``speed_mps``, takes to drive ``to_go_m`` on where the limits fall on its way,
+        s (None: no lower limit ahead slows it, or the map does not say).
+
+        SUMO's drivers keep their speed factor: ahead of a lower limit a driver brakes at
+        its ``decel`` (:attr:`opposing_decel_mps2`) to reach the new limit times its factor
+        where that stretch begins (on an OSM import of Cologne a car at 17.1 m/s on a 70
+        km/h road slowed at 1.5 m/s^2 inside the junction for the 50 km/h road beyond it,
+        and left the leader's conflict area 0.32 s later than at constant speed). Its
+        factor is its speed over the limit where it is; it is taken never to speed up
+        again (the latest it may leave)."""
+        stretches = self.falling_limits.get(lane)
+        if stretches is None or to_go_m <= 0.0:
+            return None
+        d = to_stop_line_m
+        present = next((lim for start, end, lim in stretches if start >= d >= end), None)
+        if present is None or present <= 0.0:
+            return None
+        v0 = max(speed_mps, 0.1)
+        b = self.opposing_decel_mps2
+        # (distance ahead where each lower stretch begins, the speed it holds the driver to)
+        lows = []
+        for start, _, limit in stretches:
+            x = d - start
+            v = v0 * limit / present
+            if x > 0.0 and v < v0 - 1e-9 and x < to_go_m + (v0 * v0 - v * v) / (2.0 * b):
+                lows.append((x, v))
+        if not lows:
+            return None
+
+        def speed_at(x: float) -> float:
+            # The slowest the limits ahead allow there (braking at b to each in time),
+            # never faster again after a slower one.
+            v = v0
+            for xs, vs in lows:
+                v = min(v, math.sqrt(vs * vs + 2.0 * b * max(xs - x, 0.0)))
+            return v
+
+        # Break points: where braking for a stretch begins from each level above it, and
+        # where the stretches begin; between them one piece (braking or constant) holds.
+        levels = [v0] + [v for _, v in lows]
+        cuts = {0.0, to_go_m}
+        for xs, vs in lows:
+            cuts.add(xs)
+            for lv in levels:
+                if lv > vs:
+                    cuts.add(xs - (lv * lv - vs * vs) / (2.0 * b))
+        pts = sorted(x for x in cuts if 0.0 <= x <= to_go_m)
+        t = 0.0
+        for x1, x2 in zip(pts, pts[1:], strict=False):
+            if x2 - x1 <= 1e-12:
+                continue
+            v1, v2 = speed_at(x1), speed_at(x2)
+            if abs(v1 - v2) <= 1e-9:
+                t += (x2 - x1) / v1
+            else:  # on a braking curve: v^2 falls linearly with x at 2b
+                t += (v1 - v2) / b
+        return t
 
     def speed_up(
         self, lane: int, to_stop_line_m: float, ahead_m: float, back_m: float
@@ -831,6 +917,7 @@ def read_junction_map(
     starts = [edge_m]
     # Each opposing lane's speed limits on its way, upstream first (opposing_limits).
     limits: dict[int, list[tuple[float, float, float]]] = {}
+    exit_limits: list[tuple[int, float, float]] = []
     for k, chain in zip(roads.opposing_lanes, roads.opposing_chains, strict=False):
         # Upstream of the opposing edge: its length, and the lanes between.
         to_end = chain.to_stop_line_m()
@@ -857,6 +944,9 @@ def read_junction_map(
             way.append((-inside, -(inside + part_m), _speed(net, part)))
             inside += part_m
         places.append((f"{_EXIT}{lane}", lane, 2, inside))
+        exit_limits.append(
+            (lane, -inside, _speed(net, net.getLane(via[-1]).getOutgoing()[0].getToLane().getID()))
+        )
         path = _shape(net, via)
         stop_lines.append(math.hypot(path[0][0] - cx, path[0][1] - cy))
         hits = _crossings(turn, path)
@@ -966,6 +1056,10 @@ def read_junction_map(
             w,
         ),  # fmt: skip
         opposing_accel_mps2=spec.vehicle.max_accel_mps2,
+        opposing_exit_limits=tuple(exit_limits),
+        opposing_decel_mps2=spec.vehicle.comfort_decel_mps2
+        if spec.safety.opposing_slow_for_limits
+        else 0.0,
         turner_conflicts=turners,
         lane_turn_speeds=turn_speeds,
         turn_decel_mps2=spec.traffic.opposing_turn_decel_mps2,
