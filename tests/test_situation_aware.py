@@ -377,3 +377,57 @@ def test_cavs_sharing_predictions_predict_each_message_once(hand_junction, monke
     assert drive(shared) == commands_alone
     assert per_message_alone >= 3  # each CAV its own
     assert len(calls) / 5 <= per_message_alone / 3  # one CAV's worth for all three
+
+
+@pytest.mark.parametrize("go_rolling", [True, False])
+def test_coming_to_its_line_slowly_it_turns_without_stopping_where_a_gap_is_open(
+    hand_junction, go_rolling
+):
+    """A mechanism (``cav.go_rolling``): braking to its line with no plan (its last
+    metre, at 1.2 m/s), the way clear, it pulls away from its rolling speed and never
+    slows before it is over its line; read off, it first comes down to standing (0.5 m/s,
+    the pull-away's threshold). With an opposing car about to be in its area it stops
+    either way."""
+    spec = ScenarioSpec()
+    spec = spec.model_copy(update={"cav": spec.cav.model_copy(update={"go_rolling": go_rolling})})
+    c1 = hand_junction.conflicts[0]
+    line = hand_junction.stop_line_route_m
+
+    def drive(opposing: tuple[float, float] | None) -> tuple[float, Mode]:
+        """The slowest it goes before its front is over the line (or in 3 s), and the
+        mode it is in on the first step."""
+        cav = SituationAwareCAV.from_scenario(spec, hand_junction)
+        cav.course.mode = Mode.STOPLINE
+        t, v, dt = 100.0, 1.2, 0.1
+        pos = line - spec.cav.stop_margin_m - 0.7
+        slowest, first = v, None
+        for _ in range(30):
+            seen = ()
+            if opposing is not None:
+                d = opposing[0] - opposing[1] * (t - 100.0)
+                seen = ((d, opposing[1]),)
+            obs = CAVObservation(
+                ego=EgoReading(t, pos, 0.0, 0.0, v, 0.0),
+                rear=None,
+                front=FrontReading(
+                    t, tuple(Detection(c1.opposing_lane, abs(d) + 10.0, d, s) for d, s in seen)
+                ),
+                v2i=V2IMessage(t, tuple(OpposingReport(c1.opposing_lane, d, s) for d, s in seen)),
+                dt_s=dt,
+            )
+            v = cav.act(obs)
+            first = first or cav.mode
+            pos, t = pos + v * dt, t + dt
+            if pos >= line:
+                break
+            slowest = min(slowest, v)
+        return slowest, first
+
+    slowest, first = drive(None)
+    if go_rolling:
+        assert first is Mode.PULLING and slowest >= 1.2 - 1e-9
+    else:
+        assert first is Mode.STOPLINE and slowest <= 0.5
+    # A car 40 m from its stop line at 12 m/s: in the way within 3-4 s.
+    slowest, first = drive((40.0, 12.0))
+    assert first is Mode.STOPLINE and slowest == 0.0

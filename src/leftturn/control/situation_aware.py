@@ -117,6 +117,12 @@ def _lane_windows(
     )
 
 
+_ROLLING_ROOM_M = 2.1
+"""How far before its stopping point a CAV coming to its line at the inflow's end speed
+may still go on without stopping (``cav.go_rolling``): what braking from 2.5 m/s at the
+comfortable 1.5 m/s^2 takes, m."""
+
+
 @dataclass(frozen=True, slots=True)
 class CAVObservation:
     """What the CAV knows at one step: GPS, both cameras and the latest V2I message."""
@@ -1044,12 +1050,23 @@ class SituationAwareCAV:
         # Rolling in to wait, it may go on the moment a gap opens (stopping first at its
         # hold point would only lose the gap).
         rolling_in = c.waiting_inside and v <= self.spec.inflow_speed_max_mps
+        # Coming to its line at no more than the inflow's end speed, it may go on the
+        # moment a gap opens: that is the paper's uninterrupted profile's end ("reaching
+        # the intersection at a minimum speed"); stopping first would only lose the gap (a
+        # Hamburg CAV braked to its line through a 4.6 s arrow and waited a cycle).
+        arriving = (
+            self.spec.go_rolling
+            and c.mode is Mode.STOPLINE
+            and not standing
+            and 0.0 < room <= _ROLLING_ROOM_M
+            and v <= self.spec.inflow_speed_max_mps
+        )
         # Queued behind a committed CAV it may follow, it may pull away from where it is,
         # through the same gap (it would lose it stopping at the line first).
         following = (
             self._now.ahead is not None and room > 0.5 and v <= self.spec.inflow_speed_max_mps
         )
-        if standing or rolling_in or following:
+        if standing or rolling_in or following or arriving:
             pull = self._pull_away(v)
             if pull.success:
                 offsets = self._offsets(pull, lead_m=d)
@@ -1061,7 +1078,7 @@ class SituationAwareCAV:
                 # own position error (a noisy estimate creeps over the line at a red).
                 at_line = not self.surely_past(d)
                 signal_ok = True
-                if following:
+                if following or arriving:
                     # It crosses its line later than now: the signal must allow it then.
                     cross = t + first_time_at_s(pull.position, d)
                     signal_ok, at_line = self._signal_allows(cross) == cross, False
