@@ -383,11 +383,11 @@ def test_cavs_sharing_predictions_predict_each_message_once(hand_junction, monke
 def test_coming_to_its_line_slowly_it_turns_without_stopping_where_a_gap_is_open(
     hand_junction, go_rolling
 ):
-    """A mechanism (``cav.go_rolling``): braking to its line with no plan (its last
-    metre, at 1.2 m/s), the way clear, it pulls away from its rolling speed and never
-    slows before it is over its line; read off, it first comes down to standing (0.5 m/s,
-    the pull-away's threshold). With an opposing car about to be in its area it stops
-    either way."""
+    """A mechanism (``cav.go_rolling``, off by default): braking to its line with no
+    plan (its last metre, at 1.2 m/s), the way clear, it pulls away from its rolling speed
+    and never slows before it is over its line; read off, it first comes down to standing
+    (0.5 m/s, the pull-away's threshold). With an opposing car about to be in its area it
+    stops either way."""
     spec = ScenarioSpec()
     spec = spec.model_copy(update={"cav": spec.cav.model_copy(update={"go_rolling": go_rolling})})
     c1 = hand_junction.conflicts[0]

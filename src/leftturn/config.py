@@ -630,11 +630,14 @@ class CAVSpec(_Spec):
     outflow_jerk_slope_max_mps4: float = Field(-0.2, ge=-5.0, lt=0.0)
     outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
     outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
-    go_rolling: bool = True
+    go_rolling: bool = False
     """Coming to its stop line at no more than ``inflow_speed_max_mps`` (the last 2.1 m
     of its braking), it turns without stopping first where a gap is open then, checked
     as the pull-away from standing is (the envelope, the camera, the signal when it
-    crosses). Off: it stops at the line first, then pulls away (the reading before)."""
+    crosses): the paper's "start the left-turn right away when the required gap is
+    available". Off (the default until the studies that depend on it are run again with
+    it, ``docs/results/junctions.md``, tenth part): it comes down to standing at the line
+    first, then pulls away."""
     launch: Literal["briskest", "gentlest"] = "briskest"
     """How it pulls away from standing (or rolling in) at its stop line: the outflow of
     eq. (16) with T_min-outflow,max (not printed; it "depends on the minor street
