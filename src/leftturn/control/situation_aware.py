@@ -117,12 +117,6 @@ def _lane_windows(
     )
 
 
-_ROLLING_ROOM_M = 2.1
-"""How far before its stopping point a CAV coming to its line at the inflow's end speed
-may still go on without stopping (``cav.go_rolling``): what braking from 2.5 m/s at the
-comfortable 1.5 m/s^2 takes, m."""
-
-
 @dataclass(frozen=True, slots=True)
 class CAVObservation:
     """What the CAV knows at one step: GPS, both cameras and the latest V2I message."""
@@ -430,6 +424,10 @@ class SituationAwareCAV:
         # inflow's top arrival speed at the camera check's deceleration: v / (2 b), the
         # time its stopping distance takes at that speed), s.
         self._unsure_red_s = spec.inflow_speed_max_mps / (2.0 * spec.check_decel_mps2)
+        # Coming to its line at the inflow's end speed, how far before its stopping point
+        # it may still go on without stopping (cav.go_rolling): what braking from that
+        # speed at the comfortable deceleration takes, m.
+        self._rolling_room_m = spec.inflow_speed_max_mps**2 / (2.0 * vehicle.comfort_decel_mps2)
         # Past the stop line this far (its own error included), its rear has left every
         # conflict area (ConflictPoint.leader_out_m is the leaving rear's position).
         # Every crosswalk it drives over too: past them all it speeds up to the road's limit.
@@ -1058,7 +1056,8 @@ class SituationAwareCAV:
             self.spec.go_rolling
             and c.mode is Mode.STOPLINE
             and not standing
-            and 0.0 < room <= _ROLLING_ROOM_M
+            # Within what braking from the inflow's end speed takes (2.08 m by default).
+            and 0.0 < room <= self._rolling_room_m
             and v <= self.spec.inflow_speed_max_mps
         )
         # Queued behind a committed CAV it may follow, it may pull away from where it is,
