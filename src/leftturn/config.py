@@ -631,7 +631,7 @@ class CAVSpec(_Spec):
     outflow_min_duration_s: float = Field(5.0, ge=0.0, le=60.0)
     outflow_max_duration_s: float = Field(10.0, gt=0.0, le=60.0)
     go_rolling: bool = False
-    """Coming to its stop line at no more than ``inflow_speed_max_mps`` (the last 2.1 m
+    """Coming to its stop line at no more than ``inflow_speed_max_mps`` (the last 2.08 m
     of its braking), it turns without stopping first where a gap is open then, checked
     as the pull-away from standing is (the envelope, the camera, the signal when it
     crosses): the paper's "start the left-turn right away when the required gap is
