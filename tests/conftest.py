@@ -160,3 +160,21 @@ def scenario_on(net, approach="W2C", turn="C2N", opposing="E2C", approach_m=300.
         "approach_length_m": approach_m,
     }
     return validate_scenario({"network": network, **sections})
+
+
+def assert_envelope_kept(spec, strategy: str, volumes, seeds, network_dir: Path) -> None:
+    """Run ``strategy`` on ``spec`` at each of ``volumes`` and ``seeds``: every episode
+    safe by the recorded bodies, its PET at or above the margin (NaN: no encounter), and a
+    completed one with a travel time."""
+    import math
+
+    from leftturn.experiment.episode import run_episode
+
+    for volume in volumes:
+        for seed in seeds:
+            s = run_episode(
+                spec.with_volume(volume), strategy=strategy, seed=seed, network_dir=network_dir
+            ).summary
+            assert s["safety_ok"], (volume, seed, s["safety_violation"])
+            assert not s["leader_min_pet_s"] < spec.safety.pet_margin_s, (volume, seed)
+            assert not math.isnan(s["leader_travel_time_s"]) or not s["completed"], (volume, seed)

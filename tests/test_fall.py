@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from tests.conftest import plain_net, scenario_on
+from tests.conftest import assert_envelope_kept, plain_net, scenario_on
 
 from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
@@ -165,11 +165,4 @@ def test_no_opposing_car_leaves_its_area_after_its_prediction(fall, tmp_path) ->
 @pytest.mark.parametrize("strategy", ["base2", "situation-aware"])
 def test_controllers_keep_the_envelope_before_a_slower_road(fall, network_dir, strategy) -> None:
     """Seeds 2301-2304 at 600 and 900 veh/h/lane (none used while building)."""
-    for volume in (600.0, 900.0):
-        for seed in range(2301, 2305):
-            s = run_episode(
-                fall.with_volume(volume), strategy=strategy, seed=seed, network_dir=network_dir
-            ).summary
-            assert s["safety_ok"], (volume, seed, s["safety_violation"])
-            assert not s["leader_min_pet_s"] < fall.safety.pet_margin_s  # NaN: no encounter
-            assert not math.isnan(s["leader_travel_time_s"]) or not s["completed"]
+    assert_envelope_kept(fall, strategy, (600.0, 900.0), range(2301, 2305), network_dir)

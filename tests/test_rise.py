@@ -8,11 +8,10 @@ prediction knew the road ahead."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pytest
-from tests.conftest import plain_net, scenario_on
+from tests.conftest import assert_envelope_kept, plain_net, scenario_on
 
 from leftturn.config import ScenarioSpec
 from leftturn.experiment.episode import run_episode
@@ -124,11 +123,4 @@ def test_controllers_keep_the_envelope_before_a_faster_road(rise, network_dir, s
 def test_every_controller_keeps_the_envelope_on_the_rise(rise, network_dir, strategy) -> None:
     """Seeds 2201-2210 at 600 and 900 veh/h/lane (20 episodes per strategy, none used
     while building): safe by the bodies, and the PET at or above the margin."""
-    for volume in (600.0, 900.0):
-        for seed in range(2201, 2211):
-            s = run_episode(
-                rise.with_volume(volume), strategy=strategy, seed=seed, network_dir=network_dir
-            ).summary
-            assert s["safety_ok"], (volume, seed, s["safety_violation"])
-            assert not s["leader_min_pet_s"] < rise.safety.pet_margin_s  # NaN: no encounter
-            assert not math.isnan(s["leader_travel_time_s"]) or not s["completed"]
+    assert_envelope_kept(rise, strategy, (600.0, 900.0), range(2201, 2211), network_dir)
